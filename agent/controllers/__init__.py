@@ -1,0 +1,22 @@
+"""Pure robot behaviours: no zenoh, pymunk, rerun or numpy in this package."""
+from __future__ import annotations
+
+from agent.controllers.distributed import DistributedController
+from agent.controllers.leader import LeaderController
+from agent.controllers.swarm import SwarmController
+from agent.seeding import stream
+
+STRATEGIES = ("swarm", "leader", "distributed")
+
+
+def make_controller(strategy: str, robot_id: int, params, root_seed: int,
+                    opinion: int, leader_id=None):
+    """The same construction in the in-process engine and in a robot process."""
+    rng = stream(root_seed, f"robot/{robot_id}")
+    if strategy == "swarm":
+        return SwarmController(robot_id, params, rng, opinion)
+    if strategy == "leader":
+        return LeaderController(robot_id, params, rng, opinion, robot_id == leader_id)
+    if strategy == "distributed":
+        return DistributedController(robot_id, params, rng, opinion)
+    raise ValueError(f"unknown strategy {strategy!r}; expected one of {', '.join(STRATEGIES)}")

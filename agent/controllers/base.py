@@ -1,0 +1,39 @@
+"""The one controller interface: ``step(sense, inbox) -> Output``.
+
+A controller is a pure state machine: it sees only its own senses and the
+messages the radio delivered, draws only from its own seeded stream, and
+returns wheel speeds, an optional broadcast and its telemetry.
+"""
+from __future__ import annotations
+
+from agent.controllers.dmvd import Dmvd, ground_colour
+from agent.controllers.walk import RandomWalk
+from agent.params import ControllerParams
+
+
+class Controller:
+    """Shared parts: the random walk, DMVD and the robot's seeded stream."""
+
+    def __init__(self, robot_id: int, params: ControllerParams, rng, opinion: int):
+        self.id = robot_id
+        self.params = params
+        self.rng = rng
+        self.tick_rate = params.tick_rate
+        self.walk = RandomWalk(params.walk, rng, params.tick_rate)
+        self.dmvd = Dmvd(params.dmvd, rng, params.tick_rate, opinion)
+
+    @property
+    def opinion(self) -> int:
+        return self.dmvd.opinion
+
+    def colour(self, sense) -> int:
+        return ground_colour(sense.ground, self.rng)
+
+    def step(self, sense, inbox):  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+def disseminated(inbox):
+    """(id, opinion) of every disseminating robot heard directly. Inbox items
+    are (sender, range, bearing, payload) tuples (``agent.messages.Received``)."""
+    return [(m[0], m[3]["o"]) for m in inbox if "d" in m[3]]

@@ -1,0 +1,117 @@
+"""Distributed SubCDM: every robot joins S_DM with probability p_i = 0.1 s_i.
+
+Non-members relay up to ``relay_slots`` (id, opinion, age) entries; each robot
+keeps a convergence confidence alpha_i, and every ``alpha_step`` it loses
+raises its own s_i by one.
+"""
+from __future__ import annotations
+
+from agent.controllers.base import Controller, disseminated
+from agent.controllers.walk import exp_ticks
+from agent.messages import Output, Telemetry
+from agent.params import ROLE_DM, ROLE_RELAY
+
+
+class Confidence:
+    """alpha_i and s_i. ``update`` takes the opinions of disseminating members
+    heard this tick; s_i rises while alpha_i is below 1 - step * s_i for longer
+    than the hold time (0 in the paper: at once)."""
+
+    __slots__ = ("p", "alpha", "s", "below", "hold_ticks", "events")
+
+    def __init__(self, p, tick_rate: int):
+        self.p = p
+        self.alpha = 1.0
+        self.s = 1
+        self.below = 0
+        self.hold_ticks = p.alpha_hold_s * tick_rate
+        self.events = []
+
+    def update(self, reference: int, observed) -> None:
+        g = self.p.gamma
+        a = self.alpha
+        for op in observed:
+            a = a + g * (1.0 - a) if op == reference else a - g * a
+        self.alpha = a
+        while self.s < self.p.s_max and a < 1.0 - self.p.alpha_step * self.s - 1e-12:
+            self.below += 1
+            if self.below <= self.hold_ticks:
+                return
+            self.s += 1
+            self.below = 0
+            self.events.append(("s_i", self.s))
+        self.below = 0
+
+
+class RelayTable:
+    """Up to ``slots`` freshest (id, opinion, age) entries of decision-makers."""
+
+    __slots__ = ("slots", "max_age", "entries")
+
+    def __init__(self, slots: int, max_age: int):
+        self.slots, self.max_age = slots, max_age
+        self.entries = {}   # id -> (opinion, age)
+
+    def update(self, own_id: int, direct, relayed) -> None:
+        if not (direct or relayed or self.entries):
+            return
+        merged = {rid: (op, age + 1) for rid, (op, age) in self.entries.items()}
+        for rid, op, age in relayed:
+            if rid != own_id and (rid not in merged or age + 1 < merged[rid][1]):
+                merged[rid] = (op, age + 1)
+        for rid, op in direct:
+            merged[rid] = (op, 0)
+        fresh = sorted((age, rid, op) for rid, (op, age) in merged.items() if age <= self.max_age)
+        self.entries = {rid: (op, age) for age, rid, op in fresh[:self.slots]}
+
+    def payload(self) -> list:
+        return [[rid, op, age] for rid, (op, age) in self.entries.items()]
+
+
+class DistributedController(Controller):
+    def __init__(self, robot_id, params, rng, opinion):
+        super().__init__(robot_id, params, rng, opinion)
+        p = params.distributed
+        self.dp = p
+        self.member = False
+        self.role_remaining = 0
+        self.confidence = Confidence(p, self.tick_rate)
+        self.relay = RelayTable(p.relay_slots, int(round(p.relay_max_age_s * self.tick_rate)))
+        self.virtual = opinion
+
+    def step(self, sense, inbox) -> Output:
+        direct = disseminated(inbox)
+        relayed = []
+        for m in inbox:
+            r = m[3].get("r")
+            if r:
+                relayed.extend(r)
+        # Convergence confidence from disseminating members heard directly.
+        reference = self.dmvd.opinion
+        if self.dp.virtual_opinion and not self.member:
+            for _, op in direct:
+                if op != self.virtual:
+                    self.virtual = op
+            reference = self.virtual
+        self.confidence.update(reference, [op for _, op in direct])
+        self.role_remaining -= 1
+        if self.role_remaining <= 0:
+            self.role_remaining = exp_ticks(self.rng, self.dp.role_mean_s * self.tick_rate)
+            was = self.member
+            self.member = self.rng.random() <= min(1.0, self.dp.p_step * self.confidence.s)
+            if self.member and not was:
+                self.dmvd.start()
+            elif was and not self.member:
+                self.relay.entries = {}
+        if self.member:
+            heard = direct + [(rid, op) for rid, op, _ in relayed if rid != self.id]
+            diss = self.dmvd.step(self.colour(sense), heard)
+            broadcast = {"m": 1, "o": self.dmvd.opinion, "d": 1} if diss else {"m": 1}
+            role = ROLE_DM
+        else:
+            self.relay.update(self.id, direct, relayed)
+            broadcast = {"m": 0, "r": self.relay.payload()}
+            role = ROLE_RELAY
+        command = self.walk.step(sense.proximity)
+        return Output(command, broadcast,
+                      Telemetry(self.dmvd.opinion, role, self.confidence.s, self.confidence.alpha))

@@ -1,0 +1,37 @@
+"""What a controller sees and emits: plain, tick-stamped, serializable values.
+
+Payloads of broadcasts are dicts with short string keys and JSON-able values,
+so the emulator can carry them unchanged; controllers only read them.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Optional
+
+
+class Sense(NamedTuple):
+    tick: int
+    ground: tuple      # 4 readings, 0.0 black .. 1.0 white
+    proximity: tuple   # 24 readings, 0.0 nothing .. 1.0 touching
+
+
+class Received(NamedTuple):
+    """One delivered broadcast. The range gate emits plain tuples of the same
+    shape, so controllers index them: m[0] sender, m[3] payload."""
+    sender: int
+    range: float       # m
+    bearing: float     # rad, in the receiver's frame
+    payload: dict
+
+
+class Telemetry(NamedTuple):
+    opinion: int                 # 0 black, 1 white
+    role: int                    # agent.params.ROLE_*
+    s: int                       # subset parameter (s or s_i), 0 if none
+    alpha: Optional[float]       # convergence confidence (distributed)
+    final: Optional[int] = None  # leader's final decision, if any
+
+
+class Output(NamedTuple):
+    command: tuple               # (left, right) wheel speeds, m/s
+    broadcast: Optional[dict]    # payload, or None for radio silence
+    telemetry: Telemetry

@@ -1,0 +1,110 @@
+"""Controller parameters and the foot-bot's sensor layout (stdlib only).
+
+Times are in seconds, as in the paper; controllers convert them to ticks with
+``tick_rate``. Defaults are the paper's values; ``REFERENCE_CODE`` holds the
+values of the authors' ARGoS controllers (shared/design/reference-notes.md).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+TICK_RATE = 10  # ticks per second, paper and ARGoS experiment files
+
+# Foot-bot hardware as ARGoS models it: 24 proximity sensors every 15 deg,
+# starting at 7.5 deg; 4 motor-ground sensors near the centre (body frame, m).
+PROXIMITY_COUNT = 24
+PROXIMITY_ANGLES = tuple(math.radians(7.5 + 15.0 * k) for k in range(PROXIMITY_COUNT))
+GROUND_OFFSETS = ((0.063, 0.0116), (-0.063, 0.0116), (-0.063, -0.0116), (0.063, -0.0116))
+
+# Roles a robot reports in its telemetry.
+ROLE_IDLE, ROLE_DM, ROLE_RELAY, ROLE_LEADER, ROLE_DOWN = 0, 1, 2, 3, 4
+ROLE_NAMES = ("idle", "decision-making", "relay", "leader", "down")
+DM_ROLES = (ROLE_DM, ROLE_LEADER)
+
+
+@dataclass(frozen=True)
+class WalkParams:
+    max_speed: float = 0.32          # m/s, foot-bot wheel speed cap
+    wheel_base: float = 0.14         # m, foot-bot inter-wheel distance
+    straight_mean_s: float = 40.0    # go straight for Exp(mean)
+    rotate_max_s: float = 4.5        # rotate in place for U(0, max)
+    hard_turn_deg: float = 90.0      # ARGoS wheel-control thresholds
+    soft_turn_deg: float = 70.0
+    no_turn_deg: float = 10.0
+    avoid_angle_deg: float = 5.0     # obstacle-free cone of the proximity sum
+    avoid_length: float = 0.1        # ... and its length below which we go on
+
+
+@dataclass(frozen=True)
+class DmvdParams:
+    explore_mean_s: float = 10.0     # sigma
+    dissemination_g_s: float = 10.0  # g
+    # "random-neighbour": adopt the opinion of one neighbour heard while
+    # disseminating (paper). "two-neighbours": keep the last two distinct
+    # neighbours and pick among them and self (reference code).
+    voter_rule: str = "random-neighbour"
+    quality_floor: bool = False      # reference code floors both counts at 1
+
+
+@dataclass(frozen=True)
+class LeaderParams:
+    role_mean_s: float = 20.0        # tau_role
+    hop_timeout_s: float = 5.0       # route cleared after this long unsupported
+    leader_hop: int = 0              # paper counts the leader as hop 0, code as 1
+    max_hops: int = 30
+    n_op: int = 10
+    r_op: float = 0.8
+    tau_op_s: float = 10.0
+    k: int = 2
+    s_time_limit_s: float = 150.0
+    max_opinions: int = 20           # distinct opinions the leader keeps
+    s_max: int = 30
+
+
+@dataclass(frozen=True)
+class DistributedParams:
+    role_mean_s: float = 20.0        # tau_role
+    p_step: float = 0.1              # p_i = p_step * s_i
+    relay_slots: int = 3
+    relay_max_age_s: float = 5.0     # entries older than this are dropped
+    gamma: float = 0.01
+    alpha_step: float = 0.05
+    alpha_hold_s: float = 0.0        # paper: s_i rises at once; code: after 50 s
+    s_max: int = 10
+    virtual_opinion: bool = False    # code: non-members compare with a virtual opinion
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    tick_rate: int = TICK_RATE
+    walk: WalkParams = field(default_factory=WalkParams)
+    dmvd: DmvdParams = field(default_factory=DmvdParams)
+    leader: LeaderParams = field(default_factory=LeaderParams)
+    distributed: DistributedParams = field(default_factory=DistributedParams)
+
+
+# Overrides (section -> key -> value) that turn the paper's defaults into the
+# values read from the authors' ARGoS code.
+REFERENCE_CODE = {
+    "dmvd": {"voter_rule": "two-neighbours", "quality_floor": True},
+    "leader": {"role_mean_s": 5.0, "leader_hop": 1, "r_op": 0.75, "n_op": 11},
+    "distributed": {"role_mean_s": 10.0, "relay_slots": 5, "alpha_hold_s": 50.0,
+                    "virtual_opinion": True, "s_max": 10},
+}
+
+
+def _section(cls, data: dict):
+    return cls(**data) if data else cls()
+
+
+def controller_params_from_dict(d: dict) -> ControllerParams:
+    """Rebuild ControllerParams from its ``dataclasses.asdict`` form (a robot
+    process receives it over Zenoh as JSON)."""
+    return ControllerParams(
+        tick_rate=d.get("tick_rate", TICK_RATE),
+        walk=_section(WalkParams, d.get("walk")),
+        dmvd=_section(DmvdParams, d.get("dmvd")),
+        leader=_section(LeaderParams, d.get("leader")),
+        distributed=_section(DistributedParams, d.get("distributed")),
+    )

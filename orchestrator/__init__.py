@@ -1,0 +1,1 @@
+"""The experimenter: configuration, engines, launch, faults, metrics, CLI."""

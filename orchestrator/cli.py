@@ -1,0 +1,104 @@
+"""``subcdm``: the orchestrator's command line."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from agent.controllers import STRATEGIES
+from orchestrator.config import PROFILES, ConfigError, load
+
+RUN_FLAGS = (  # flag -> config key
+    ("strategy", "strategy"), ("black", "black"), ("robots", "robots"), ("seed", "seed"),
+    ("max_time", "max_time"), ("profile", "profile"), ("leader_id", "leader_id"),
+)
+
+
+def add_run_flags(p: argparse.ArgumentParser):
+    p.add_argument("--config", help="TOML file with any config keys (flags override it)")
+    p.add_argument("--strategy", choices=STRATEGIES)
+    p.add_argument("--black", type=float, help="black tile fraction, e.g. 0.44")
+    p.add_argument("--robots", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--max-time", dest="max_time", type=float, help="simulated seconds")
+    p.add_argument("--profile", choices=PROFILES)
+    p.add_argument("--leader-id", dest="leader_id", type=int)
+    p.add_argument("--out", default="results", help="directory for <run>.json")
+    p.add_argument("--name", help="run name (default: strategy-bBLACK-nROBOTS-sSEED)")
+    p.add_argument("--trace", action="store_true", help="also write <run>.trace.jsonl")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+def config_from_args(args):
+    overrides = {key: getattr(args, flag) for flag, key in RUN_FLAGS
+                 if getattr(args, flag, None) is not None}
+    return load(args.config, overrides)
+
+
+def progress_line(cfg, tick, dm, white_all, rtf, extra=""):
+    t = tick / cfg.tick_rate
+    white = "-" if white_all is None else f"{100 * white_all:4.0f}%"
+    line = (f"\r t={t:7.1f}s/{cfg.max_time:.0f}s  DM robots={dm:4d}  white(all)={white}"
+            f"  x{rtf:6.1f} real time{extra}")
+    sys.stderr.write(line)
+    sys.stderr.flush()
+
+
+def print_summary(result, path):
+    sys.stderr.write("\n")
+    d = result["decision"]
+    colour = {0: "black", 1: "white", None: "none"}[d]
+    print(f"decision: {colour}  correct: {result['correct']}  "
+          f"time: {result['decision_time_s']} s  DM robots (steady): {result['dm_robots_steady']}  "
+          f"simulated: {result['sim_time_s']} s in {result['wall_time_s']} s wall  "
+          f"[{result['status']}]")
+    print(path)
+
+
+def cmd_simulate(args) -> int:
+    from orchestrator.engine import InProcessEngine
+    from orchestrator.results import run_name, write_json
+    cfg = config_from_args(args)
+    name = args.name or run_name(cfg)
+    os.makedirs(args.out, exist_ok=True)
+    trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
+
+    def progress(tick, monitor, wall):
+        progress_line(cfg, tick, monitor.dm_per_s[-1] if monitor.dm_per_s else 0,
+                      monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
+                      tick / cfg.tick_rate / max(wall, 1e-9))
+
+    engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress)
+    result = engine.run()
+    result["run"] = name
+    path = write_json(os.path.join(args.out, f"{name}.json"), result)
+    print_summary(result, path)
+    return 130 if result["status"] == "interrupted" else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="subcdm", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    sim = sub.add_parser("simulate", help="run the experiment in one process (fast sweeps)")
+    add_run_flags(sim)
+    sim.set_defaults(func=cmd_simulate)
+    try:
+        from orchestrator import cli_emulator
+        cli_emulator.register(sub, add_run_flags)
+    except ImportError as exc:  # pragma: no cover - during development only
+        if "cli_emulator" not in str(exc):
+            raise
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"subcdm: config error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

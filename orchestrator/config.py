@@ -1,0 +1,209 @@
+"""Run configuration: frozen dataclasses, loaded from TOML, overridden by flags.
+
+An unknown key or a bad value is a ``ConfigError`` naming the key and the file.
+Profiles: ``paper`` (default) and ``reference-code`` (values of the authors'
+ARGoS code); a profile sets defaults, the file and the flags override them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from typing import Optional
+
+from agent.controllers import STRATEGIES
+from agent.params import (REFERENCE_CODE, ControllerParams, DistributedParams, DmvdParams,
+                          LeaderParams, WalkParams)
+from world.params import ArenaParams, BodyParams, CommParams, NoiseParams
+
+PROFILES = ("paper", "reference-code")
+
+
+class ConfigError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class DecisionParams:
+    threshold: float = 0.8       # share of robots holding one opinion
+    hold_s: float = 30.0         # ... for at least this long
+    min_subset: int = 1          # smallest S_DM the subset detector judges
+    steady_window_s: float = 30.0  # DM robots at steady state: median over the run's last window
+
+
+@dataclass(frozen=True)
+class EmulatorParams:
+    clock: str = "lockstep"      # or "realtime"
+    speed: float = 1.0           # realtime: multiple of 10 ticks/s
+    deadline_s: float = 5.0      # lockstep: longest wait for one tick's messages
+    start_timeout_s: float = 60.0
+    lease_ms: int = 1000         # Zenoh link lease: a frozen peer is seen gone after ~this
+
+
+@dataclass(frozen=True)
+class Config:
+    profile: str = "paper"
+    strategy: str = "distributed"
+    robots: int = 100
+    seed: int = 7
+    black: float = 0.44
+    max_time: float = 1500.0     # simulated seconds
+    leader_id: Optional[int] = None   # leader-based: None = drawn from the seed
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    arena: ArenaParams = field(default_factory=ArenaParams)
+    body: BodyParams = field(default_factory=BodyParams)
+    comm: CommParams = field(default_factory=CommParams)
+    noise: NoiseParams = field(default_factory=NoiseParams)
+    decision: DecisionParams = field(default_factory=DecisionParams)
+    emulator: EmulatorParams = field(default_factory=EmulatorParams)
+
+    @property
+    def tick_rate(self) -> int:
+        return self.controller.tick_rate
+
+    @property
+    def max_ticks(self) -> int:
+        return int(round(self.max_time * self.tick_rate))
+
+
+# TOML section -> (path of attributes from Config, dataclass)
+SECTIONS = {
+    "walk": (("controller", "walk"), WalkParams),
+    "dmvd": (("controller", "dmvd"), DmvdParams),
+    "leader": (("controller", "leader"), LeaderParams),
+    "distributed": (("controller", "distributed"), DistributedParams),
+    "arena": (("arena",), ArenaParams),
+    "body": (("body",), BodyParams),
+    "comm": (("comm",), CommParams),
+    "noise": (("noise",), NoiseParams),
+    "decision": (("decision",), DecisionParams),
+    "emulator": (("emulator",), EmulatorParams),
+}
+TOP_LEVEL = ("profile", "strategy", "robots", "seed", "black", "max_time", "leader_id",
+             "tick_rate")
+CHOICES = {
+    "strategy": STRATEGIES,
+    "profile": PROFILES,
+    "dmvd.voter_rule": ("random-neighbour", "two-neighbours"),
+    "emulator.clock": ("lockstep", "realtime"),
+}
+PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold", "leader.r_op",
+                 "distributed.p_step", "distributed.gamma", "distributed.alpha_step"}
+NON_NEGATIVE_INT = {"leader.leader_hop"}
+
+
+def _check_value(name: str, value, default, source: str):
+    where = f"{name!r} in {source}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+    elif isinstance(default, int) and name != "leader_id":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        low = 0 if name in NON_NEGATIVE_INT or name == "seed" else 1
+        if value < low:
+            raise ConfigError(f"{where}: must be >= {low}, got {value}")
+    elif isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        value = float(value)
+        if value != value or value < 0:
+            raise ConfigError(f"{where}: must be a non-negative number, got {value}")
+        if name in PROBABILITIES and value > 1.0:
+            raise ConfigError(f"{where}: must be in [0, 1], got {value}")
+    elif isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+    if name in CHOICES and value not in CHOICES[name]:
+        raise ConfigError(f"{where}: {value!r} is not one of {', '.join(CHOICES[name])}")
+    if name == "leader_id" and value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or value < 0):
+        raise ConfigError(f"{where}: expected a robot id (integer >= 0), got {value!r}")
+    return value
+
+
+def _apply(cfg: Config, path: tuple, changes: dict) -> Config:
+    if not path:
+        return dataclasses.replace(cfg, **changes)
+    inner = getattr(cfg, path[0])
+    return dataclasses.replace(cfg, **{path[0]: _apply(inner, path[1:], changes)})
+
+
+def build(data: dict, source: str = "command line", base: Optional[Config] = None) -> Config:
+    """A Config from a nested dict (the TOML layout), checked key by key."""
+    data = dict(data)
+    profile = data.get("profile", base.profile if base else "paper")
+    _check_value("profile", profile, "paper", source)
+    cfg = base or Config()
+    if base is None and profile == "reference-code":
+        for section, values in REFERENCE_CODE.items():
+            cfg = _apply(cfg, SECTIONS[section][0], values)
+    top = {}
+    for key, value in data.items():
+        if key in SECTIONS:
+            if not isinstance(value, dict):
+                raise ConfigError(f"{key!r} in {source}: expected a table [{key}]")
+            path, cls = SECTIONS[key]
+            current = cfg
+            for attr in path:
+                current = getattr(current, attr)
+            known = {f.name for f in dataclasses.fields(cls)}
+            changes = {}
+            for k, v in value.items():
+                if k not in known:
+                    raise ConfigError(f"unknown key '{key}.{k}' in {source}; "
+                                      f"known keys of [{key}]: {', '.join(sorted(known))}")
+                changes[k] = _check_value(f"{key}.{k}", v, getattr(current, k), source)
+            cfg = _apply(cfg, path, changes)
+        elif key in TOP_LEVEL:
+            default = getattr(Config(), key) if key != "tick_rate" else 10
+            if key == "tick_rate":
+                cfg = _apply(cfg, ("controller",),
+                             {"tick_rate": _check_value(key, value, default, source)})
+            else:
+                top[key] = _check_value(key, value, default, source)
+        else:
+            raise ConfigError(f"unknown key {key!r} in {source}; known: "
+                              f"{', '.join(TOP_LEVEL + tuple(SECTIONS))}")
+    cfg = dataclasses.replace(cfg, **top)
+    if cfg.leader_id is not None and cfg.leader_id >= cfg.robots:
+        raise ConfigError(f"'leader_id' in {source}: {cfg.leader_id} is not a robot id "
+                          f"(0..{cfg.robots - 1})")
+    return cfg
+
+
+def load(path: Optional[str] = None, overrides: Optional[dict] = None) -> Config:
+    """Profile defaults, then the TOML file, then flag overrides."""
+    cfg = None
+    if path:
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(f"config file not found: {path}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        if overrides and "profile" in overrides:
+            data["profile"] = overrides["profile"]
+        cfg = build(data, path)
+    if overrides:
+        cfg = build(overrides, "command line", base=cfg) if cfg else build(overrides)
+    return cfg or Config()
+
+
+def to_dict(cfg: Config) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(d: dict) -> Config:
+    """Inverse of ``to_dict`` (a result file's config, or one sent over Zenoh)."""
+    d = dict(d)
+    controller = d.pop("controller", {}) or {}
+    data = {k: v for k, v in d.items() if k in TOP_LEVEL}
+    data["tick_rate"] = controller.get("tick_rate", 10)
+    for section, (path, _) in SECTIONS.items():
+        src = controller if path[0] == "controller" else d
+        value = src.get(path[-1])
+        if value:
+            data[section] = value
+    return build(data, "config dict", base=Config(profile=d.get("profile", "paper")))

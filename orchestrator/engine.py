@@ -1,0 +1,102 @@
+"""In-process engine: N controllers, the World and the range gate in one process.
+
+Lock-step semantics of tick t (the emulator does the same across processes):
+  1. the world senses every robot at its pose of tick t (noise drawn here);
+  2. each robot's inbox(t) is what the range gate routes from the broadcasts
+     of tick t-1 with the poses of tick t-1;
+  3. each live robot steps its controller -> wheels(t), broadcast(t), telemetry(t);
+  4. the world applies the wheels and advances physics to tick t+1.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from agent.controllers import make_controller
+from agent.messages import Telemetry
+from agent.params import ROLE_DOWN
+from agent.plan import initial_leader, initial_opinions
+from agent.seeding import derive_seed
+from orchestrator.monitor import RunMonitor
+from orchestrator.results import build_result
+from orchestrator.trace import TraceRecorder
+from world.engine import World
+from world.rangegate import route
+
+
+def leader_of(cfg):
+    if cfg.strategy != "leader":
+        return None
+    return cfg.leader_id if cfg.leader_id is not None else initial_leader(cfg.seed, cfg.robots)
+
+
+def make_controllers(cfg) -> list:
+    ops = initial_opinions(cfg.seed, cfg.robots)
+    leader = leader_of(cfg)
+    return [make_controller(cfg.strategy, rid, cfg.controller, cfg.seed, ops[rid], leader)
+            for rid in range(cfg.robots)]
+
+
+class InProcessEngine:
+    def __init__(self, cfg, trace_path=None, progress=None, observers=()):
+        self.cfg = cfg
+        self.world = World(cfg, cfg.seed)
+        self.controllers = make_controllers(cfg)
+        self.ids = self.world.ids
+        self.radio_rng = np.random.default_rng(derive_seed(cfg.seed, "radio"))
+        self.monitor = RunMonitor(cfg)
+        self.trace = TraceRecorder(trace_path)
+        self.progress = progress
+        self.observers = list(observers)   # called (tick, poses, telemetry, monitor)
+        self.down = set()
+        self.tick = 0
+
+    def step(self) -> bool:
+        """Run one tick; True once the run's decision is reached."""
+        cfg, tick = self.cfg, self.tick
+        poses = self.world.poses()
+        senses = self.world.sense(tick)
+        if tick == 0:
+            inboxes = {}
+        else:
+            inboxes = route(tick - 1, self.ids, self._prev_poses, self._prev_tx, cfg.comm,
+                            self.radio_rng, self._prev_down)
+        wheels, tx, telemetry = [], {}, []
+        for rid, ctrl in zip(self.ids, self.controllers):
+            if rid in self.down:
+                wheels.append(None)
+                telemetry.append(Telemetry(ctrl.opinion, ROLE_DOWN, 0, None))
+                continue
+            out = ctrl.step(senses[rid], inboxes.get(rid, ()))
+            wheels.append(out.command)
+            if out.broadcast is not None:
+                tx[rid] = out.broadcast
+            telemetry.append(out.telemetry)
+        self.world.step(wheels)
+        self.trace.record(tick, poses, telemetry)
+        done = self.monitor.observe(tick, telemetry)
+        for obs in self.observers:
+            obs(tick, poses, telemetry, self.monitor)
+        self._prev_poses, self._prev_tx, self._prev_down = poses, tx, frozenset(self.down)
+        self.tick += 1
+        return done
+
+    def run(self) -> dict:
+        cfg = self.cfg
+        start = time.perf_counter()
+        status = "complete"
+        try:
+            while self.tick < cfg.max_ticks:
+                if self.step():
+                    break
+                if self.progress and self.tick % (10 * cfg.tick_rate) == 0:
+                    self.progress(self.tick, self.monitor, time.perf_counter() - start)
+        except KeyboardInterrupt:
+            status = "interrupted"
+        finally:
+            self.trace.close()
+        wall = time.perf_counter() - start
+        return build_result(cfg, self.monitor, engine="in-process", ticks=self.tick,
+                            wall_time_s=wall, trace_sha256=self.trace.hexdigest(),
+                            status=status)

@@ -1,0 +1,153 @@
+"""Decision detectors and run metrics, fed one tick at a time by either engine.
+
+- whole swarm: >= threshold of all robots hold one opinion for >= hold_s;
+- subset: the same rule over the current S_DM (roles decision-making/leader);
+- leader: the leader's own final decision (k consistent step decisions).
+The strategy's primary detector ends the run: swarm -> whole swarm,
+distributed -> subset, leader -> leader.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from statistics import median
+
+from agent.params import DM_ROLES, ROLE_DOWN
+
+PRIMARY = {"swarm": "swarm", "distributed": "subset", "leader": "leader"}
+
+
+class HoldDetector:
+    """Fires once a share >= threshold of one opinion has held for hold_ticks."""
+
+    def __init__(self, threshold: float, hold_ticks: int, min_size: int = 1):
+        self.threshold, self.hold_ticks, self.min_size = threshold, hold_ticks, min_size
+        self.opinion = None
+        self.since = None
+        self.decision = None
+        self.onset_tick = None
+        self.tick = None
+
+    def observe(self, tick: int, opinions) -> bool:
+        if self.decision is not None:
+            return True
+        n = len(opinions)
+        current = None
+        if n >= self.min_size and n > 0:
+            white = sum(opinions)
+            if white >= self.threshold * n:
+                current = 1
+            elif n - white >= self.threshold * n:
+                current = 0
+        if current is None or current != self.opinion:
+            self.opinion = current
+            self.since = tick if current is not None else None
+        if current is not None and tick - self.since + 1 >= self.hold_ticks:
+            self.decision, self.onset_tick, self.tick = current, self.since, tick
+            return True
+        return False
+
+    def summary(self, tick_rate: int) -> dict:
+        return {"decision": self.decision,
+                "time_s": None if self.tick is None else (self.tick + 1) / tick_rate,
+                "onset_s": None if self.onset_tick is None else self.onset_tick / tick_rate}
+
+
+class RunMonitor:
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.tick_rate = cfg.tick_rate
+        d = cfg.decision
+        hold = int(round(d.hold_s * self.tick_rate))
+        self.swarm = HoldDetector(d.threshold, hold)
+        self.subset = HoldDetector(d.threshold, hold, d.min_subset)
+        self.leader_decision = None
+        self.leader_tick = None
+        self.primary = PRIMARY[cfg.strategy]
+        self.dm_per_s = []
+        self.white_dm_per_s = []
+        self.white_all_per_s = []
+        self.down_per_s = []
+        self.last = None
+        self.ticks = 0
+        self.events = []   # (tick, text) for logs and recordings
+
+    def observe(self, tick: int, telemetry: list) -> bool:
+        """Feed one tick; True once the primary detector has fired."""
+        self.ticks = tick + 1
+        self.last = telemetry
+        all_ops = [t.opinion for t in telemetry]
+        dm_ops = [t.opinion for t in telemetry if t.role in DM_ROLES]
+        if self.swarm.observe(tick, all_ops) and self.swarm.tick == tick:
+            self.events.append((tick, f"whole swarm decided {self.swarm.decision}"))
+        if self.subset.observe(tick, dm_ops) and self.subset.tick == tick:
+            self.events.append((tick, f"subset decided {self.subset.decision}"))
+        if self.leader_decision is None:
+            for t in telemetry:
+                if t.role != ROLE_DOWN and t.final is not None:
+                    self.leader_decision, self.leader_tick = t.final, tick
+                    self.events.append((tick, f"leader decided {t.final}"))
+                    break
+        if tick % self.tick_rate == 0:
+            self.dm_per_s.append(len(dm_ops))
+            self.white_dm_per_s.append(round(sum(dm_ops) / len(dm_ops), 4) if dm_ops else None)
+            self.white_all_per_s.append(round(sum(all_ops) / len(all_ops), 4))
+            self.down_per_s.append(sum(1 for t in telemetry if t.role == ROLE_DOWN))
+        return self.done
+
+    @property
+    def done(self) -> bool:
+        return self.decision_tick is not None
+
+    @property
+    def decision(self):
+        if self.primary == "swarm":
+            return self.swarm.decision
+        if self.primary == "subset":
+            return self.subset.decision
+        return self.leader_decision
+
+    @property
+    def decision_tick(self):
+        if self.primary == "swarm":
+            return self.swarm.tick
+        if self.primary == "subset":
+            return self.subset.tick
+        return self.leader_tick
+
+    def summary(self) -> dict:
+        cfg = self.cfg
+        correct_colour = None if cfg.black == 0.5 else (0 if cfg.black > 0.5 else 1)
+        decision = self.decision
+        window = max(1, int(round(cfg.decision.steady_window_s)))
+        tail = self.dm_per_s[-window:]
+        out = {
+            "decision": decision,
+            "correct": None if decision is None or correct_colour is None
+            else decision == correct_colour,
+            "decision_time_s": None if self.decision_tick is None
+            else (self.decision_tick + 1) / self.tick_rate,
+            "dm_robots_steady": median(tail) if tail else None,
+            "dm_robots_per_s": self.dm_per_s,
+            "white_share_dm_per_s": self.white_dm_per_s,
+            "white_share_all_per_s": self.white_all_per_s,
+            "robots_down_per_s": self.down_per_s,
+            "detectors": {
+                "swarm": self.swarm.summary(self.tick_rate),
+                "subset": self.subset.summary(self.tick_rate),
+                "leader": {"decision": self.leader_decision,
+                           "time_s": None if self.leader_tick is None
+                           else (self.leader_tick + 1) / self.tick_rate},
+                "primary": self.primary,
+            },
+        }
+        last = self.last or []
+        if cfg.strategy == "leader":
+            leaders = [t for t in last if t.role == 3]
+            out["final_s"] = leaders[0].s if leaders else max((t.s for t in last), default=None)
+        elif cfg.strategy == "distributed":
+            counts = Counter(t.s for t in last)
+            out["s_distribution"] = {str(k): counts[k] for k in sorted(counts)}
+            out["final_s"] = round(sum(t.s for t in last) / len(last), 3) if last else None
+        else:
+            out["final_s"] = None
+        return out
