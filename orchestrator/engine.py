@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from agent.controllers import make_controller
-from agent.messages import Telemetry
+from agent.messages import Output, Telemetry
 from agent.params import ROLE_DOWN
 from agent.plan import initial_leader, initial_opinions
 from agent.seeding import derive_seed
@@ -62,17 +62,19 @@ class InProcessEngine:
         else:
             inboxes = route(tick - 1, self.ids, self._prev_poses, self._prev_tx, cfg.comm,
                             self.radio_rng, self._prev_down)
-        wheels, tx, telemetry = [], {}, []
-        for rid, ctrl in zip(self.ids, self.controllers):
-            if rid in self.down:
-                wheels.append(None)
-                telemetry.append(Telemetry(ctrl.opinion, ROLE_DOWN, 0, None))
-                continue
-            out = ctrl.step(senses[rid], inboxes.get(rid, ()))
-            wheels.append(out.command)
-            if out.broadcast is not None:
-                tx[rid] = out.broadcast
-            telemetry.append(out.telemetry)
+        get = inboxes.get
+        if self.down:
+            outs = [Output(None, None, Telemetry(ctrl.opinion, ROLE_DOWN, 0, None))
+                    if rid in self.down else ctrl.step(sense, get(rid, ()))
+                    for rid, ctrl, sense in zip(self.ids, self.controllers, senses)]
+        else:
+            # the common case as one comprehension: the loop's own overhead is
+            # a visible share of a tick with 100 robots
+            outs = [ctrl.step(sense, get(rid, ()))
+                    for rid, ctrl, sense in zip(self.ids, self.controllers, senses)]
+        wheels = [o[0] for o in outs]
+        telemetry = [o[2] for o in outs]
+        tx = {rid: o[1] for rid, o in zip(self.ids, outs) if o[1] is not None}
         self.world.step(wheels)
         self.trace.record(tick, poses, telemetry)
         done = self.monitor.observe(tick, telemetry)

@@ -20,11 +20,20 @@ class TraceRecorder:
         self.ticks = 0
 
     def record(self, tick: int, poses: np.ndarray, telemetry: list) -> None:
-        opinion = np.fromiter((t.opinion for t in telemetry), np.int8, len(telemetry))
-        role = np.fromiter((t.role for t in telemetry), np.int8, len(telemetry))
-        s = np.fromiter((t.s for t in telemetry), np.int16, len(telemetry))
-        alpha = np.fromiter((-1.0 if t.alpha is None else t.alpha for t in telemetry),
-                            np.float64, len(telemetry))
+        # One transposition of the telemetry tuples (zip in C) instead of a
+        # generator pass per field; the hashed bytes are the same as ever:
+        # tick int64, poses float64, opinion int8, role int8, s int16, alpha
+        # float64 (-1 for none), all little-endian / native.
+        n = len(telemetry)
+        if n:
+            cols = tuple(zip(*telemetry))
+            ops, roles, ss, alphas = cols[0], cols[1], cols[2], cols[3]
+        else:
+            ops = roles = ss = alphas = ()
+        opinion = np.array(ops, dtype=np.int8).reshape(n)
+        role = np.array(roles, dtype=np.int8).reshape(n)
+        s = np.array(ss, dtype=np.int16).reshape(n)
+        alpha = np.array([-1.0 if a is None else a for a in alphas], dtype=np.float64).reshape(n)
         poses = np.ascontiguousarray(poses, dtype=np.float64)
         h = self.sha
         h.update(struct.pack("<q", tick))
@@ -39,7 +48,7 @@ class TraceRecorder:
                 "tick": tick, "x": poses[:, 0].tolist(), "y": poses[:, 1].tolist(),
                 "theta": poses[:, 2].tolist(), "opinion": opinion.tolist(),
                 "role": role.tolist(), "s": s.tolist(),
-                "alpha": [t.alpha for t in telemetry]}) + "\n")
+                "alpha": list(alphas)}) + "\n")
 
     def hexdigest(self) -> str:
         return self.sha.hexdigest()

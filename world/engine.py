@@ -6,6 +6,8 @@ same calls in the same order, which is what makes their traces equal.
 from __future__ import annotations
 
 import math
+from functools import partial
+from itertools import repeat
 
 import numpy as np
 
@@ -14,6 +16,9 @@ from agent.seeding import derive_seed
 from world import sensors
 from world.floor import Floor
 from world.physics import Physics
+
+
+_new_sense = partial(tuple.__new__, Sense)   # Sense from one (tick, ground, proximity) tuple
 
 
 def _rng(root_seed: int, name: str) -> np.random.Generator:
@@ -80,7 +85,15 @@ class World:
         g = sensors.apply_noise(sensors.ground(poses, self.floor), self.noise, self.noise_rng)
         prox = sensors.proximity(poses, self.radius, self.cfg.body.proximity_range,
                                  self.cfg.arena.size)
-        return [Sense(tick, gr, pr) for gr, pr in zip(g.tolist(), prox.tolist())]
+        # Most robots see nothing: converting only the rows that see something
+        # (and a fresh list of zeros for the others) beats ``prox.tolist()``.
+        width = prox.shape[1]
+        rows = [[0.0] * width for _ in range(len(prox))]
+        seen = np.flatnonzero(prox.any(axis=1))
+        for k, row in zip(seen.tolist(), prox[seen].tolist()):
+            rows[k] = row
+        # tuple.__new__ builds the NamedTuples without a Python-level call each
+        return list(map(_new_sense, zip(repeat(tick), g.tolist(), rows)))
 
     def step(self, wheels) -> None:
         """Apply ``wheels[k]`` (tuple or None) for robot k and advance one tick."""

@@ -19,15 +19,27 @@ class Floor:
         flat[:n_black] = True
         rng.shuffle(flat)
         self.black = flat.reshape(self.cells, self.cells)   # [ix, iy]
+        # 1.0 white / 0.0 black, flat [ix * cells + iy]: the ground sensors read
+        # it every tick, and one flat take is cheaper than a 2-D fancy index
+        # followed by ``~`` and a float conversion.
+        self._white_flat = (~flat).astype(np.float64)
 
     @property
     def black_fraction(self) -> float:
         return float(self.black.mean())
 
+    def _cell_index(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        top = self.cells - 1
+        ix = np.minimum(np.maximum((x / self.tile).astype(np.int64), 0), top)
+        iy = np.minimum(np.maximum((y / self.tile).astype(np.int64), 0), top)
+        return ix * self.cells + iy
+
     def is_white(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        ix = np.clip((x / self.tile).astype(np.int64), 0, self.cells - 1)
-        iy = np.clip((y / self.tile).astype(np.int64), 0, self.cells - 1)
-        return ~self.black[ix, iy]
+        return ~self.black.ravel()[self._cell_index(x, y)]
+
+    def white_values(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """``is_white`` as float64: 1.0 white, 0.0 black (a new array)."""
+        return self._white_flat[self._cell_index(x, y)]
 
     def image(self) -> np.ndarray:
         """uint8 image, row 0 at the top (max y), for viewers."""

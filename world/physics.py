@@ -7,21 +7,36 @@ others cannot push it and it cannot move.
 """
 from __future__ import annotations
 
-import math
+from itertools import chain
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk import lib as _cp
+import pymunk.batch as _batch
 
-# Setting and reading 100 bodies' state each tick through pymunk's Python
-# properties costs more than the physics step itself; the Chipmunk calls
-# behind them are used directly (pymunk is pinned to 7.x in pyproject.toml).
-_set_velocity = _cp.cpBodySetVelocity
-_set_angular_velocity = _cp.cpBodySetAngularVelocity
-_get_position = _cp.cpBodyGetPosition
-_get_angle = _cp.cpBodyGetAngle
+# Setting and reading 100 bodies' state each tick one body at a time costs
+# several times the physics step itself (~2.5 us per body through cffi, even
+# calling Chipmunk directly). pymunk's batch API moves every body's velocity in
+# and position out in one C loop, and the wheel -> velocity arithmetic is done
+# by numpy on all robots at once with the same IEEE operations as the scalar
+# formulas (np.cos/np.sin agree with math.cos/math.sin bit for bit here, and
+# the traces are checked to be unchanged). The batch API is marked
+# experimental (its packing order of several fields changed between 7.x
+# releases), so only one field is moved per call and every record is
+# identified by BODY_ID rather than by assumed order.
+_ID, _POSITION, _ANGLE = (_batch.BodyFields.BODY_ID, _batch.BodyFields.POSITION,
+                          _batch.BodyFields.ANGLE)
+_VELOCITY, _ANGULAR_VELOCITY = _batch.BodyFields.VELOCITY, _batch.BodyFields.ANGULAR_VELOCITY
+_STILL = (0.0, 0.0)
 
 WALL_THICKNESS = 0.1   # thick walls: no tunnelling at 3.2 cm per tick
+# pymunk's defaults are tuned for pixels: a collision slop of 0.1 would let
+# robots (r = 8.5 cm) overlap by 10 cm unresolved and drive through walls and
+# each other. Wheel speeds are imposed as velocities before each step, which
+# pymunk integrates before it solves contacts, so a robot pushing an obstacle
+# sinks in by about one step's travel per tick (~7 cm steady against a wall);
+# four sub-steps cut that to ~1 cm (measured; a crowd pushing: a few cm).
+COLLISION_SLOP = 0.001  # m
+SUBSTEPS = 4
 
 
 class Physics:
@@ -33,6 +48,7 @@ class Physics:
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.iterations = 10
+        self.space.collision_slop = COLLISION_SLOP
         h = WALL_THICKNESS / 2
         s = size
         sb = self.space.static_body
@@ -42,8 +58,9 @@ class Physics:
             wall.elasticity, wall.friction = 0.0, 0.0
             self.space.add(wall)
         self.bodies = []
-        self._handles = []   # Chipmunk cpBody pointers, same order as bodies
         self.down = []
+        self._out = _batch.Buffer()   # reused for every read-out
+        self._layout_stale = True
 
     def add_robot(self, x: float, y: float, theta: float):
         moment = pymunk.moment_for_circle(self.mass, 0.0, self.radius)
@@ -54,8 +71,8 @@ class Physics:
         shape.elasticity, shape.friction = 0.0, 0.0
         self.space.add(body, shape)
         self.bodies.append(body)
-        self._handles.append(body._body)
         self.down.append(False)
+        self._layout_stale = True
 
     def set_down(self, index: int, down: bool):
         if self.down[index] == down:
@@ -68,27 +85,78 @@ class Physics:
         body.velocity = (0.0, 0.0)
         body.angular_velocity = 0.0
         self.down[index] = down
+        # Chipmunk moves a body between its dynamic and static lists when its
+        # type changes, which reorders the batch records.
+        self._layout_stale = True
+
+    def _layout(self):
+        """Map robots to the space's native body order (the order of batch
+        records) and allocate the velocity records the batch setter reads."""
+        self._out.clear()
+        _batch.get_space_bodies(self.space, _ID, self._out)
+        native = {int(bid): k for k, bid in
+                  enumerate(np.frombuffer(self._out.int_buf(), dtype=np.uintp).tolist())}
+        self._records = len(native)          # robots + the static body of the walls
+        self._native = np.array([native[b.id] for b in self.bodies], dtype=np.int64)
+        # The setter reads exactly one record per body, so the arrays hold every
+        # body; records of bodies that are not robots stay zero.
+        self._velocity = np.zeros((self._records, 2))
+        self._angular = np.zeros(self._records)
+        self._velocity_in = _batch.Buffer()
+        self._velocity_in.set_float_buf(self._velocity.reshape(-1))
+        self._angular_in = _batch.Buffer()
+        self._angular_in.set_float_buf(self._angular)
+        self._still = np.array(self.down, dtype=bool)
+        self._layout_stale = False
+        self._state = self._read_state()
+
+    def _read_state(self) -> np.ndarray:
+        """(N, 3) x, y, theta of the robots, a new array."""
+        out = self._out
+        out.clear()
+        _batch.get_space_bodies(self.space, _POSITION, out)
+        xy = np.frombuffer(out.float_buf(), dtype=np.float64).reshape(-1, 2)
+        state = np.empty((len(self.bodies), 3))
+        state[:, :2] = xy[self._native]
+        out.clear()
+        _batch.get_space_bodies(self.space, _ANGLE, out)
+        state[:, 2] = np.frombuffer(out.float_buf(), dtype=np.float64)[self._native]
+        return state
 
     def poses(self) -> np.ndarray:
-        rows = []
-        for b in self._handles:
-            p = _get_position(b)
-            rows.append((p.x, p.y, _get_angle(b)))
-        return np.array(rows, dtype=np.float64).reshape(len(rows), 3)
+        """(N, 3) x, y, theta now. A new array after every step: callers keep
+        the poses of earlier ticks (the range gate routes with them)."""
+        if self._layout_stale:
+            self._layout()
+        return self._state
 
     def step(self, wheels, dt: float):
         """``wheels[k]`` = (left, right) in m/s, or None to stand still."""
+        if self._layout_stale:
+            self._layout()
+        n = len(self.bodies)
+        if len(wheels) != n:
+            raise ValueError(f"expected {n} wheel commands, got {len(wheels)}")
+        still = self._still
+        if None in wheels:
+            still = still | np.fromiter((w is None for w in wheels), bool, n)
+            wheels = [_STILL if w is None else w for w in wheels]
+        lr = np.fromiter(chain.from_iterable(wheels), np.float64, 2 * n).reshape(n, 2)
         cap = self.max_speed
-        cos, sin, base = math.cos, math.sin, self.wheel_base
-        for b, w, down in zip(self._handles, wheels, self.down):
-            if down or w is None:
-                _set_velocity(b, (0.0, 0.0))
-                _set_angular_velocity(b, 0.0)
-                continue
-            left = min(cap, max(-cap, w[0]))
-            right = min(cap, max(-cap, w[1]))
-            v = 0.5 * (left + right)
-            a = _get_angle(b)
-            _set_velocity(b, (v * cos(a), v * sin(a)))
-            _set_angular_velocity(b, (right - left) / base)
-        self.space.step(dt)
+        left = np.minimum(cap, np.maximum(-cap, lr[:, 0]))
+        right = np.minimum(cap, np.maximum(-cap, lr[:, 1]))
+        v = 0.5 * (left + right)
+        a = self._state[:, 2]                # the bodies' angles now
+        vx, vy, w = v * np.cos(a), v * np.sin(a), (right - left) / self.wheel_base
+        if still.any():
+            vx[still] = vy[still] = w[still] = 0.0
+        native = self._native
+        self._velocity[native, 0] = vx
+        self._velocity[native, 1] = vy
+        self._angular[native] = w
+        _batch.set_space_bodies(self.space, _VELOCITY, self._velocity_in)
+        _batch.set_space_bodies(self.space, _ANGULAR_VELOCITY, self._angular_in)
+        sub = dt / SUBSTEPS
+        for _ in range(SUBSTEPS):
+            self.space.step(sub)
+        self._state = self._read_state()

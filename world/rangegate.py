@@ -25,36 +25,51 @@ def route(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommPara
     tick of sending; ``outboxes`` maps sender id to payload (absent or None:
     silent). Returns receiver id -> list of Received, sorted by sender id, for
     every robot in ``ids`` that is not muted."""
-    inboxes = {rid: [] for rid in ids if rid not in muted}
+    if muted:
+        inboxes = {rid: [] for rid in ids if rid not in muted}
+    else:
+        inboxes = {rid: [] for rid in ids}
     if comm.period > 1 and send_tick % comm.period:
         return inboxes
-    sending = np.fromiter(
-        (outboxes.get(rid) is not None and rid not in muted for rid in ids), bool, len(ids))
+    n = len(ids)
+    get = outboxes.get
+    sending = np.fromiter((get(rid) is not None and rid not in muted for rid in ids), bool, n)
     if not sending.any():
         return inboxes
-    listening = np.fromiter((rid not in muted for rid in ids), bool, len(ids))
     a, b, d = pairs_within(poses[:, :2], comm.range)
     # directed deliveries: a -> b and b -> a
     src = np.concatenate((a, b))
     dst = np.concatenate((b, a))
     dist = np.concatenate((d, d))
-    ok = sending[src] & listening[dst]
+    ok = sending[src]
+    if muted:
+        ok &= np.fromiter((rid not in muted for rid in ids), bool, n)[dst]
     src, dst, dist = src[ok], dst[ok], dist[ok]
     if len(src) == 0:
         return inboxes
     id_arr = np.asarray(ids)
-    order = np.lexsort((id_arr[dst], id_arr[src]))
-    src, dst, dist = src[order], dst[order], dist[order]
+    src_id, dst_id = id_arr[src], id_arr[dst]
     if comm.drop > 0.0:
-        keep = rng.random(len(src)) >= comm.drop
-        src, dst, dist = src[keep], dst[keep], dist[keep]
+        # one draw per delivery, in (sender, receiver) order
+        order = np.lexsort((dst_id, src_id))
+        keep = order[rng.random(len(order)) >= comm.drop]
+        src, dst, dist, src_id, dst_id = src[keep], dst[keep], dist[keep], src_id[keep], dst_id[keep]
+        if len(src) == 0:
+            return inboxes
+    # Grouped by receiver, each group sorted by sender: every inbox is then
+    # one slice of a single list of tuples built by zip, far cheaper than
+    # appending delivery by delivery.
+    order = np.lexsort((src_id, dst_id))
+    src, dst, dist, src_id, dst_id = src[order], dst[order], dist[order], src_id[order], dst_id[order]
     dx = poses[src, 0] - poses[dst, 0]
     dy = poses[src, 1] - poses[dst, 1]
     bearing = np.arctan2(dy, dx) - poses[dst, 2]
     bearing = (bearing + math.pi) % _TWO_PI - math.pi
-    senders = id_arr[src].tolist()
+    senders = src_id.tolist()
     # plain tuples shaped like Received: building NamedTuples is the hot spot
-    for item, r in zip(zip(senders, dist.tolist(), bearing.tolist(),
-                           [outboxes[s] for s in senders]), id_arr[dst].tolist()):
-        inboxes[r].append(item)
+    items = list(zip(senders, dist.tolist(), bearing.tolist(), map(outboxes.__getitem__, senders)))
+    cuts = (np.flatnonzero(dst_id[1:] != dst_id[:-1]) + 1).tolist()
+    receivers = dst_id[[0] + cuts].tolist()
+    for r, lo, hi in zip(receivers, [0] + cuts, cuts + [len(items)]):
+        inboxes[r] = items[lo:hi]
     return inboxes

@@ -1,0 +1,69 @@
+"""Opening a Zenoh session the same way in every process of the emulator.
+
+Flags follow the zenoh-python examples: ``--mode``, ``--connect``/``-e``,
+``--listen``/``-l`` and ``--config`` (a Zenoh JSON5 config file).
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import zenoh
+
+DEFAULT_LEASE_MS = 1000   # a frozen or unplugged peer is seen gone after ~1 s
+
+
+def add_zenoh_flags(parser, config_flag: str = "--config"):
+    parser.add_argument("--mode", choices=("client", "peer", "router"), default="client")
+    parser.add_argument("-e", "--connect", action="append", default=[],
+                        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 "
+                             "(default: $SUBCDM_CONNECT)")
+    parser.add_argument("-l", "--listen", action="append", default=[])
+    parser.add_argument(config_flag, dest="zenoh_config", help="Zenoh JSON5 config file")
+
+
+def make_config(mode="client", connect=(), listen=(), config_file=None,
+                lease_ms=DEFAULT_LEASE_MS) -> zenoh.Config:
+    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    connect = list(connect) or [e for e in os.environ.get("SUBCDM_CONNECT", "").split(",") if e]
+    conf.insert_json5("mode", json.dumps(mode))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        # A client started before its router keeps trying instead of failing.
+        conf.insert_json5("connect/timeout_ms", "-1" if mode == "client" else "0")
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if not config_file:
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", "false")
+    conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    conf.insert_json5("transport/link/tx/keep_alive", "4")
+    return conf
+
+
+def open_session(args=None, mode=None, connect=(), listen=(), config_file=None,
+                 lease_ms=DEFAULT_LEASE_MS) -> zenoh.Session:
+    if args is not None:
+        mode, connect, listen = args.mode, args.connect, args.listen
+        config_file = args.zenoh_config
+    return zenoh.open(make_config(mode or "client", connect, listen, config_file, lease_ms))
+
+
+def blocking_publisher(session, key_expr):
+    """Lock-step traffic must not be dropped under load (put drops by default)."""
+    return session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+def fetch_config(session, key_expr, timeout_s: float = 30.0) -> bytes:
+    """Ask the orchestrator's queryable for the run's configuration, retrying
+    until it answers (it may start after us)."""
+    import time
+    deadline = time.monotonic() + timeout_s
+    last_error = "no reply"
+    while time.monotonic() < deadline:
+        for reply in session.get(key_expr, timeout=2.0):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+            last_error = str(reply.err.payload.to_string()) if reply.err else last_error
+        time.sleep(0.2)
+    raise TimeoutError(f"no configuration at {key_expr} after {timeout_s} s ({last_error})")

@@ -1,0 +1,265 @@
+"""Benchmark of the in-process engine (a script, not a test).
+
+    python benchmarks/bench_engine.py                      # 25/100/400/1000 robots, 3 strategies
+    python benchmarks/bench_engine.py --robots 100 --seconds 500 --reps 5
+    python benchmarks/bench_engine.py --robots 100 --profile          # where the time goes
+    python benchmarks/bench_engine.py --robots 100 --profile --cprofile 25
+
+For each robot count and strategy it runs ``--seconds`` simulated seconds
+``--reps`` times and prints the median real-time factor (simulated s / wall s),
+robot-ticks per second, milliseconds per tick and peak RSS, plus the spread
+(min..max real-time factor), because the machine is shared and noisy.
+
+- Every repetition runs in a fresh child process (the same script with
+  ``--child``), so peak RSS belongs to that one configuration and no run warms
+  another's caches. The child's engine is single-threaded; BLAS/OpenMP pools
+  are limited to one thread and ``--pin CPU`` pins the child to one core.
+- The arena grows with the swarm so the density stays the paper's (100 robots
+  in 8 x 8 m): size = 8 * sqrt(N / 100), rounded to whole 20 cm tiles so the
+  floor covers the arena exactly. ``--fixed-arena`` keeps 8 m.
+- The run never stops early: the benchmark steps the engine for exactly the
+  requested ticks and ignores the decision (``decision.hold_s`` is also set
+  huge, so the detectors do their usual per-tick work without firing).
+- Only stepping is timed; building the world and controllers is reported
+  separately as set-up time.
+- ``--profile`` times the engine's phases by wrapping the World's and the
+  engine's collaborators (sense, route, physics, trace, monitor); the rest of
+  the tick is the controllers and the engine's own loop. ``--cprofile N``
+  additionally prints the N functions with the most own time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+STRATEGIES = ("swarm", "leader", "distributed")
+PHASES = ("sense", "route", "controllers+loop", "physics", "trace", "monitor")
+
+
+def arena_size(robots: int, fixed: bool, tile: float = 0.2) -> float:
+    if fixed:
+        return 8.0
+    size = 8.0 * math.sqrt(robots / 100.0)
+    return round(max(1, round(size / tile)) * tile, 6)
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import numpy
+    import pymunk
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        affinity = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "usable_cores": affinity,
+            "python": platform.python_version(), "numpy": numpy.__version__,
+            "pymunk": pymunk.version, "platform": platform.platform(),
+            "loadavg": os.getloadavg()}
+
+
+# --------------------------------------------------------------------- child
+
+
+def _timed(fn, bucket: dict, name: str):
+    """Wrap ``fn`` so its inclusive wall time accumulates in ``bucket[name]``."""
+    clock = time.perf_counter
+
+    def wrapper(*args, **kwargs):
+        t0 = clock()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            bucket[name] += clock() - t0
+    return wrapper
+
+
+def instrument(engine, bucket: dict) -> None:
+    """Time the engine's phases without changing what it computes."""
+    import orchestrator.engine as eng_mod
+    for name in PHASES:
+        bucket[name] = 0.0
+    w = engine.world
+    w.sense = _timed(w.sense, bucket, "sense")
+    w.step = _timed(w.step, bucket, "physics")
+    engine.trace.record = _timed(engine.trace.record, bucket, "trace")
+    engine.monitor.observe = _timed(engine.monitor.observe, bucket, "monitor")
+    # route is a module-level function the engine looks up at each call
+    eng_mod.route = _timed(eng_mod.route, bucket, "route")
+
+
+def run_child(spec: dict) -> dict:
+    if spec.get("pin") is not None:
+        os.sched_setaffinity(0, {spec["pin"]})
+    from orchestrator.config import load
+    from orchestrator.engine import InProcessEngine
+
+    robots, seconds = spec["robots"], spec["seconds"]
+    cfg = load(None, {
+        "strategy": spec["strategy"], "robots": robots, "seed": spec["seed"],
+        "black": spec["black"], "max_time": float(seconds),
+        "arena": {"size": spec["arena"]},
+        "decision": {"hold_s": 1e9},
+    })
+    t0 = time.perf_counter()
+    engine = InProcessEngine(cfg)
+    setup = time.perf_counter() - t0
+    ticks = cfg.max_ticks
+    bucket = {}
+    if spec.get("profile"):
+        instrument(engine, bucket)
+    profiler = None
+    if spec.get("cprofile"):
+        import cProfile
+        profiler = cProfile.Profile()
+    step = engine.step
+    if profiler:
+        profiler.enable()
+    t0 = time.perf_counter()
+    for _ in range(ticks):
+        step()
+    wall = time.perf_counter() - t0
+    if profiler:
+        profiler.disable()
+    engine.trace.close()
+    out = {"wall_s": wall, "setup_s": setup, "ticks": ticks,
+           "sim_s": ticks / cfg.tick_rate,
+           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+           "trace_sha256": engine.trace.hexdigest()}
+    if bucket:
+        other = sum(v for k, v in bucket.items() if k != "controllers+loop")
+        bucket["controllers+loop"] = max(0.0, wall - other)
+        out["phases"] = bucket
+    if profiler:
+        import io
+        import pstats
+        buf = io.StringIO()
+        pstats.Stats(profiler, stream=buf).sort_stats("tottime").print_stats(spec["cprofile"])
+        out["cprofile"] = buf.getvalue()
+    return out
+
+
+# -------------------------------------------------------------------- parent
+
+
+def run_one(spec: dict) -> dict:
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[var] = "1"
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", json.dumps(spec)],
+                          capture_output=True, text=True, env=env, cwd=root)
+    if proc.returncode != 0:
+        sys.stderr.write(proc.stderr)
+        raise SystemExit(f"benchmark child failed for {spec}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def int_list(text: str) -> list:
+    return [int(x) for x in text.split(",") if x.strip()]
+
+
+def str_list(text: str) -> list:
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    for x in items:
+        if x not in STRATEGIES:
+            raise argparse.ArgumentTypeError(f"unknown strategy {x!r}; expected {STRATEGIES}")
+    return items
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--robots", type=int_list, default=[25, 100, 400, 1000],
+                   help="comma-separated robot counts (default 25,100,400,1000)")
+    p.add_argument("--strategies", type=str_list, default=list(STRATEGIES),
+                   help="comma-separated subset of swarm,leader,distributed")
+    p.add_argument("--seconds", type=float, default=100.0, help="simulated seconds per run")
+    p.add_argument("--reps", type=int, default=3, help="repetitions per cell (median reported)")
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--black", type=float, default=0.44)
+    p.add_argument("--fixed-arena", action="store_true",
+                   help="keep the 8 x 8 m arena instead of scaling it with the swarm")
+    p.add_argument("--pin", type=int, default=None, metavar="CPU",
+                   help="pin each run to this CPU (os.sched_setaffinity)")
+    p.add_argument("--profile", action="store_true",
+                   help="per-phase breakdown (sense, route, controllers, physics, trace, monitor)")
+    p.add_argument("--cprofile", type=int, default=0, metavar="N",
+                   help="with one cProfile'd extra run per cell, print the top N functions")
+    p.add_argument("--json", metavar="PATH", help="also write all measurements as JSON")
+    p.add_argument("--child", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+
+    if args.child:
+        print(json.dumps(run_child(json.loads(args.child))))
+        return 0
+
+    info = machine()
+    print(f"machine: {info['cpu']}, {info['cores']} cores ({info['usable_cores']} usable), "
+          f"python {info['python']}, numpy {info['numpy']}, pymunk {info['pymunk']}")
+    print(f"         {info['platform']}, load average {info['loadavg'][0]:.2f} at start")
+    print(f"run: {args.seconds:g} simulated s per run, {args.reps} reps (median), seed {args.seed}, "
+          f"black {args.black}, arena {'8 m fixed' if args.fixed_arena else 'scaled to density'}"
+          f"{', pinned to CPU %d' % args.pin if args.pin is not None else ''}")
+    header = (f"{'robots':>6} {'arena m':>7} {'strategy':<11} {'RTF x':>8} {'(min..max)':>15} "
+              f"{'robot-ticks/s':>13} {'ms/tick':>8} {'setup s':>7} {'peak RSS MB':>11}")
+    print(header)
+    print("-" * len(header))
+    rows = []
+    for n in args.robots:
+        size = arena_size(n, args.fixed_arena)
+        for strategy in args.strategies:
+            spec = {"robots": n, "strategy": strategy, "seconds": args.seconds,
+                    "seed": args.seed, "black": args.black, "arena": size, "pin": args.pin,
+                    "profile": args.profile}
+            reps = [run_one(spec) for _ in range(args.reps)]
+            rtf = [r["sim_s"] / r["wall_s"] for r in reps]
+            wall = statistics.median(r["wall_s"] for r in reps)
+            ticks = reps[0]["ticks"]
+            row = {"robots": n, "arena_m": size, "strategy": strategy,
+                   "rtf_median": statistics.median(rtf), "rtf_min": min(rtf), "rtf_max": max(rtf),
+                   "robot_ticks_per_s": n * ticks / wall, "ms_per_tick": 1000.0 * wall / ticks,
+                   "setup_s": statistics.median(r["setup_s"] for r in reps),
+                   "peak_rss_mb": statistics.median(r["peak_rss_mb"] for r in reps),
+                   "trace_sha256": reps[0]["trace_sha256"], "reps": reps}
+            if len({r["trace_sha256"] for r in reps}) != 1:
+                print(f"WARNING: repetitions of {n}/{strategy} gave different traces")
+            rows.append(row)
+            spread = f"({row['rtf_min']:.1f}..{row['rtf_max']:.1f})"
+            print(f"{n:>6} {size:>7.1f} {strategy:<11} {row['rtf_median']:>8.1f} {spread:>15} "
+                  f"{row['robot_ticks_per_s']:>13,.0f} {row['ms_per_tick']:>8.3f} "
+                  f"{row['setup_s']:>7.2f} {row['peak_rss_mb']:>11.1f}", flush=True)
+            if args.profile:
+                phases = {k: statistics.median(r["phases"][k] for r in reps) for k in PHASES}
+                total = sum(phases.values())
+                parts = "  ".join(f"{k} {1000 * v / ticks:.3f} ms ({100 * v / total:.0f}%)"
+                                  for k, v in phases.items())
+                print(f"{'':>6}   per tick: {parts}", flush=True)
+                row["phases_ms_per_tick"] = {k: 1000 * v / ticks for k, v in phases.items()}
+            if args.cprofile:
+                prof = run_one(dict(spec, profile=False, cprofile=args.cprofile))
+                print(prof["cprofile"])
+    print(f"load average {os.getloadavg()[0]:.2f} at end")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"machine": info, "args": {k: v for k, v in vars(args).items()
+                                                 if k != "child"}, "rows": rows}, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

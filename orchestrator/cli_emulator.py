@@ -1,0 +1,55 @@
+"""``subcdm run``: the emulator, one OS process per robot over Zenoh."""
+from __future__ import annotations
+
+import os
+import sys
+
+from orchestrator.cli import config_from_args, print_summary, progress_line
+from orchestrator.config import build
+
+
+def cmd_run(args) -> int:
+    from orchestrator.emulator import Emulator
+    from orchestrator.results import run_name, write_json
+    cfg = config_from_args(args)
+    em_over = {}
+    if args.clock:
+        em_over["clock"] = args.clock
+    if args.speed is not None:
+        em_over["speed"] = args.speed
+    if em_over:
+        cfg = build({"emulator": em_over}, "command line", base=cfg)
+    name = args.name or run_name(cfg)
+    os.makedirs(args.out, exist_ok=True)
+    trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
+
+    def progress(tick, monitor, wall, em):
+        dm = monitor.dm_per_s[-1] if monitor.dm_per_s else 0
+        share = monitor.white_dm_per_s[-1] if monitor.white_dm_per_s else None
+        dm_share = "-" if share is None else f"{100 * share:.0f}%"
+        progress_line(cfg, tick, dm,
+                      monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
+                      tick / cfg.tick_rate / max(wall, 1e-9),
+                      f"  white(DM)={dm_share}  robots alive={len(em.alive['agent'])}")
+
+    em = Emulator(cfg, connect=args.connect, progress=None if args.quiet else progress,
+                  log_dir=args.log_dir, trace_path=trace)
+    result = em.run()
+    result["run"] = name
+    path = write_json(os.path.join(args.out, f"{name}.json"), result)
+    print_summary(result, path)
+    if result["status"] == "failed":
+        print(f"subcdm run: {result.get('error')}", file=sys.stderr)
+        return 1
+    return 130 if result["status"] == "interrupted" else 0
+
+
+def register(sub, add_run_flags):
+    p = sub.add_parser("run", help="run the emulator: one OS process per robot over Zenoh")
+    add_run_flags(p)
+    p.add_argument("--clock", choices=("lockstep", "realtime"))
+    p.add_argument("--speed", type=float, help="realtime clock: multiple of 10 ticks/s")
+    p.add_argument("--connect", help="external Zenoh router, e.g. tcp/HOST:7447 "
+                                     "(default: an embedded router on a free loopback port)")
+    p.add_argument("--log-dir", help="write each child process's output here")
+    p.set_defaults(func=cmd_run)

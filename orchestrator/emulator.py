@@ -1,0 +1,303 @@
+"""The emulator's orchestrator: embedded Zenoh router, world, range gate and
+one OS process per robot; it supervises them and builds the same result as
+the in-process engine from the world's per-tick state.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import socket
+import threading
+import time
+import uuid
+
+import numpy as np
+
+from agent import protocol as P
+from agent.messages import Telemetry
+from agent.zenoh_session import blocking_publisher, open_session
+from orchestrator.config import to_dict
+from orchestrator.engine import leader_of
+from orchestrator.monitor import RunMonitor
+from orchestrator.procs import ProcessGroup
+from orchestrator.results import build_result
+from orchestrator.trace import TraceRecorder
+
+
+class EmulatorError(RuntimeError):
+    pass
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# A robot process needs one Zenoh runtime thread, not Zenoh's default pools:
+# with 100 processes on 2 cores the idle threads' wake-ups dominated (measured).
+AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
+                       "acc: (handover: app), net: (handover: app))")
+
+
+def agent_env() -> dict:
+    env = dict(os.environ)
+    env.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
+    return env
+
+
+def new_run_id(cfg) -> str:
+    return f"{cfg.strategy}-s{cfg.seed}-{uuid.uuid4().hex[:8]}"
+
+
+class Emulator:
+    def __init__(self, cfg, connect=None, run_id=None, trace_path=None, progress=None,
+                 observers=(), log_dir=None, spawn_agents=True, down_schedule=None):
+        self.cfg = cfg
+        self.connect = connect
+        self.run_id = run_id or new_run_id(cfg)
+        self.trace = TraceRecorder(trace_path)
+        self.monitor = RunMonitor(cfg)
+        self.progress = progress
+        self.observers = list(observers)
+        self.procs = ProcessGroup(log_dir)
+        self.spawn_agents = spawn_agents
+        self.down_schedule = down_schedule or {}
+        self.states = queue.Queue()
+        self.statuses = {}
+        self.alive = {"world": set(), "gate": set(), "agent": set()}
+        self.lost = []             # robots seen gone: {"id", "tick", "exit_code"}
+        self.dropped = 0
+        self.tick = -1
+        self.endpoint = None
+        self.lock = threading.Lock()
+        self.stop_requested = threading.Event()
+        self.timings = {}
+
+    # -- Zenoh side ------------------------------------------------------
+    def _open(self):
+        lease = self.cfg.emulator.lease_ms
+        if self.connect:
+            self.endpoint = self.connect
+            self.session = open_session(mode="client", connect=[self.connect], lease_ms=lease)
+        else:
+            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+            self.session = open_session(mode="router", listen=[self.endpoint], lease_ms=lease)
+        run = self.run_id
+        self.config_payload = P.encode("config", run, 0, config=to_dict(self.cfg),
+                                       leader_id=leader_of(self.cfg),
+                                       down_schedule={str(k): v for k, v in self.down_schedule.items()})
+        s = self.session
+        self.ctl_pub = blocking_publisher(s, P.key(run, "ctl"))
+        self.event_pub = blocking_publisher(s, P.key(run, "event"))
+        self.handles = [
+            s.declare_queryable(P.key(run, "config"), self._on_config_query),
+            s.declare_subscriber(P.key(run, "world/state"), self._on_state),
+            s.declare_subscriber(P.key(run, "*/status"), self._on_status),
+            s.liveliness().declare_subscriber(P.key(run, "alive/**"), self._on_alive, history=True),
+        ]
+        self.token = s.liveliness().declare_token(P.alive_key(run, "orchestrator"))
+
+    def _on_config_query(self, query):
+        query.reply(query.key_expr, self.config_payload)
+
+    def _on_state(self, sample):
+        try:
+            msg = P.decode(sample.payload.to_bytes(), "state", self.run_id)
+        except P.ProtocolError:
+            self.dropped += 1
+            return
+        self.states.put(msg)
+
+    def _on_status(self, sample):
+        try:
+            msg = P.decode(sample.payload.to_bytes(), "status", self.run_id)
+        except P.ProtocolError:
+            self.dropped += 1
+            return
+        with self.lock:
+            self.statuses[msg["kind"]] = msg
+
+    def _on_alive(self, sample):
+        parts = str(sample.key_expr).split("/")
+        if len(parts) < 4 or parts[-2] not in self.alive:
+            return
+        kind, ident = parts[-2], parts[-1]
+        gone = sample.kind == sample.kind.DELETE
+        with self.lock:
+            if gone:
+                self.alive[kind].discard(ident)
+                if kind == "agent":
+                    self.lost.append({"id": int(ident), "tick": max(self.tick, 0),
+                                      "seen_at": time.time()})
+            else:
+                self.alive[kind].add(ident)
+
+    def event(self, tick: int, text: str):
+        self.monitor.events.append((tick, text))
+        self.event_pub.put(P.encode("event", self.run_id, max(tick, 0), text=text))
+
+    # -- processes -------------------------------------------------------
+    def _spawn(self):
+        common = ["--connect", self.endpoint, "--run", self.run_id,
+                  "--lease-ms", str(self.cfg.emulator.lease_ms)]
+        self.procs.spawn("world", "world", common)
+        self.procs.spawn("gate", "world.gate_node", common)
+        if self.spawn_agents:
+            env = agent_env()
+            for rid in range(self.cfg.robots):
+                self.procs.spawn(f"agent/{rid}", "agent", common + ["--id", str(rid)], env=env)
+
+    def agent_pid(self, rid: int) -> int:
+        return self.procs.pid(f"agent/{rid}")
+
+    def _check_children(self):
+        for name, code in self.procs.exited():
+            if name in ("world", "gate"):
+                st = self.statuses.get(name, {})
+                if st.get("status") == "finished":
+                    continue
+                raise EmulatorError(f"the {name} process exited with code {code} "
+                                    f"(see its log with --log-dir)")
+            rid = int(name.split("/")[1])
+            with self.lock:
+                for item in self.lost:
+                    if item["id"] == rid and "exit_code" not in item:
+                        item["exit_code"] = code
+
+    def _wait_ready(self):
+        t0 = time.monotonic()
+        limit = self.cfg.emulator.start_timeout_s
+        n = self.cfg.robots
+        while True:
+            self._check_children()
+            with self.lock:
+                ready = ("world" in self.statuses and "gate" in self.statuses
+                         and len(self.alive["agent"]) >= n)
+                agents = len(self.alive["agent"])
+            if ready:
+                self.timings["startup_s"] = round(time.monotonic() - t0, 3)
+                return
+            if self.stop_requested.is_set():
+                raise KeyboardInterrupt
+            if time.monotonic() - t0 > limit:
+                raise EmulatorError(f"start-up timed out after {limit} s: world "
+                                    f"{'ready' if 'world' in self.statuses else 'not ready'}, gate "
+                                    f"{'ready' if 'gate' in self.statuses else 'not ready'}, "
+                                    f"{agents}/{n} robots alive")
+            time.sleep(0.02)
+
+    # -- the run ---------------------------------------------------------
+    def run(self) -> dict:
+        cfg = self.cfg
+        status = "complete"
+        error = None
+        wall0 = time.perf_counter()
+        old = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, lambda *_: self.stop_requested.set())
+        ticks = 0
+        try:
+            self._open()
+            self._spawn()
+            self._wait_ready()
+            self.ctl_pub.put(P.encode("ctl", self.run_id, 0, op="start"))
+            self.event(0, "run started")
+            t_start = time.perf_counter()
+            self.timings["first_tick_s"] = None
+            stall = cfg.emulator.deadline_s * 2 + 10.0
+            last_seen = time.monotonic()
+            next_tick = 0
+            while next_tick < cfg.max_ticks:
+                if self.stop_requested.is_set():
+                    status = "interrupted"
+                    break
+                try:
+                    msg = self.states.get(timeout=0.1)
+                except queue.Empty:
+                    self._check_children()
+                    with self.lock:
+                        world_gone = not self.alive["world"] or not self.alive["gate"]
+                    if world_gone and time.monotonic() - last_seen > 2.0:
+                        raise EmulatorError("lost the world or range-gate process (liveliness)")
+                    if time.monotonic() - last_seen > stall:
+                        raise EmulatorError(f"no tick for {stall:.0f} s: the run stalled")
+                    continue
+                last_seen = time.monotonic()
+                tick = msg["tick"]
+                if tick != next_tick:
+                    continue
+                if self.timings["first_tick_s"] is None:
+                    self.timings["first_tick_s"] = round(time.perf_counter() - t_start, 3)
+                self._observe(msg)
+                next_tick = ticks = tick + 1
+                if self.monitor.done:
+                    self.event(tick, "decision reached")
+                    break
+                if self.progress and ticks % (10 * cfg.tick_rate) == 0:
+                    self.progress(ticks, self.monitor, time.perf_counter() - wall0, self)
+            self.ctl_pub.put(P.encode("ctl", self.run_id, ticks, op="stop"))
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end and not all(
+                    self.statuses.get(k, {}).get("status") == "finished" for k in ("world",)):
+                time.sleep(0.02)
+        except KeyboardInterrupt:
+            status = "interrupted"
+        except EmulatorError as exc:
+            status, error = "failed", str(exc)
+        finally:
+            self.trace.close()
+            self.procs.stop_all()
+            for sig, h in old.items():
+                signal.signal(sig, h)
+            try:
+                self._check_children()
+            except EmulatorError:
+                pass
+            self._close()
+        wall = time.perf_counter() - wall0
+        world_st = self.statuses.get("world", {})
+        gate_st = self.statuses.get("gate", {})
+        extra = {
+            "run_id": self.run_id, "clock": cfg.emulator.clock, "router": self.endpoint,
+            "lost_robots": self.lost,
+            "dropped_messages": {"world": world_st.get("dropped"), "gate": gate_st.get("dropped"),
+                                 "orchestrator": self.dropped},
+            "late_robot_ticks": {"world": world_st.get("late"), "gate": gate_st.get("late")},
+            "lost_seen_by": {"world": world_st.get("lost"), "gate": gate_st.get("lost")},
+            "timings": self.timings,
+        }
+        if error:
+            extra["error"] = error
+        return build_result(cfg, self.monitor, engine="emulator", ticks=ticks,
+                            wall_time_s=wall, trace_sha256=self.trace.hexdigest(),
+                            status=status, extra=extra)
+
+    def _observe(self, msg):
+        n = self.cfg.robots
+        poses = np.array(msg["poses"], dtype=np.float64).reshape(n, 3)
+        telemetry = [Telemetry(*t) for t in msg["tel"]]
+        tick = msg["tick"]
+        with self.lock:
+            self.tick = tick
+        self.trace.record(tick, poses, telemetry)
+        before = len(self.monitor.events)
+        self.monitor.observe(tick, telemetry)
+        for t, text in self.monitor.events[before:]:
+            self.event_pub.put(P.encode("event", self.run_id, t, text=text))
+        for obs in self.observers:
+            obs(tick, poses, telemetry, self.monitor)
+
+    def _close(self):
+        try:
+            self.token.undeclare()
+            for h in self.handles:
+                h.undeclare()
+        except Exception:
+            pass
+        try:
+            self.session.close()
+        except Exception:
+            pass
