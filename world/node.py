@@ -53,6 +53,7 @@ class WorldNode:
         self.cond = threading.Condition()
         self.tick = -1
         self.cmds = {}
+        self.expected = frozenset()
         self.alive = set()
         self.lost = []           # robots whose liveliness token went away
         self.stop_tick = None
@@ -78,11 +79,13 @@ class WorldNode:
             rid = int(str(sample.key_expr).rsplit("/", 1)[1])
         except ValueError:
             return
+        if not 0 <= rid < self.n:
+            return              # not a robot of this run: neither alive nor lost
         with self.cond:
             if sample.kind == sample.kind.DELETE:
                 self.alive.discard(rid)
                 self.lost.append({"id": rid, "tick": int(self.tick), "time": time.time()})
-            elif 0 <= rid < self.n:
+            else:
                 self.alive.add(rid)
             self.cond.notify_all()
 
