@@ -6,7 +6,7 @@ import os
 import sys
 
 from agent.controllers import STRATEGIES
-from orchestrator.config import PROFILES, ConfigError, load
+from orchestrator.config import PROFILES, ConfigError, build, load
 
 RUN_FLAGS = (  # flag -> config key
     ("strategy", "strategy"), ("black", "black"), ("robots", "robots"), ("seed", "seed"),
@@ -22,6 +22,7 @@ def add_run_flags(p: argparse.ArgumentParser):
     p.add_argument("--seed", type=int)
     p.add_argument("--max-time", dest="max_time", type=float, help="simulated seconds")
     p.add_argument("--profile", choices=PROFILES)
+    p.add_argument("--scenario", help="built-in scenario name (see `subcdm scenarios`) or a TOML file")
     p.add_argument("--leader-id", dest="leader_id", type=int)
     p.add_argument("--out", default="results", help="directory for <run>.json")
     p.add_argument("--name", help="run name (default: strategy-bBLACK-nROBOTS-sSEED)")
@@ -30,9 +31,15 @@ def add_run_flags(p: argparse.ArgumentParser):
 
 
 def config_from_args(args):
+    """Profile, then the config file, then the scenario, then the flags."""
     overrides = {key: getattr(args, flag) for flag, key in RUN_FLAGS
                  if getattr(args, flag, None) is not None}
-    return load(args.config, overrides)
+    cfg = load(args.config, {"profile": overrides["profile"]} if "profile" in overrides else None)
+    if getattr(args, "scenario", None):
+        from orchestrator.scenarios import apply_scenario
+        cfg = apply_scenario(cfg, args.scenario)
+    rest = {k: v for k, v in overrides.items() if k != "profile"}
+    return build(rest, "command line", base=cfg) if rest else cfg
 
 
 def progress_line(cfg, tick, dm, white_all, rtf, extra=""):
@@ -76,12 +83,21 @@ def cmd_simulate(args) -> int:
     return 130 if result["status"] == "interrupted" else 0
 
 
+def cmd_scenarios(args) -> int:
+    from orchestrator.scenarios import builtin
+    for name, (path, text) in builtin().items():
+        print(f"{name:16s} {text}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="subcdm", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="run the experiment in one process (fast sweeps)")
     add_run_flags(sim)
     sim.set_defaults(func=cmd_simulate)
+    sc = sub.add_parser("scenarios", help="list the built-in robustness scenarios")
+    sc.set_defaults(func=cmd_scenarios)
     try:
         from orchestrator import cli_emulator
         cli_emulator.register(sub, add_run_flags)

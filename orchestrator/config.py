@@ -41,6 +41,20 @@ class EmulatorParams:
 
 
 @dataclass(frozen=True)
+class FaultParams:
+    """Disturbances injected by the orchestrator (a schedule drawn from the seed)."""
+    malfunction_prob: float = 0.0    # each robot malfunctions once with this probability
+    malfunction_min_s: float = 5.0   # ... for U(min, max) seconds
+    malfunction_max_s: float = 20.0
+    malfunction_window_s: float = 300.0  # ... starting at U(0, window) s
+    crash_robots: int = 0            # robots killed (SIGKILL in the emulator) at crash_at_s
+    crash_at_s: float = 60.0
+    respawn_after_s: float = -1.0    # >= 0: a crashed robot restarts with a fresh controller
+    leader_down_at_s: float = -1.0   # >= 0: the leader malfunctions at this time ...
+    leader_down_s: float = 60.0      # ... for this long
+
+
+@dataclass(frozen=True)
 class Config:
     profile: str = "paper"
     strategy: str = "distributed"
@@ -56,6 +70,7 @@ class Config:
     noise: NoiseParams = field(default_factory=NoiseParams)
     decision: DecisionParams = field(default_factory=DecisionParams)
     emulator: EmulatorParams = field(default_factory=EmulatorParams)
+    faults: FaultParams = field(default_factory=FaultParams)
 
     @property
     def tick_rate(self) -> int:
@@ -78,6 +93,7 @@ SECTIONS = {
     "noise": (("noise",), NoiseParams),
     "decision": (("decision",), DecisionParams),
     "emulator": (("emulator",), EmulatorParams),
+    "faults": (("faults",), FaultParams),
 }
 TOP_LEVEL = ("profile", "strategy", "robots", "seed", "black", "max_time", "leader_id",
              "tick_rate")
@@ -88,8 +104,10 @@ CHOICES = {
     "emulator.clock": ("lockstep", "realtime"),
 }
 PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold", "leader.r_op",
+                 "faults.malfunction_prob",
                  "distributed.p_step", "distributed.gamma", "distributed.alpha_step"}
-NON_NEGATIVE_INT = {"leader.leader_hop"}
+NON_NEGATIVE_INT = {"leader.leader_hop", "faults.crash_robots"}
+SIGNED = {"faults.respawn_after_s", "faults.leader_down_at_s"}   # negative = off
 
 
 def _check_value(name: str, value, default, source: str):
@@ -107,7 +125,7 @@ def _check_value(name: str, value, default, source: str):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         value = float(value)
-        if value != value or value < 0:
+        if value != value or (value < 0 and name not in SIGNED):
             raise ConfigError(f"{where}: must be a non-negative number, got {value}")
         if name in PROBABILITIES and value > 1.0:
             raise ConfigError(f"{where}: must be in [0, 1], got {value}")

@@ -67,7 +67,9 @@ class Emulator:
         self.states = queue.Queue()
         self.statuses = {}
         self.alive = {"world": set(), "gate": set(), "agent": set()}
-        self.lost = []             # robots seen gone: {"id", "tick", "exit_code"}
+        self.lost = []             # robots seen gone mid-run: {"id", "tick", "exit_code"}
+        self.stopping = False      # set once the run is over: agents leaving are not lost
+        self.agent_reports = {}    # robot id -> messages its process dropped (sent at stop)
         self.dropped = 0
         self.tick = -1
         self.endpoint = None
@@ -95,6 +97,7 @@ class Emulator:
             s.declare_queryable(P.key(run, "config"), self._on_config_query),
             s.declare_subscriber(P.key(run, "world/state"), self._on_state),
             s.declare_subscriber(P.key(run, "*/status"), self._on_status),
+            s.declare_subscriber(P.robot_key(run, "*", "status"), self._on_agent_status),
             s.liveliness().declare_subscriber(P.key(run, "alive/**"), self._on_alive, history=True),
         ]
         self.token = s.liveliness().declare_token(P.alive_key(run, "orchestrator"))
@@ -105,6 +108,7 @@ class Emulator:
     def _on_state(self, sample):
         try:
             msg = P.decode(sample.payload.to_bytes(), "state", self.run_id)
+            P.check_state(msg, self.cfg.robots)
         except P.ProtocolError:
             self.dropped += 1
             return
@@ -119,16 +123,34 @@ class Emulator:
         with self.lock:
             self.statuses[msg["kind"]] = msg
 
+    def _on_agent_status(self, sample):
+        """A robot process's report at the end: how many messages it dropped."""
+        try:
+            rid = P.robot_id_of(sample.key_expr)
+            msg = P.decode(sample.payload.to_bytes(), "status", self.run_id)
+            if (msg["kind"] != "agent" or msg.get("id") != rid or type(msg.get("dropped")) is not int
+                    or not 0 <= rid < self.cfg.robots):
+                raise P.ProtocolError("not a robot's report")
+        except P.ProtocolError:
+            self.dropped += 1
+            return
+        with self.lock:
+            self.agent_reports[rid] = msg["dropped"]
+
     def _on_alive(self, sample):
         parts = str(sample.key_expr).split("/")
         if len(parts) < 4 or parts[-2] not in self.alive:
             return
         kind, ident = parts[-2], parts[-1]
+        # only the run's own processes count: robots 0..n-1, one world, one gate
+        valid = ({str(r) for r in range(self.cfg.robots)} if kind == "agent" else {"0"})
+        if ident not in valid:
+            return
         gone = sample.kind == sample.kind.DELETE
         with self.lock:
             if gone:
                 self.alive[kind].discard(ident)
-                if kind == "agent":
+                if kind == "agent" and not self.stopping:
                     self.lost.append({"id": int(ident), "tick": max(self.tick, 0),
                                       "seen_at": time.time()})
             else:
@@ -140,6 +162,7 @@ class Emulator:
 
     # -- processes -------------------------------------------------------
     def _spawn(self):
+        self._t_spawn = time.perf_counter()
         common = ["--connect", self.endpoint, "--run", self.run_id,
                   "--lease-ms", str(self.cfg.emulator.lease_ms)]
         self.procs.spawn("world", "world", common)
@@ -227,10 +250,14 @@ class Emulator:
                     continue
                 last_seen = time.monotonic()
                 tick = msg["tick"]
-                if tick != next_tick:
+                if tick != next_tick:          # the world sends each tick once, in order
+                    self.dropped += 1
                     continue
                 if self.timings["first_tick_s"] is None:
-                    self.timings["first_tick_s"] = round(time.perf_counter() - t_start, 3)
+                    now = time.perf_counter()
+                    self.timings["first_tick_s"] = round(now - t_start, 3)
+                    # the whole start: spawning every process .. the first tick's state
+                    self.timings["spawn_to_first_tick_s"] = round(now - self._t_spawn, 3)
                 self._observe(msg)
                 next_tick = ticks = tick + 1
                 if self.monitor.done:
@@ -238,16 +265,19 @@ class Emulator:
                     break
                 if self.progress and ticks % (10 * cfg.tick_rate) == 0:
                     self.progress(ticks, self.monitor, time.perf_counter() - wall0, self)
+            with self.lock:
+                self.stopping = True
             self.ctl_pub.put(P.encode("ctl", self.run_id, ticks, op="stop"))
             end = time.monotonic() + 1.0
-            while time.monotonic() < end and not all(
-                    self.statuses.get(k, {}).get("status") == "finished" for k in ("world",)):
+            while time.monotonic() < end and not self._all_reported():
                 time.sleep(0.02)
         except KeyboardInterrupt:
             status = "interrupted"
         except EmulatorError as exc:
             status, error = "failed", str(exc)
         finally:
+            with self.lock:
+                self.stopping = True
             self.trace.close()
             self.procs.stop_all()
             for sig, h in old.items():
@@ -264,7 +294,11 @@ class Emulator:
             "run_id": self.run_id, "clock": cfg.emulator.clock, "router": self.endpoint,
             "lost_robots": self.lost,
             "dropped_messages": {"world": world_st.get("dropped"), "gate": gate_st.get("dropped"),
-                                 "orchestrator": self.dropped},
+                                 "orchestrator": self.dropped,
+                                 "agents": sum(self.agent_reports.values()),
+                                 "agents_by_robot": {str(r): n for r, n in
+                                                     sorted(self.agent_reports.items()) if n},
+                                 "agents_reporting": len(self.agent_reports)},
             "late_robot_ticks": {"world": world_st.get("late"), "gate": gate_st.get("late")},
             "lost_seen_by": {"world": world_st.get("lost"), "gate": gate_st.get("lost")},
             "timings": self.timings,
@@ -274,6 +308,14 @@ class Emulator:
         return build_result(cfg, self.monitor, engine="emulator", ticks=ticks,
                             wall_time_s=wall, trace_sha256=self.trace.hexdigest(),
                             status=status, extra=extra)
+
+    def _all_reported(self) -> bool:
+        """World and gate finished and every live robot sent its report."""
+        with self.lock:
+            alive = {int(r) for r in self.alive["agent"]}
+            return (all(self.statuses.get(k, {}).get("status") == "finished"
+                        for k in ("world", "gate"))
+                    and alive <= set(self.agent_reports))
 
     def _observe(self, msg):
         n = self.cfg.robots

@@ -22,7 +22,7 @@ from orchestrator.monitor import RunMonitor
 from orchestrator.results import build_result
 from orchestrator.trace import TraceRecorder
 from world.engine import World
-from world.rangegate import route
+from world.rangegate import route_with_pairs
 
 
 def leader_of(cfg):
@@ -60,8 +60,10 @@ class InProcessEngine:
         if tick == 0:
             inboxes = {}
         else:
-            inboxes = route(tick - 1, self.ids, self._prev_poses, self._prev_tx, cfg.comm,
-                            self.radio_rng, self._prev_down)
+            # the World's neighbour pairs of tick t-1 spare the gate its own search
+            inboxes = route_with_pairs(tick - 1, self.ids, self._prev_poses, self._prev_tx,
+                                       cfg.comm, self.radio_rng, self._prev_down,
+                                       self._prev_pairs, self.world.neighbour_range)
         get = inboxes.get
         if self.down:
             outs = [Output(None, None, Telemetry(ctrl.opinion, ROLE_DOWN, 0, None))
@@ -75,12 +77,14 @@ class InProcessEngine:
         wheels = [o[0] for o in outs]
         telemetry = [o[2] for o in outs]
         tx = {rid: o[1] for rid, o in zip(self.ids, outs) if o[1] is not None}
+        pairs = self.world.neighbours()    # of this tick's poses, before they move
         self.world.step(wheels)
         self.trace.record(tick, poses, telemetry)
         done = self.monitor.observe(tick, telemetry)
         for obs in self.observers:
             obs(tick, poses, telemetry, self.monitor)
         self._prev_poses, self._prev_tx, self._prev_down = poses, tx, frozenset(self.down)
+        self._prev_pairs = pairs
         self.tick += 1
         return done
 

@@ -75,13 +75,15 @@ class RunMonitor:
         """Feed one tick; True once the primary detector has fired."""
         self.ticks = tick + 1
         self.last = telemetry
-        all_ops = [t.opinion for t in telemetry]
-        dm_ops = [t.opinion for t in telemetry if t.role in DM_ROLES]
+        # columns of the telemetry tuples in one C-level transposition (this
+        # runs every tick over every robot)
+        all_ops, roles, _, _, finals = zip(*telemetry) if telemetry else ((),) * 5
+        dm_ops = [op for op, role in zip(all_ops, roles) if role in DM_ROLES]
         if self.swarm.observe(tick, all_ops) and self.swarm.tick == tick:
             self.events.append((tick, f"whole swarm decided {self.swarm.decision}"))
         if self.subset.observe(tick, dm_ops) and self.subset.tick == tick:
             self.events.append((tick, f"subset decided {self.subset.decision}"))
-        if self.leader_decision is None:
+        if self.leader_decision is None and finals.count(None) != len(finals):
             for t in telemetry:
                 if t.role != ROLE_DOWN and t.final is not None:
                     self.leader_decision, self.leader_tick = t.final, tick
