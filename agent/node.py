@@ -22,7 +22,7 @@ from agent.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_confi
 
 
 class RobotNode:
-    def __init__(self, session, run: str, robot_id: int, config_msg: dict):
+    def __init__(self, session, run: str, robot_id: int, config_msg: dict, life: int = 0):
         self.session, self.run, self.id = session, run, robot_id
         cfg = config_msg["config"]
         params = controller_params_from_dict(cfg["controller"])
@@ -30,15 +30,20 @@ class RobotNode:
             raise ValueError(f"robot id {robot_id} is not in this run (0..{cfg['robots'] - 1})")
         opinion = initial_opinions(cfg["seed"], cfg["robots"])[robot_id]
         self.controller = make_controller(cfg["strategy"], robot_id, params, cfg["seed"],
-                                          opinion, config_msg.get("leader_id"))
+                                          opinion, config_msg.get("leader_id"), life=life)
         self.lock = threading.Lock()
         self.senses = {}
         self.inboxes = {}
         self.last_tick = -1
+        # the world senses ticks 0..max_ticks-1; the gate's inbox after the
+        # last tick is max_ticks: anything later is garbage, not early
+        self.max_ticks = int(round(cfg["max_time"] * cfg["controller"]["tick_rate"]))
         self.dropped = 0
+        self.reported = False
         self.stopped = threading.Event()
         self.cmd_pub = blocking_publisher(session, P.robot_key(run, robot_id, "cmd"))
         self.tx_pub = blocking_publisher(session, P.robot_key(run, robot_id, "tx"))
+        self.status_pub = blocking_publisher(session, P.robot_key(run, robot_id, "status"))
         self.subs = [
             session.declare_subscriber(P.robot_key(run, robot_id, "sense"), self.on_sense),
             session.declare_subscriber(P.robot_key(run, robot_id, "inbox"), self.on_inbox),
@@ -53,6 +58,9 @@ class RobotNode:
         except P.ProtocolError:
             self.dropped += 1
             return
+        if msg["tick"] >= self.max_ticks:
+            self.dropped += 1              # beyond the run
+            return
         self._offer(msg["tick"], self.senses, Sense(msg["tick"], msg["g"], msg["p"]))
 
     def on_inbox(self, sample):
@@ -61,6 +69,9 @@ class RobotNode:
             items = P.check_inbox(msg)
         except P.ProtocolError:
             self.dropped += 1
+            return
+        if msg["tick"] > self.max_ticks:
+            self.dropped += 1              # beyond the run
             return
         self._offer(msg["tick"], self.inboxes, items)
 
@@ -71,7 +82,17 @@ class RobotNode:
             self.dropped += 1
             return
         if msg["op"] == "stop":
+            self.report()
             self.stopped.set()
+
+    def report(self):
+        """Tell the orchestrator, once, how many messages were dropped."""
+        with self.lock:
+            if self.reported:
+                return
+            self.reported = True
+        self.status_pub.put(P.encode("status", self.run, max(self.last_tick, 0), kind="agent",
+                                     status="finished", id=self.id, dropped=self.dropped))
 
     def _offer(self, tick, store, value):
         with self.lock:
@@ -110,6 +131,8 @@ def main(argv=None) -> int:
     ap.add_argument("--run", required=True, help="run id")
     ap.add_argument("--id", dest="robot_id", type=int, required=True, help="robot id")
     ap.add_argument("--lease-ms", type=int, default=1000)
+    ap.add_argument("--life", type=int, default=0,
+                    help="restart number after a crash (a fresh controller)")
     args = ap.parse_args(argv)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -117,9 +140,10 @@ def main(argv=None) -> int:
     session = open_session(args, lease_ms=args.lease_ms)
     try:
         msg = P.decode(fetch_config(session, P.key(args.run, "config")), "config", args.run)
-        node = RobotNode(session, args.run, args.robot_id, msg)
+        node = RobotNode(session, args.run, args.robot_id, msg, life=args.life)
         while not stop.is_set() and not node.stopped.is_set():
             stop.wait(0.5)
+        node.report()
         node.close()
     finally:
         session.close()

@@ -14,3 +14,9 @@ def initial_opinions(root_seed: int, robots: int) -> list:
 
 def initial_leader(root_seed: int, robots: int) -> int:
     return stream(root_seed, "leader").randrange(robots)
+
+
+def is_down(down: dict, rid: int, tick: int) -> bool:
+    """Whether a fault schedule (robot id -> [(from_tick, to_tick)]) has the
+    robot down at ``tick``."""
+    return any(a <= tick < b for a, b in down.get(rid, ()))

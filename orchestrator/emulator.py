@@ -19,6 +19,7 @@ from agent.messages import Telemetry
 from agent.zenoh_session import blocking_publisher, open_session
 from orchestrator.config import to_dict
 from orchestrator.engine import leader_of
+from orchestrator.faults import FaultInjector, fault_schedule, is_down, longest_down_s
 from orchestrator.monitor import RunMonitor
 from orchestrator.procs import ProcessGroup
 from orchestrator.results import build_result
@@ -53,7 +54,7 @@ def new_run_id(cfg) -> str:
 
 class Emulator:
     def __init__(self, cfg, connect=None, run_id=None, trace_path=None, progress=None,
-                 observers=(), log_dir=None, spawn_agents=True, down_schedule=None):
+                 observers=(), log_dir=None, spawn_agents=True):
         self.cfg = cfg
         self.connect = connect
         self.run_id = run_id or new_run_id(cfg)
@@ -63,7 +64,9 @@ class Emulator:
         self.observers = list(observers)
         self.procs = ProcessGroup(log_dir)
         self.spawn_agents = spawn_agents
-        self.down_schedule = down_schedule or {}
+        self.schedule = fault_schedule(cfg, leader_of(cfg))
+        self.down_schedule = self.schedule["down"]
+        self.injector = FaultInjector(self.schedule, self._signal_agent, self._respawn, self.event)
         self.states = queue.Queue()
         self.statuses = {}
         self.alive = {"world": set(), "gate": set(), "agent": set()}
@@ -79,7 +82,10 @@ class Emulator:
 
     # -- Zenoh side ------------------------------------------------------
     def _open(self):
-        lease = self.cfg.emulator.lease_ms
+        # A robot resumed after a freeze finds it has heard nothing from the
+        # router for as long as it was frozen; with the router's lease as long
+        # as the robots' it does not drop its session on waking.
+        lease = self.agent_lease_ms()
         if self.connect:
             self.endpoint = self.connect
             self.session = open_session(mode="client", connect=[self.connect], lease_ms=lease)
@@ -150,7 +156,11 @@ class Emulator:
         with self.lock:
             if gone:
                 self.alive[kind].discard(ident)
-                if kind == "agent" and not self.stopping:
+                # a robot that is down by the schedule (frozen or crashed on
+                # purpose) is not lost; a link drop it causes is expected
+                if kind == "agent" and not self.stopping and not any(
+                        is_down(self.down_schedule, int(ident), t)
+                        for t in (self.tick, self.tick + 1)):
                     self.lost.append({"id": int(ident), "tick": max(self.tick, 0),
                                       "seen_at": time.time()})
             else:
@@ -168,9 +178,39 @@ class Emulator:
         self.procs.spawn("world", "world", common)
         self.procs.spawn("gate", "world.gate_node", common)
         if self.spawn_agents:
-            env = agent_env()
             for rid in range(self.cfg.robots):
-                self.procs.spawn(f"agent/{rid}", "agent", common + ["--id", str(rid)], env=env)
+                self._spawn_agent(rid)
+
+    def agent_lease_ms(self) -> int:
+        """A frozen robot must keep its Zenoh session: its lease outlasts the
+        longest scheduled malfunction even at a slow lock-step pace (5 ticks/s)."""
+        down_s = longest_down_s(self.schedule, self.cfg.tick_rate)
+        if not down_s:
+            return self.cfg.emulator.lease_ms
+        wall = down_s * self.cfg.tick_rate / 5.0 if self.cfg.emulator.clock == "lockstep" \
+            else down_s / self.cfg.emulator.speed
+        return max(self.cfg.emulator.lease_ms, int((wall + 10.0) * 1000))
+
+    def _spawn_agent(self, rid: int, life: int = 0):
+        args = ["--connect", self.endpoint, "--run", self.run_id,
+                "--lease-ms", str(self.agent_lease_ms()), "--id", str(rid)]
+        if life:
+            args += ["--life", str(life)]
+        self.procs.spawn(f"agent/{rid}", "agent", args, env=agent_env())
+
+    def _signal_agent(self, rid: int, sig):
+        if self.spawn_agents:
+            self.procs.signal(f"agent/{rid}", sig)
+
+    def _respawn(self, rid: int, life: int):
+        if self.spawn_agents:
+            old = self.procs.procs.get(f"agent/{rid}")
+            if old is not None:
+                try:
+                    old.wait(2.0)
+                except Exception:
+                    pass
+            self._spawn_agent(rid, life)
 
     def agent_pid(self, rid: int) -> int:
         return self.procs.pid(f"agent/{rid}")
@@ -195,6 +235,13 @@ class Emulator:
         n = self.cfg.robots
         while True:
             self._check_children()
+            if self.spawn_agents:
+                dead = sorted((int(name.split("/")[1]), code) for name, code in self.procs.exited()
+                              if name.startswith("agent/"))
+                if dead:   # nothing would bring it back: fail now, do not wait out the limit
+                    raise EmulatorError(
+                        f"{len(dead)} robot process(es) exited during start-up, e.g. robot "
+                        f"{dead[0][0]} with code {dead[0][1]} (see its log with --log-dir)")
             with self.lock:
                 ready = ("world" in self.statuses and "gate" in self.statuses
                          and len(self.alive["agent"]) >= n)
@@ -226,6 +273,7 @@ class Emulator:
             self._open()
             self._spawn()
             self._wait_ready()
+            self.injector.on_tick(-1)       # faults due before the first tick
             self.ctl_pub.put(P.encode("ctl", self.run_id, 0, op="start"))
             self.event(0, "run started")
             t_start = time.perf_counter()
@@ -329,6 +377,7 @@ class Emulator:
         self.monitor.observe(tick, telemetry)
         for t, text in self.monitor.events[before:]:
             self.event_pub.put(P.encode("event", self.run_id, t, text=text))
+        self.injector.on_tick(tick)
         for obs in self.observers:
             obs(tick, poses, telemetry, self.monitor)
 

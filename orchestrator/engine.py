@@ -18,6 +18,7 @@ from agent.messages import Output, Telemetry
 from agent.params import ROLE_DOWN
 from agent.plan import initial_leader, initial_opinions
 from agent.seeding import derive_seed
+from orchestrator.faults import fault_schedule, is_down
 from orchestrator.monitor import RunMonitor
 from orchestrator.results import build_result
 from orchestrator.trace import TraceRecorder
@@ -50,11 +51,35 @@ class InProcessEngine:
         self.progress = progress
         self.observers = list(observers)   # called (tick, poses, telemetry, monitor)
         self.down = set()
+        self.schedule = fault_schedule(cfg, leader_of(cfg))
+        self._faulty = sorted(self.schedule["down"])
+        self._respawn = {back: [] for _, _, back in self.schedule["crashes"] if back is not None}
+        for rid, _, back in self.schedule["crashes"]:
+            if back is not None:
+                self._respawn[back].append(rid)
+        self.lives = {}
         self.tick = 0
+
+    def _apply_faults(self, tick: int):
+        """Who is down at ``tick`` (same schedule as the emulator's processes);
+        a crashed robot that comes back gets a fresh controller."""
+        down = {rid for rid in self._faulty if is_down(self.schedule["down"], rid, tick)}
+        for rid in down ^ self.down:
+            self.world.set_down(rid, rid in down)
+        self.down = down
+        ops = None
+        for rid in self._respawn.get(tick, ()):
+            ops = ops or initial_opinions(self.cfg.seed, self.cfg.robots)
+            life = self.lives[rid] = self.lives.get(rid, 0) + 1
+            self.controllers[rid] = make_controller(self.cfg.strategy, rid, self.cfg.controller,
+                                                    self.cfg.seed, ops[rid], leader_of(self.cfg),
+                                                    life=life)
 
     def step(self) -> bool:
         """Run one tick; True once the run's decision is reached."""
         cfg, tick = self.cfg, self.tick
+        if self._faulty:
+            self._apply_faults(tick)
         poses = self.world.poses()
         senses = self.world.sense(tick)
         if tick == 0:

@@ -18,7 +18,7 @@ import numpy as np
 from agent import protocol as P
 from agent.seeding import derive_seed
 from agent.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_config, open_session
-from world.node import Counters, is_down, schedule_of
+from world.node import Counters, Membership, schedule_of
 from world.rangegate import route
 
 
@@ -35,8 +35,9 @@ class GateNode:
         self.cond = threading.Condition()
         self.poses = {}          # tick -> (np poses, active frozenset)
         self.tx = {}             # tick -> {id: payload or None}
-        self.alive = set()
-        self.lost = []
+        self.members = Membership(self.n, self.schedule, self.cond)
+        self.alive = self.members.alive
+        self.lost = self.members.lost
         self.stopped = False
         self.inbox_pubs = [blocking_publisher(session, P.robot_key(run, r, "inbox"))
                            for r in range(self.n)]
@@ -46,35 +47,26 @@ class GateNode:
             session.declare_subscriber(P.key(run, "world/poses"), self.on_poses),
             session.declare_subscriber(P.key(run, "ctl"), self.on_ctl),
             session.liveliness().declare_subscriber(P.alive_key(run, "agent", "*"),
-                                                    self.on_alive, history=True),
+                                                    self.members.on_alive, history=True),
         ]
         self.token = session.liveliness().declare_token(P.alive_key(run, "gate"))
         self.next_tick = 0
 
-    def on_alive(self, sample):
-        try:
-            rid = int(str(sample.key_expr).rsplit("/", 1)[1])
-        except ValueError:
-            return
-        with self.cond:
-            if sample.kind == sample.kind.DELETE:
-                self.alive.discard(rid)
-                self.lost.append({"id": rid, "tick": self.next_tick, "time": time.time()})
-            elif 0 <= rid < self.n:
-                self.alive.add(rid)
-            self.cond.notify_all()
-
     def on_poses(self, sample):
         try:
             msg = P.decode(sample.payload.to_bytes(), "poses", self.run)
+            P.check_poses(msg, self.n)
             poses = np.array(msg["poses"], dtype=np.float64).reshape(self.n, 3)
-            active = frozenset(int(r) for r in msg["active"])
+            active = frozenset(msg["active"])
         except (P.ProtocolError, ValueError, TypeError):
             self.counters.drop("malformed")
             return
         with self.cond:
             if msg["tick"] < self.next_tick:
                 self.counters.drop("stale")
+                return
+            if msg["tick"] >= self.cfg.max_ticks:
+                self.counters.drop("future")      # beyond the run
                 return
             self.poses[msg["tick"]] = (poses, active)
             self.cond.notify_all()
@@ -91,6 +83,11 @@ class GateNode:
             tick = msg["tick"]
             if tick < self.next_tick:
                 self.counters.drop("stale")
+                return
+            if tick > self.next_tick:
+                # a robot sends tx(t) only after its inbox(t), which the gate
+                # publishes once next_tick == t: a later tick is garbage
+                self.counters.drop("future")
                 return
             box = self.tx.setdefault(tick, {})
             if rid in box or not 0 <= rid < self.n:
@@ -145,7 +142,7 @@ class GateNode:
                 self.next_tick = tick + 1
                 for t in [t for t in self.tx if t < tick]:
                     del self.tx[t]
-                receivers = [r for r in self.alive if not is_down(self.schedule, r, tick + 1)]
+                receivers = self.members.expected(tick + 1, deadline_s, stop)
             muted = frozenset(self.ids) - active
             outboxes = {r: box.get(r) for r in active}
             inboxes = route(tick, self.ids, poses, outboxes, cfg.comm, self.rng, muted)

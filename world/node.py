@@ -17,7 +17,7 @@ import time
 
 from agent import protocol as P
 from agent.params import ROLE_DOWN
-from agent.plan import initial_opinions
+from agent.plan import initial_opinions, is_down
 from agent.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_config, open_session
 
 
@@ -30,14 +30,59 @@ class Counters:
         self.dropped[why] = self.dropped.get(why, 0) + 1
 
 
+class Membership:
+    """Which robots a tick expects: not down by the fault schedule, and not
+    gone (liveliness lost while not scheduled down, e.g. kill -9). A robot
+    returning from a scheduled absence (a respawn) is waited for, up to the
+    deadline, until its liveliness token (declared after its subscribers)
+    is back; the lock is the node's condition variable."""
+
+    def __init__(self, n: int, schedule: dict, cond: threading.Condition):
+        self.n, self.schedule, self.cond = n, schedule, cond
+        self.alive = set()
+        self.gone = set()
+        self.lost = []
+        self.tick = 0
+
+    def on_alive(self, sample):
+        try:
+            rid = int(str(sample.key_expr).rsplit("/", 1)[1])
+        except ValueError:
+            return
+        if not 0 <= rid < self.n:
+            return              # not a robot of this run: neither alive nor lost
+        with self.cond:
+            if sample.kind == sample.kind.DELETE:
+                self.alive.discard(rid)
+                self.lost.append({"id": rid, "tick": int(self.tick), "time": time.time()})
+                if not is_down(self.schedule, rid, int(self.tick)):
+                    self.gone.add(rid)
+            else:
+                self.alive.add(rid)
+                self.gone.discard(rid)
+            self.cond.notify_all()
+
+    def expected(self, tick: int, deadline_s: float, stop) -> frozenset:
+        """Call with the lock held."""
+        self.tick = tick
+        want = [r for r in range(self.n)
+                if r not in self.gone and not is_down(self.schedule, r, tick)]
+        end = time.monotonic() + deadline_s
+        while not stop.is_set() and any(r not in self.alive for r in want):
+            left = end - time.monotonic()
+            if left <= 0:
+                break
+            self.cond.wait(left)
+        for r in want:
+            if r not in self.alive:
+                self.gone.add(r)
+        return frozenset(r for r in want if r in self.alive)
+
+
 def schedule_of(config_msg):
     """robot id -> list of (from_tick, to_tick) down intervals (faults)."""
     return {int(k): [tuple(iv) for iv in v]
             for k, v in (config_msg.get("down_schedule") or {}).items()}
-
-
-def is_down(schedule, rid, tick) -> bool:
-    return any(a <= tick < b for a, b in schedule.get(rid, ()))
 
 
 class WorldNode:
@@ -54,8 +99,9 @@ class WorldNode:
         self.tick = -1
         self.cmds = {}
         self.expected = frozenset()
-        self.alive = set()
-        self.lost = []           # robots whose liveliness token went away
+        self.members = Membership(self.n, self.schedule, self.cond)
+        self.alive = self.members.alive
+        self.lost = self.members.lost    # robots whose liveliness token went away
         self.stop_tick = None
         self.started = threading.Event()
         self.last_tel = [[op, ROLE_DOWN, 0, None, None]
@@ -69,26 +115,11 @@ class WorldNode:
             session.declare_subscriber(P.robot_key(run, "*", "cmd"), self.on_cmd),
             session.declare_subscriber(P.key(run, "ctl"), self.on_ctl),
             session.liveliness().declare_subscriber(P.alive_key(run, "agent", "*"),
-                                                    self.on_alive, history=True),
+                                                    self.members.on_alive, history=True),
         ]
         self.token = session.liveliness().declare_token(P.alive_key(run, "world"))
 
     # -- callbacks -------------------------------------------------------
-    def on_alive(self, sample):
-        try:
-            rid = int(str(sample.key_expr).rsplit("/", 1)[1])
-        except ValueError:
-            return
-        if not 0 <= rid < self.n:
-            return              # not a robot of this run: neither alive nor lost
-        with self.cond:
-            if sample.kind == sample.kind.DELETE:
-                self.alive.discard(rid)
-                self.lost.append({"id": rid, "tick": int(self.tick), "time": time.time()})
-            else:
-                self.alive.add(rid)
-            self.cond.notify_all()
-
     def on_cmd(self, sample):
         try:
             rid = P.robot_id_of(sample.key_expr)
@@ -152,8 +183,7 @@ class WorldNode:
             with self.cond:
                 self.tick = tick
                 self.cmds = {}
-                self.expected = frozenset(r for r in self.alive
-                                          if not is_down(self.schedule, r, tick))
+                self.expected = self.members.expected(tick, deadline_s, stop)
                 expected = self.expected
             self.poses_pub.put(P.encode("poses", self.run, tick, poses=flat,
                                         active=sorted(expected)))

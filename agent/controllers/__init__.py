@@ -10,9 +10,10 @@ STRATEGIES = ("swarm", "leader", "distributed")
 
 
 def make_controller(strategy: str, robot_id: int, params, root_seed: int,
-                    opinion: int, leader_id=None):
-    """The same construction in the in-process engine and in a robot process."""
-    rng = stream(root_seed, f"robot/{robot_id}")
+                    opinion: int, leader_id=None, life: int = 0):
+    """The same construction in the in-process engine and in a robot process.
+    ``life`` > 0: a robot restarted after a crash, with a fresh stream."""
+    rng = stream(root_seed, f"robot/{robot_id}" + (f"/life{life}" if life else ""))
     if strategy == "swarm":
         return SwarmController(robot_id, params, rng, opinion)
     if strategy == "leader":
