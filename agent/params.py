@@ -60,6 +60,13 @@ class LeaderParams:
     s_time_limit_s: float = 150.0
     max_opinions: int = 20           # distinct opinions the leader keeps
     s_max: int = 30
+    fixed_s: int = 0                 # > 0: hold s at this value (no evaluation steps)
+    # Leader election (extrema-finding on (term, id), after Vasudevan et al. 2004):
+    # "fixed": a random initial leader, elections only once it falls silent;
+    # "start": no leader at start, the swarm elects one.
+    election: str = "fixed"
+    election_timeout_s: float = 20.0  # no route to a leader for this long -> election
+    election_settle_s: float = 5.0    # a candidate unopposed this long leads
 
 
 @dataclass(frozen=True)
@@ -73,6 +80,7 @@ class DistributedParams:
     alpha_hold_s: float = 0.0        # paper: s_i rises at once; code: after 50 s
     s_max: int = 10
     virtual_opinion: bool = False    # code: non-members compare with a virtual opinion
+    fixed_s: int = 0                 # > 0: every s_i held at this value
 
 
 @dataclass(frozen=True)

@@ -102,11 +102,13 @@ CHOICES = {
     "profile": PROFILES,
     "dmvd.voter_rule": ("random-neighbour", "two-neighbours"),
     "emulator.clock": ("lockstep", "realtime"),
+    "leader.election": ("fixed", "start"),
 }
 PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold", "leader.r_op",
                  "faults.malfunction_prob",
                  "distributed.p_step", "distributed.gamma", "distributed.alpha_step"}
-NON_NEGATIVE_INT = {"leader.leader_hop", "faults.crash_robots"}
+NON_NEGATIVE_INT = {"leader.leader_hop", "faults.crash_robots", "leader.fixed_s",
+                    "distributed.fixed_s"}
 SIGNED = {"faults.respawn_after_s", "faults.leader_down_at_s"}   # negative = off
 
 

@@ -27,7 +27,8 @@ from world.rangegate import route_with_pairs
 
 
 def leader_of(cfg):
-    if cfg.strategy != "leader":
+    """The initial leader, or None (not leader-based, or elected from the start)."""
+    if cfg.strategy != "leader" or cfg.controller.leader.election == "start":
         return None
     return cfg.leader_id if cfg.leader_id is not None else initial_leader(cfg.seed, cfg.robots)
 
@@ -99,9 +100,9 @@ class InProcessEngine:
             # a visible share of a tick with 100 robots
             outs = [ctrl.step(sense, get(rid, ()))
                     for rid, ctrl, sense in zip(self.ids, self.controllers, senses)]
-        wheels = [o[0] for o in outs]
-        telemetry = [o[2] for o in outs]
-        tx = {rid: o[1] for rid, o in zip(self.ids, outs) if o[1] is not None}
+        # the three columns of the outputs in one C-level transposition
+        wheels, broadcasts, telemetry = (list(c) for c in zip(*outs)) if outs else ([], [], [])
+        tx = {rid: b for rid, b in zip(self.ids, broadcasts) if b is not None}
         pairs = self.world.neighbours()    # of this tick's poses, before they move
         self.world.step(wheels)
         self.trace.record(tick, poses, telemetry)

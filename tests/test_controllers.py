@@ -301,7 +301,9 @@ def test_hop_count_cleared_after_five_seconds_without_support():
     for _ in range(49):                           # 4.9 s unsupported
         out = f.step(sense(t), [])
         t += 1
-    assert f.hop == 1 and out.broadcast["a"] == 49
+    # "a" is the age of the leader's information behind the route: one hop
+    # from a fresh leader message, then one more per tick without support
+    assert f.hop == 1 and out.broadcast["a"] == 50
     for _ in range(3):                            # past 5 s
         out = f.step(sense(t), [])
         t += 1
@@ -310,6 +312,21 @@ def test_hop_count_cleared_after_five_seconds_without_support():
     # a fresh route brings it back
     f.step(sense(t), [hop_msg(2, 0)])
     assert f.hop == 1
+
+
+def test_routes_that_only_support_each_other_age_out():
+    """Without the leader, two followers that refresh each other must not keep
+    their routes alive (no count to infinity): the age grows along the loop."""
+    a, b = follower(5), follower(6)
+    out_a = a.step(sense(0), [hop_msg(0, 0)])    # a hears the leader once
+    out_b = b.step(sense(0), [])
+    for t in range(1, 200):
+        ia = [(a.id, 0.5, 0.0, out_a.broadcast)] if out_a.broadcast else []
+        ib = [(b.id, 0.5, 0.0, out_b.broadcast)] if out_b.broadcast else []
+        out_a, out_b = a.step(sense(t), ib), b.step(sense(t), ia)
+        if t == 20:
+            assert a.hop == 1 and b.hop == 2     # b learnt its route from a
+    assert a.hop is None and b.hop is None
 
 
 def test_support_inside_the_timeout_keeps_the_route():
@@ -366,7 +383,9 @@ def test_role_period_mean_is_tau_role():
     rng_seeds = range(400)
     total = 0
     for seed in rng_seeds:
-        f = LeaderController(5, ControllerParams(), random.Random(seed), 0, False)
+        # no election: a lone follower would elect itself after 20 s
+        params = ControllerParams(leader=LeaderParams(election_timeout_s=1e9))
+        f = LeaderController(5, params, random.Random(seed), 0, False)
         f.step(sense(0), [hop_msg(0, 0, a=0)])
         f.hop = None                               # no longer deserves the role
         ticks = 1

@@ -6,9 +6,10 @@ raises its own s_i by one.
 """
 from __future__ import annotations
 
-from agent.controllers.base import Controller, disseminated
+from agent.controllers.base import Controller, make_output, make_telemetry
+from agent.controllers.dmvd import DISSEMINATE
 from agent.controllers.walk import exp_ticks
-from agent.messages import Output, Telemetry
+from agent.messages import Output
 from agent.params import ROLE_DM, ROLE_RELAY
 
 
@@ -17,23 +18,28 @@ class Confidence:
     heard this tick; s_i rises while alpha_i is below 1 - step * s_i for longer
     than the hold time (0 in the paper: at once)."""
 
-    __slots__ = ("p", "alpha", "s", "below", "hold_ticks", "events")
+    __slots__ = ("p", "alpha", "s", "below", "hold_ticks", "events", "_gamma", "_s_max",
+                 "_step")
 
     def __init__(self, p, tick_rate: int):
         self.p = p
         self.alpha = 1.0
-        self.s = 1
+        self.s = p.fixed_s or 1
         self.below = 0
         self.hold_ticks = p.alpha_hold_s * tick_rate
         self.events = []
+        # read every tick by every robot: cached off the (frozen) parameters
+        self._gamma, self._s_max, self._step = p.gamma, p.s_max, p.alpha_step
 
     def update(self, reference: int, observed) -> None:
-        g = self.p.gamma
+        g = self._gamma
         a = self.alpha
         for op in observed:
             a = a + g * (1.0 - a) if op == reference else a - g * a
         self.alpha = a
-        while self.s < self.p.s_max and a < 1.0 - self.p.alpha_step * self.s - 1e-12:
+        if self.p.fixed_s:
+            return
+        while self.s < self._s_max and a < 1.0 - self._step * self.s - 1e-12:
             self.below += 1
             if self.below <= self.hold_ticks:
                 return
@@ -55,14 +61,21 @@ class RelayTable:
     def update(self, own_id: int, direct, relayed) -> None:
         if not (direct or relayed or self.entries):
             return
-        merged = {rid: (op, age + 1) for rid, (op, age) in self.entries.items()}
+        # rid -> (age, rid, op), ready to sort by (age, rid): this runs for
+        # every relay every tick, so the candidates are built sortable once.
+        merged = {rid: (age + 1, rid, op) for rid, (op, age) in self.entries.items()}
+        get = merged.get
         for rid, op, age in relayed:
-            if rid != own_id and (rid not in merged or age + 1 < merged[rid][1]):
-                merged[rid] = (op, age + 1)
+            age += 1
+            old = get(rid)
+            if (old is None or age < old[0]) and rid != own_id:
+                merged[rid] = (age, rid, op)
         for rid, op in direct:
-            merged[rid] = (op, 0)
-        fresh = sorted((age, rid, op) for rid, (op, age) in merged.items() if age <= self.max_age)
-        self.entries = {rid: (op, age) for age, rid, op in fresh[:self.slots]}
+            merged[rid] = (0, rid, op)
+        # the freshest ``slots``; entries older than max_age sort last
+        max_age = self.max_age
+        self.entries = {rid: (op, age) for age, rid, op in sorted(merged.values())[:self.slots]
+                        if age <= max_age}
 
     def payload(self) -> list:
         return [[rid, op, age] for rid, (op, age) in self.entries.items()]
@@ -80,10 +93,16 @@ class DistributedController(Controller):
         self.virtual = opinion
 
     def step(self, sense, inbox) -> Output:
-        direct = disseminated(inbox)
+        # One pass over the inbox (this runs for every robot every tick):
+        # (id, opinion) of members disseminating, as ``disseminated`` gives,
+        # and every relayed [id, opinion, age] entry, in inbox order.
+        direct = []
         relayed = []
         for m in inbox:
-            r = m[3].get("r")
+            pl = m[3]
+            if "d" in pl:
+                direct.append((m[0], pl["o"]))
+            r = pl.get("r")
             if r:
                 relayed.extend(r)
         # Convergence confidence from disseminating members heard directly.
@@ -93,7 +112,7 @@ class DistributedController(Controller):
                 if op != self.virtual:
                     self.virtual = op
             reference = self.virtual
-        self.confidence.update(reference, [op for _, op in direct])
+        self.confidence.update(reference, [op for _, op in direct] if direct else ())
         self.role_remaining -= 1
         if self.role_remaining <= 0:
             self.role_remaining = exp_ticks(self.rng, self.dp.role_mean_s * self.tick_rate)
@@ -104,8 +123,15 @@ class DistributedController(Controller):
             elif was and not self.member:
                 self.relay.entries = {}
         if self.member:
-            heard = direct + [(rid, op) for rid, op, _ in relayed if rid != self.id]
-            diss = self.dmvd.step(self.colour(sense), heard)
+            dmvd = self.dmvd
+            colour = self.colour(sense)
+            # DMVD listens only while disseminating; building the list of
+            # everything heard is skipped while it explores.
+            if dmvd.state == DISSEMINATE:
+                heard = direct + [(rid, op) for rid, op, _ in relayed if rid != self.id]
+            else:
+                heard = ()
+            diss = dmvd.step(colour, heard)
             broadcast = {"m": 1, "o": self.dmvd.opinion, "d": 1} if diss else {"m": 1}
             role = ROLE_DM
         else:
@@ -113,5 +139,6 @@ class DistributedController(Controller):
             broadcast = {"m": 0, "r": self.relay.payload()}
             role = ROLE_RELAY
         command = self.walk.step(sense.proximity)
-        return Output(command, broadcast,
-                      Telemetry(self.dmvd.opinion, role, self.confidence.s, self.confidence.alpha))
+        c = self.confidence
+        return make_output((command, broadcast,
+                            make_telemetry((self.dmvd.opinion, role, c.s, c.alpha, None))))
