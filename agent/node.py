@@ -9,12 +9,14 @@ broadcast. Malformed messages are dropped and counted.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
 
 from agent import protocol as P
 from agent.controllers import make_controller
+from agent.identity import open_robot_session
 from agent.messages import Sense
 from agent.params import controller_params_from_dict
 from agent.plan import initial_opinions
@@ -22,7 +24,8 @@ from agent.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_confi
 
 
 class RobotNode:
-    def __init__(self, session, run: str, robot_id: int, config_msg: dict, life: int = 0):
+    def __init__(self, session, run: str, robot_id: int, config_msg: dict, life: int = 0,
+                 stopped=None):
         self.session, self.run, self.id = session, run, robot_id
         cfg = config_msg["config"]
         params = controller_params_from_dict(cfg["controller"])
@@ -40,7 +43,7 @@ class RobotNode:
         self.max_ticks = int(round(cfg["max_time"] * cfg["controller"]["tick_rate"]))
         self.dropped = 0
         self.reported = False
-        self.stopped = threading.Event()
+        self.stopped = stopped or threading.Event()   # set by ctl stop (and main's signals)
         self.cmd_pub = blocking_publisher(session, P.robot_key(run, robot_id, "cmd"))
         self.tx_pub = blocking_publisher(session, P.robot_key(run, robot_id, "tx"))
         self.status_pub = blocking_publisher(session, P.robot_key(run, robot_id, "status"))
@@ -128,21 +131,27 @@ class RobotNode:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m agent", description=__doc__)
     add_zenoh_flags(ap)
-    ap.add_argument("--run", required=True, help="run id")
-    ap.add_argument("--id", dest="robot_id", type=int, required=True, help="robot id")
+    ap.add_argument("--run", default=os.environ.get("SUBCDM_RUN"), help="run id ($SUBCDM_RUN)")
+    ap.add_argument("--id", dest="robot_id", help="robot id: a number, 'hostname' (its "
+                    "ordinal) or 'claim' (ask the orchestrator); $SUBCDM_ROBOT_ID")
     ap.add_argument("--lease-ms", type=int, default=1000)
     ap.add_argument("--life", type=int, default=0,
                     help="restart number after a crash (a fresh controller)")
     args = ap.parse_args(argv)
+    if not args.run:
+        ap.error("--run (or SUBCDM_RUN) is required")
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    session = open_session(args, lease_ms=args.lease_ms)
+    try:
+        session, robot_id = open_robot_session(args, open_session)   # agent/identity.py
+    except ValueError as exc:
+        ap.error(str(exc))
     try:
         msg = P.decode(fetch_config(session, P.key(args.run, "config")), "config", args.run)
-        node = RobotNode(session, args.run, args.robot_id, msg, life=args.life)
-        while not stop.is_set() and not node.stopped.is_set():
-            stop.wait(0.5)
+        node = RobotNode(session, args.run, robot_id, msg, life=args.life, stopped=stop)
+        while not stop.wait(0.5):    # a signal or ctl stop ends the wait at once
+            pass
         node.report()
         node.close()
     finally:

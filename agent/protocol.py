@@ -10,10 +10,12 @@ Key expressions (prefix ``subcdm/<run>``):
 | key                       | publisher    | subscribers            | type      |
 |---------------------------|--------------|------------------------|-----------|
 | config (queryable)        | orchestrator | world, gate, agents    | config    |
+| claim (queryable)         | orchestrator | agents started with no id (orchestrator/claims.py) | claim |
 | robot/<id>/sense          | world        | agent <id>             | sense     |
 | robot/<id>/inbox          | gate         | agent <id>             | inbox     |
 | robot/<id>/cmd            | agent <id>   | world                  | cmd       |
 | robot/<id>/tx             | agent <id>   | gate                   | tx        |
+| robot/<id>/status         | agent <id>   | orchestrator (at stop: messages dropped) | status |
 | world/poses               | world        | gate, recorder         | poses     |
 | world/state               | world        | orchestrator, recorder | state     |
 | world/status, gate/status | world, gate  | orchestrator           | status    |
@@ -24,6 +26,7 @@ Key expressions (prefix ``subcdm/<run>``):
 from __future__ import annotations
 
 import json
+import math
 
 VERSION = 1
 PREFIX = "subcdm"
@@ -78,6 +81,7 @@ _FIELDS = {
     "ctl": {"op": str},
     "event": {"text": str},
     "config": {"config": dict},
+    "claim": {"id": int},      # query: wanted id or -1; reply: the granted id
 }
 
 
@@ -85,11 +89,12 @@ def decode(data, mtype: str, run: str) -> dict:
     """Parse and check one message: version, type, run id, field types."""
     try:
         msg = json.loads(bytes(data))
-    except (ValueError, UnicodeDecodeError, TypeError) as exc:
-        raise ProtocolError(f"not JSON: {exc}") from None
+    except (ValueError, UnicodeDecodeError, TypeError, RecursionError) as exc:
+        # RecursionError: nesting deeper than the parser's limit, e.g. b"[" * 10**5
+        raise ProtocolError(f"not JSON: {type(exc).__name__}") from None
     if not isinstance(msg, dict):
         raise ProtocolError("not a JSON object")
-    if msg.get("v") != VERSION:
+    if type(msg.get("v")) is not int or msg["v"] != VERSION:   # not 1.0, not true
         raise ProtocolError(f"wrong protocol version {msg.get('v')!r}")
     if msg.get("t") != mtype:
         raise ProtocolError(f"expected a {mtype} message, got {msg.get('t')!r}")
@@ -102,12 +107,29 @@ def decode(data, mtype: str, run: str) -> dict:
         value = msg.get(name)
         if not isinstance(value, typ) or isinstance(value, bool):
             raise ProtocolError(f"{mtype}: field {name!r} missing or not {typ.__name__}")
+    if mtype == "ctl" and msg["op"] not in CTL_OPS:
+        raise ProtocolError(f"ctl: unknown op {msg['op']!r}")
     return msg
+
+
+CTL_OPS = ("start", "stop")
+ROLES = range(5)      # agent.params.ROLE_IDLE .. ROLE_DOWN
+S_MAX = 32767         # the trace stores s as int16
+
+
+def _number(x) -> bool:
+    """A finite int or float, not a bool (NaN and infinities would reach
+    pymunk, the controllers or the trace)."""
+    return type(x) in (int, float) and math.isfinite(x)
+
+
+def _int(x) -> bool:
+    return type(x) is int
 
 
 def check_sense(msg: dict) -> None:
     g, p = msg["g"], msg["p"]
-    if len(g) != 4 or len(p) != 24 or not all(isinstance(x, (int, float)) for x in g + p):
+    if len(g) != 4 or len(p) != 24 or not all(map(_number, g)) or not all(map(_number, p)):
         raise ProtocolError("sense: expected 4 ground and 24 proximity numbers")
 
 
@@ -116,12 +138,42 @@ def check_cmd(msg: dict, robot_id: int) -> tuple:
     if msg["id"] != robot_id:
         raise ProtocolError(f"cmd on robot {robot_id}'s key claims id {msg['id']}")
     w, tel = msg["w"], msg["tel"]
-    if len(w) != 2 or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                              and x == x for x in w):
-        raise ProtocolError("cmd: w must be two numbers")
-    if len(tel) != 5 or not all(isinstance(x, int) for x in tel[:3]):
-        raise ProtocolError("cmd: tel must be [opinion, role, s, alpha, final]")
+    if len(w) != 2 or not all(map(_number, w)):
+        raise ProtocolError("cmd: w must be two finite numbers")
+    if not _telemetry(tel):
+        raise ProtocolError("cmd: tel must be [opinion 0/1, role, s >= 0, alpha or null, "
+                            "final 0/1 or null]")
     return float(w[0]), float(w[1])
+
+
+def _telemetry(tel) -> bool:
+    """[opinion, role, s, alpha, final] with values the trace and monitor take."""
+    return (type(tel) is list and len(tel) == 5 and _int(tel[0]) and tel[0] in (0, 1)
+            and _int(tel[1]) and tel[1] in ROLES and _int(tel[2]) and 0 <= tel[2] <= S_MAX
+            and (tel[3] is None or _number(tel[3]))
+            and (tel[4] is None or (_int(tel[4]) and tel[4] in (0, 1))))
+
+
+def _ids(ids, n: int) -> bool:
+    return all(_int(r) and 0 <= r < n for r in ids)
+
+
+def check_poses(msg: dict, n: int) -> None:
+    """poses: 3n finite numbers (x, y, theta of robots 0..n-1); active: robot ids."""
+    if len(msg["poses"]) != 3 * n or not all(map(_number, msg["poses"])):
+        raise ProtocolError(f"poses: expected {3 * n} numbers")
+    if not _ids(msg["active"], n):
+        raise ProtocolError("poses: active must be robot ids")
+
+
+def check_state(msg: dict, n: int) -> None:
+    """A world state of n robots: poses, one telemetry per robot, late robot ids."""
+    if len(msg["poses"]) != 3 * n or not all(map(_number, msg["poses"])):
+        raise ProtocolError(f"state: expected {3 * n} pose numbers")
+    if len(msg["tel"]) != n or not all(map(_telemetry, msg["tel"])):
+        raise ProtocolError(f"state: expected {n} telemetry lists")
+    if not _ids(msg["late"], n):
+        raise ProtocolError("state: late must be robot ids")
 
 
 def check_tx(msg: dict, robot_id: int):
@@ -137,8 +189,8 @@ def check_tx(msg: dict, robot_id: int):
 def check_inbox(msg: dict) -> list:
     items = []
     for m in msg["m"]:
-        if (not isinstance(m, list) or len(m) != 4 or not isinstance(m[0], int)
-                or not isinstance(m[3], dict)):
+        if (not isinstance(m, list) or len(m) != 4 or not _int(m[0]) or not _number(m[1])
+                or not _number(m[2]) or not isinstance(m[3], dict)):
             raise ProtocolError("inbox: items must be [sender, range, bearing, payload]")
         items.append(tuple(m))
     return items

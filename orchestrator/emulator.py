@@ -72,6 +72,7 @@ class Emulator:
         self.alive = {"world": set(), "gate": set(), "agent": set()}
         self.lost = []             # robots seen gone mid-run: {"id", "tick", "exit_code"}
         self.stopping = False      # set once the run is over: agents leaving are not lost
+        self.stop_time = None      # wall clock (time.time) when it was set
         self.agent_reports = {}    # robot id -> messages its process dropped (sent at stop)
         self.dropped = 0
         self.tick = -1
@@ -196,7 +197,7 @@ class Emulator:
                 "--lease-ms", str(self.agent_lease_ms()), "--id", str(rid)]
         if life:
             args += ["--life", str(life)]
-        self.procs.spawn(f"agent/{rid}", "agent", args, env=agent_env())
+        self.procs.spawn_robot(f"agent/{rid}", args, env=agent_env(), tag=("--run", self.run_id))
 
     def _signal_agent(self, rid: int, sig):
         if self.spawn_agents:
@@ -313,8 +314,7 @@ class Emulator:
                     break
                 if self.progress and ticks % (10 * cfg.tick_rate) == 0:
                     self.progress(ticks, self.monitor, time.perf_counter() - wall0, self)
-            with self.lock:
-                self.stopping = True
+            self._stopping()
             self.ctl_pub.put(P.encode("ctl", self.run_id, ticks, op="stop"))
             end = time.monotonic() + 1.0
             while time.monotonic() < end and not self._all_reported():
@@ -324,8 +324,7 @@ class Emulator:
         except EmulatorError as exc:
             status, error = "failed", str(exc)
         finally:
-            with self.lock:
-                self.stopping = True
+            self._stopping()
             self.trace.close()
             self.procs.stop_all()
             for sig, h in old.items():
@@ -348,7 +347,8 @@ class Emulator:
                                                      sorted(self.agent_reports.items()) if n},
                                  "agents_reporting": len(self.agent_reports)},
             "late_robot_ticks": {"world": world_st.get("late"), "gate": gate_st.get("late")},
-            "lost_seen_by": {"world": world_st.get("lost"), "gate": gate_st.get("lost")},
+            "lost_seen_by": {"world": self._lost_in_run(world_st),
+                             "gate": self._lost_in_run(gate_st)},
             "timings": self.timings,
         }
         if error:
@@ -356,6 +356,20 @@ class Emulator:
         return build_result(cfg, self.monitor, engine="emulator", ticks=ticks,
                             wall_time_s=wall, trace_sha256=self.trace.hexdigest(),
                             status=status, extra=extra)
+
+    def _stopping(self):
+        with self.lock:
+            if not self.stopping:
+                self.stopping, self.stop_time = True, time.time()
+
+    def _lost_in_run(self, status):
+        """The robots a world or gate saw leave before the run ended: robots
+        leave by themselves once told to stop, and that is no loss (the
+        stop's announcement may reach a process after their departure)."""
+        lost = status.get("lost")
+        if lost is None or self.stop_time is None:
+            return lost
+        return [item for item in lost if item.get("time", 0) < self.stop_time]
 
     def _all_reported(self) -> bool:
         """World and gate finished and every live robot sent its report."""

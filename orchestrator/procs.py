@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 _PR_SET_PDEATHSIG = 1
@@ -21,11 +22,113 @@ def _die_with_parent():
         pass
 
 
+class ForkedProcess:
+    """A robot process forked by the zygote (agent/zygote.py), with the parts
+    of Popen's interface the group uses; the zygote reports its exit."""
+
+    def __init__(self, pid: int):
+        self.pid = pid
+        self.returncode = None
+        self._done = threading.Event()
+
+    def poll(self):
+        return self.returncode
+
+    def wait(self, timeout=None):
+        if not self._done.wait(timeout):
+            raise subprocess.TimeoutExpired(f"robot pid {self.pid}", timeout)
+        return self.returncode
+
+    def kill(self):
+        if self.returncode is None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+    def _exited(self, code: int):
+        self.returncode = code
+        self._done.set()
+
+
+class Zygote:
+    """The pre-loaded robot-process factory and the thread reading its reports."""
+
+    def __init__(self, env=None, tag=()):
+        # ``tag`` (e.g. --run RUN) only labels the command line, which forked
+        # robots inherit, so they can be found in the process table
+        self.proc = subprocess.Popen([sys.executable, "-m", "agent.zygote", *tag],
+                                     stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, start_new_session=True,
+                                     preexec_fn=_die_with_parent, env=env, close_fds=True)
+        self.by_pid = {}
+        self.waiting = {}      # name -> (Event, [ForkedProcess])
+        self.lock = threading.Lock()
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            parts = line.decode().split()
+            if len(parts) != 3:
+                continue
+            if parts[0] == "pid":
+                fp = ForkedProcess(int(parts[2]))
+                with self.lock:
+                    self.by_pid[fp.pid] = fp
+                    ev, box = self.waiting.pop(parts[1])
+                box.append(fp)
+                ev.set()
+            elif parts[0] == "exit":
+                with self.lock:
+                    fp = self.by_pid.get(int(parts[1]))
+                if fp is not None:
+                    fp._exited(int(parts[2]))
+        with self.lock:                       # the zygote is gone: so are its children
+            for fp in self.by_pid.values():
+                if fp.returncode is None:
+                    fp._exited(-signal.SIGKILL)
+
+    def spawn(self, name: str, log: str, argv: list, timeout: float = 10.0) -> ForkedProcess:
+        ev, box = threading.Event(), []
+        with self.lock:
+            self.waiting[name] = (ev, box)
+        self.proc.stdin.write((" ".join(["spawn", name, log, *argv]) + "\n").encode())
+        self.proc.stdin.flush()
+        if not ev.wait(timeout):
+            raise RuntimeError(f"the robot-process zygote did not start {name}")
+        return box[0]
+
+    def close(self):
+        try:
+            self.proc.stdin.close()
+        except Exception:
+            pass
+        try:
+            self.proc.wait(2.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
 class ProcessGroup:
     def __init__(self, log_dir=None):
-        self.procs = {}        # name -> Popen
+        self.procs = {}        # name -> Popen or ForkedProcess
         self.log_dir = log_dir
         self._logs = []
+        self.zygote = None
+
+    def spawn_robot(self, name: str, args: list, env=None, tag=()):
+        """A robot process forked from the pre-loaded zygote (fast start-up)."""
+        if self.zygote is None:
+            self.zygote = Zygote(env, tag)
+        log = "-"
+        if self.log_dir:
+            os.makedirs(self.log_dir, exist_ok=True)
+            log = os.path.join(self.log_dir, f"{name.replace('/', '_')}.log")
+        proc = self.zygote.spawn(name.replace("/", "_"), log, args)
+        self.procs[name] = proc
+        return proc
 
     def spawn(self, name: str, module: str, args: list, env=None):
         out = subprocess.DEVNULL
@@ -79,3 +182,6 @@ class ProcessGroup:
         for fh in self._logs:
             fh.close()
         self._logs = []
+        if self.zygote is not None:
+            self.zygote.close()
+            self.zygote = None

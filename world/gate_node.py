@@ -138,6 +138,10 @@ class GateNode:
                         self.counters.late += sum(1 for r in active if r not in box)
                         break
                     self.cond.wait(left)
+                if stop.is_set() or self.stopped:
+                    # the run is over: inbox(tick+1) is for a tick nobody runs,
+                    # and a tx(tick) still on its way is not stale
+                    break
                 box = self.tx.pop(tick, {})
                 self.next_tick = tick + 1
                 for t in [t for t in self.tx if t < tick]:
@@ -170,7 +174,7 @@ def main(argv=None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    session = open_session(args, lease_ms=args.lease_ms)
+    session = open_session(args, lease_ms=args.lease_ms, user="gate")
     try:
         msg = P.decode(fetch_config(session, P.key(args.run, "config")), "config", args.run)
         node = GateNode(session, args.run, msg)

@@ -198,6 +198,9 @@ class WorldNode:
                     if left <= 0:
                         break
                     self.cond.wait(left)
+                if not self._all_in() and (stop.is_set() or (
+                        self.stop_tick is not None and tick >= self.stop_tick)):
+                    break    # stopped mid-tick: nobody reads this tick; its robots are not late
                 cmds = self.cmds
                 self.tick = tick + 0.5      # late cmds of this tick are now stale
                 late = sorted(r for r in expected if r not in cmds)
@@ -240,7 +243,7 @@ def main(argv=None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    session = open_session(args, lease_ms=args.lease_ms)
+    session = open_session(args, lease_ms=args.lease_ms, user="world")
     try:
         msg = P.decode(fetch_config(session, P.key(args.run, "config")), "config", args.run)
         node = WorldNode(session, args.run, msg)

@@ -1,0 +1,496 @@
+"""``subcdm report RESULTS.jsonl --out DIR``: the paper's measurements as PNG
+figures and a markdown table, from the rows of one or more sweep JSONL files.
+
+Figures (each written only when the rows hold what it needs):
+- ``accuracy_vs_ratio.png``: share of correct decisions vs the black-to-white
+  ratio, per strategy (a run without a decision counts as not correct), with a
+  95 % Wilson interval;
+- ``dm_robots_vs_ratio.png``: DM robots at steady state, median with 25-75 and
+  5-95 percentile bands;
+- ``convergence_time_vs_ratio.png``: decision time of the runs that decided,
+  median with the same bands;
+- ``dm_over_time_per_s.png``: DM robots per second for each fixed s (leader and
+  distributed; a run that ended early holds its last value), median and 25-75 band;
+- ``coverage_heatmaps.png``: mean DM-robot occupancy per cell over the
+  coverage window (DM robots per cell per sampled second), per strategy, with
+  Moran's I (rook contiguity, row-standardised);
+- ``moran_i.png``: Moran's I of each run's coverage, box plots per strategy;
+- ``dm_by_disturbance.png``: DM robots at steady state per scenario, box plots
+  per strategy (the adaptive runs at the black fractions every scenario has).
+The ratio figures use the adaptive runs (fixed s = 0) of the baseline scenario
+(or of all scenarios if none is baseline).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections import defaultdict
+from typing import Optional
+
+import numpy as np
+
+from orchestrator.coverage import MORAN_WEIGHTS
+from orchestrator.moran import moran_i
+from orchestrator.sweep import black_white_ratio, fixed_s_of, read_rows
+
+STRATEGY_ORDER = ("leader", "distributed", "swarm")
+STRATEGY_LABEL = {"leader": "leader-based", "distributed": "distributed", "swarm": "whole swarm"}
+COLOURS = {"leader": "tab:blue", "distributed": "tab:orange", "swarm": "tab:green"}
+BASELINE = ("baseline", None, "", "none")
+
+
+def load_rows(paths) -> list:
+    """Complete rows of the given JSONL files; a run key seen twice counts once (last wins)."""
+    if isinstance(paths, str):
+        paths = [paths]
+    by_key = {}
+    for path in paths:
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"no such results file: {path}")
+        for i, row in enumerate(read_rows(path)):
+            if row.get("status") != "complete":
+                continue
+            by_key[row.get("key") or f"{path}:{i}"] = row
+    return list(by_key.values())
+
+
+def scenario_of(row) -> str:
+    sc = row.get("scenario")
+    return "baseline" if sc in BASELINE else os.path.splitext(os.path.basename(str(sc)))[0]
+
+
+def strategies_in(rows) -> list:
+    present = {r["strategy"] for r in rows}
+    return [s for s in STRATEGY_ORDER if s in present] + sorted(present - set(STRATEGY_ORDER))
+
+
+def ratio_rows(rows) -> list:
+    adaptive = [r for r in rows if fixed_s_of(r) == 0]
+    base = [r for r in adaptive if scenario_of(r) == "baseline"]
+    return base or adaptive
+
+
+def pct(values, q):
+    v = [x for x in values if x is not None]
+    return float(np.percentile(v, q)) if v else math.nan
+
+
+def wilson(k: int, n: int, z: float = 1.96):
+    if n == 0:
+        return math.nan, math.nan
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def accuracy(rows):
+    n = len(rows)
+    k = sum(1 for r in rows if r.get("correct") is True)
+    return (k / n if n else math.nan), k, n
+
+
+def by(rows, *keys):
+    out = defaultdict(list)
+    for r in rows:
+        out[tuple(k(r) if callable(k) else r.get(k) for k in keys)].append(r)
+    return out
+
+
+# ------------------------------------------------------------------- figures
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _ratio_axis(ax, blacks):
+    ratios = [black_white_ratio(b) for b in blacks]
+    ax.set_xticks(ratios)
+    ax.set_xticklabels([f"{r:.2f}\n({b:.2f})" for r, b in zip(ratios, blacks)], fontsize=7)
+    ax.set_xlabel("black-to-white ratio (black fraction)")
+    ax.grid(alpha=0.3)
+
+
+def fig_accuracy(rows, path):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    blacks = sorted({r["black"] for r in rows})
+    for s in strategies_in(rows):
+        g = by([r for r in rows if r["strategy"] == s], "black")
+        xs, ys, lo, hi = [], [], [], []
+        for b in blacks:
+            if (b,) not in g:
+                continue
+            a, k, n = accuracy(g[(b,)])
+            w = wilson(k, n)
+            xs.append(black_white_ratio(b)); ys.append(a); lo.append(w[0]); hi.append(w[1])
+        ax.plot(xs, ys, "o-", color=COLOURS.get(s), label=STRATEGY_LABEL.get(s, s))
+        ax.fill_between(xs, lo, hi, color=COLOURS.get(s), alpha=0.15, lw=0)
+    _ratio_axis(ax, blacks)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel("accuracy (share of runs correct)")
+    ax.set_title("Accuracy (band: 95 % Wilson interval)", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_bands(rows, path, field, ylabel, title, only_decided=False):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    blacks = sorted({r["black"] for r in rows})
+    for s in strategies_in(rows):
+        g = by([r for r in rows if r["strategy"] == s], "black")
+        xs, med, q = [], [], {5: [], 25: [], 75: [], 95: []}
+        for b in blacks:
+            vals = [r.get(field) for r in g.get((b,), []) if r.get(field) is not None]
+            if not vals:
+                continue
+            xs.append(black_white_ratio(b))
+            med.append(pct(vals, 50))
+            for k in q:
+                q[k].append(pct(vals, k))
+        if not xs:
+            continue
+        c = COLOURS.get(s)
+        ax.plot(xs, med, "o-", color=c, label=STRATEGY_LABEL.get(s, s))
+        ax.fill_between(xs, q[25], q[75], color=c, alpha=0.25, lw=0)
+        ax.fill_between(xs, q[5], q[95], color=c, alpha=0.10, lw=0)
+    _ratio_axis(ax, blacks)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{title} (median; bands 25-75 and 5-95 percentiles)", fontsize=10)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no run has a value", transform=ax.transAxes, ha="center")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def padded(series, length):
+    """A per-second series held at its last value up to ``length``."""
+    s = [x for x in series]
+    if not s:
+        return [math.nan] * length
+    return s + [s[-1]] * (length - len(s))
+
+
+def fig_dm_over_time(rows, path):
+    plt = _plt()
+    fixed = [r for r in rows if fixed_s_of(r) > 0 and r["strategy"] in ("leader", "distributed")]
+    strategies = [s for s in ("leader", "distributed") if any(r["strategy"] == s for r in fixed)]
+    fig, axes = plt.subplots(1, len(strategies), figsize=(5.2 * len(strategies), 3.8),
+                             squeeze=False, sharey=True)
+    cmap = plt.get_cmap("viridis")
+    s_values = sorted({fixed_s_of(r) for r in fixed})
+    for ax, strat in zip(axes[0], strategies):
+        g = by([r for r in fixed if r["strategy"] == strat], fixed_s_of)
+        for i, (sv,) in enumerate(sorted(g)):
+            runs = g[(sv,)]
+            length = max(len(r.get("dm_robots_per_s") or []) for r in runs)
+            if length == 0:
+                continue
+            m = np.array([padded(r.get("dm_robots_per_s") or [], length) for r in runs], float)
+            t = np.arange(length)
+            c = cmap(s_values.index(sv) / max(1, len(s_values) - 1))
+            ax.plot(t, np.nanmedian(m, 0), color=c, label=f"s = {sv} ({len(runs)} run{'' if len(runs) == 1 else 's'})", lw=1.2)
+            ax.fill_between(t, np.nanpercentile(m, 25, 0), np.nanpercentile(m, 75, 0),
+                            color=c, alpha=0.15, lw=0)
+        ax.set_title(f"{STRATEGY_LABEL[strat]}: DM robots over time, fixed s", fontsize=10)
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("DM robots (median; band 25-75 %)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def occupancy(row) -> Optional[np.ndarray]:
+    cov = row.get("coverage")
+    if not cov or not cov.get("samples"):
+        return None
+    return np.asarray(cov["counts"], float) / cov["samples"]
+
+
+def interior_moran(row) -> Optional[float]:
+    """Moran's I of the run's coverage without the outer ring of cells (a robot's
+    centre reaches only part of a wall cell, so the ring is always low and adds
+    positive autocorrelation of its own)."""
+    cov = row.get("coverage")
+    if not cov or cov.get("cells", 0) < 5:
+        return None
+    v = moran_i(np.asarray(cov["counts"], float)[1:-1, 1:-1])
+    return None if v != v else v
+
+
+def fig_coverage(rows, path):
+    plt = _plt()
+    strategies = strategies_in(rows)
+    fig, axes = plt.subplots(1, len(strategies), figsize=(4.3 * len(strategies), 4.6),
+                             squeeze=False, layout="constrained")
+    for ax, s in zip(axes[0], strategies):
+        runs = [r for r in rows if r["strategy"] == s and occupancy(r) is not None]
+        if not runs:
+            ax.set_axis_off()
+            continue
+        m = np.mean([occupancy(r) for r in runs], axis=0)
+        cov = runs[0]["coverage"]
+        size = cov["cells"] * cov["cell_m"]
+        im = ax.imshow(m, origin="lower", extent=(0, size, 0, size), cmap="magma", vmin=0)
+        fig.colorbar(im, ax=ax, shrink=0.75)
+        per_run = [r["coverage"]["moran_i"] for r in runs if r["coverage"].get("moran_i") is not None]
+        inner = [v for v in (interior_moran(r) for r in runs) if v is not None]
+        ax.set_title(f"{STRATEGY_LABEL.get(s, s)}, {len(runs)} runs\n"
+                     f"Moran's I of the mean map {moran_i(m):.3f}\nper run: median "
+                     f"{np.median(per_run) if per_run else math.nan:.3f}, "
+                     f"interior {np.median(inner) if inner else math.nan:.3f}", fontsize=8)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    window = next((r["coverage"]["window_s"] for r in rows if r.get("coverage")), 500)
+    fig.suptitle(f"DM robots per cell per second over the first {window:.0f} s (mean over runs; "
+                 f"own colour scale per panel)\nMoran's I weights: {MORAN_WEIGHTS}; "
+                 "interior: without the wall ring of cells", fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _boxes(ax, groups, labels, strategies):
+    """Side-by-side box plots: one cluster per label, one box per strategy."""
+    width = 0.8 / max(1, len(strategies))
+    for j, s in enumerate(strategies):
+        data, pos = [], []
+        for i, lab in enumerate(labels):
+            vals = [v for v in groups.get((lab, s), []) if v is not None]
+            if vals:
+                data.append(vals)
+                pos.append(i + (j - (len(strategies) - 1) / 2) * width)
+        if not data:
+            continue
+        bp = ax.boxplot(data, positions=pos, widths=width * 0.9, patch_artist=True,
+                        manage_ticks=False, medianprops={"color": "black"})
+        for patch in bp["boxes"]:
+            patch.set_facecolor(COLOURS.get(s, "grey"))
+            patch.set_alpha(0.6)
+        ax.plot([], [], "s", color=COLOURS.get(s, "grey"), label=STRATEGY_LABEL.get(s, s))
+    ax.set_xticks(range(len(labels)))
+    ax.set_xticklabels(labels, fontsize=8, rotation=20 if len(labels) > 4 else 0)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+
+
+def common_blacks(rows) -> list:
+    """The adaptive runs at the black fractions every scenario has (so the
+    disturbances are compared on the same floors)."""
+    adaptive = [r for r in rows if fixed_s_of(r) == 0]
+    per = defaultdict(set)
+    for r in adaptive:
+        per[scenario_of(r)].add(r["black"])
+    common = set.intersection(*per.values()) if per else set()
+    return [r for r in adaptive if r["black"] in common] if common else adaptive
+
+
+def fig_disturbance(rows, path):
+    plt = _plt()
+    adaptive = common_blacks(rows)
+    blacks = sorted({r["black"] for r in adaptive})
+    labels = sorted({scenario_of(r) for r in adaptive}, key=lambda x: (x != "baseline", x))
+    groups = defaultdict(list)
+    for r in adaptive:
+        groups[(scenario_of(r), r["strategy"])].append(r.get("dm_robots_steady"))
+    fig, ax = plt.subplots(figsize=(max(6.4, 1.3 * len(labels) + 2), 4.0))
+    _boxes(ax, groups, labels, strategies_in(adaptive))
+    ax.set_ylabel("DM robots at steady state")
+    ax.set_xlabel("disturbance (scenario)")
+    ax.set_title("DM robots per disturbance type (black fraction "
+                 f"{', '.join(f'{b:.2f}' for b in blacks)})", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_moran(rows, path):
+    plt = _plt()
+    cov = [r for r in rows if r.get("coverage") and r["coverage"].get("moran_i") is not None]
+    strategies = strategies_in(cov)
+    groups = defaultdict(list)
+    labels = ["whole grid", "interior (no wall ring)"]
+    for r in cov:
+        groups[(labels[0], r["strategy"])].append(r["coverage"]["moran_i"])
+        groups[(labels[1], r["strategy"])].append(interior_moran(r))
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    _boxes(ax, groups, labels, strategies)
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_ylabel("Moran's I of the run's DM-robot coverage")
+    ax.set_title("Moran's I per run (rook, row-standardised)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------- tables
+
+def _fmt(x, nd=1):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return f"{x:.{nd}f}"
+
+
+def _iqr(vals, nd=1):
+    vals = [v for v in vals if v is not None]
+    if not vals:
+        return "-"
+    if len(vals) == 1:
+        return _fmt(float(vals[0]), nd)
+    return f"{_fmt(pct(vals, 50), nd)} [{_fmt(pct(vals, 25), nd)}, {_fmt(pct(vals, 75), nd)}]"
+
+
+def table(rows, group_keys, header) -> list:
+    has_cov = any(r.get("coverage") for r in rows)
+    cols = header + ["runs", "accuracy", "no decision", "DM robots steady, median [p25, p75]",
+                     "decision time s, median [p25, p75]"]
+    if has_cov:
+        cols += ["Moran's I, median [p25, p75]", "Moran's I interior"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    g = by(rows, *group_keys)
+    order = sorted(g, key=lambda k: tuple(
+        (STRATEGY_ORDER.index(v) if v in STRATEGY_ORDER else 9, "") if i == 0 else (0, v)
+        for i, v in enumerate(k)))
+    for k in order:
+        runs = g[k]
+        a, kk, n = accuracy(runs)
+        cells = [STRATEGY_LABEL.get(k[0], k[0])] + [
+            (f"{v:.2f} ({black_white_ratio(v):.2f})" if key == "black" else str(v))
+            for key, v in zip(group_keys[1:], k[1:])]
+        cells += [str(n), f"{100 * a:.0f} % ({kk}/{n})",
+                  str(sum(1 for r in runs if r.get("decision") is None)),
+                  _iqr([r.get("dm_robots_steady") for r in runs]),
+                  _iqr([r.get("decision_time_s") for r in runs])]
+        if has_cov:
+            cells.append(_iqr([(r.get("coverage") or {}).get("moran_i") for r in runs], 3))
+            cells.append(_iqr([interior_moran(r) for r in runs], 3))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def markdown(rows, figures, sources) -> str:
+    reps = sorted({r.get("rep") for r in rows if r.get("rep") is not None})
+    seeds = sorted({r.get("seed") for r in rows})
+    roots = sorted({r.get("root_seed") for r in rows if r.get("root_seed") is not None})
+    robots = sorted({r.get("robots") for r in rows})
+    out = ["# SubCDM sweep report", "",
+           f"Source: {', '.join(sources)}; {len(rows)} runs; robots {robots}; "
+           f"repetitions per point: {len(reps)}; root seed(s) {roots}; "
+           f"{len(seeds)} distinct seeds.", "",
+           "Accuracy: share of runs whose decision is the majority colour (a run without a "
+           "decision counts as not correct). DM robots steady: median of the per-second DM "
+           "robot count over the run's last 30 s. Decision time: of the runs that decided.", ""]
+    rr = ratio_rows(rows)
+    if rr:
+        out += ["## By strategy and black fraction (black-to-white ratio)", "",
+                "Adaptive s, " + ("baseline scenario." if any(scenario_of(r) == "baseline"
+                                                             for r in rr) else "all scenarios."),
+                ""]
+        out += table(rr, ("strategy", "black"), ["strategy", "black (ratio)"]) + [""]
+    adaptive = common_blacks(rows)
+    if len({scenario_of(r) for r in adaptive}) > 1:
+        blacks = ", ".join(f"{b:.2f}" for b in sorted({r["black"] for r in adaptive}))
+        out += [f"## By disturbance (scenario), black fraction {blacks} pooled", ""]
+        out += table(adaptive, ("strategy", scenario_of), ["strategy", "scenario"]) + [""]
+    fixed = [r for r in rows if fixed_s_of(r) > 0]
+    if fixed:
+        out += ["## Fixed s", ""]
+        out += table(fixed, ("strategy", fixed_s_of), ["strategy", "s"]) + [""]
+    if any(r.get("coverage") for r in rows):
+        out += [f"Moran's I weight matrix: {MORAN_WEIGHTS}, over a "
+                f"{rows[0].get('coverage', {}).get('cells', 40)} x "
+                f"{rows[0].get('coverage', {}).get('cells', 40)} grid of the arena; "
+                "the value is DM-robot samples per cell (1 per second) over the coverage window. "
+                "Interior: the same without the outer ring of cells along the walls (a robot's "
+                "centre reaches only part of those cells, so the ring alone adds positive "
+                "autocorrelation).",
+                ""]
+    if figures:
+        out += ["## Figures", ""]
+        out += [f"![{os.path.splitext(f)[0]}]({f})" for f in figures] + [""]
+    return "\n".join(out)
+
+
+FIGURES = ("accuracy_vs_ratio", "dm_robots_vs_ratio", "convergence_time_vs_ratio",
+           "dm_over_time_per_s", "coverage_heatmaps", "moran_i", "dm_by_disturbance")
+
+
+def write_report(paths, out_dir: str, only=None) -> dict:
+    """Every figure the rows support (or those named in ``only``), report.md
+    and report.json in ``out_dir``."""
+    if only:
+        unknown = set(only) - set(FIGURES)
+        if unknown:
+            raise ValueError(f"unknown figure(s) {', '.join(sorted(unknown))}; "
+                             f"known: {', '.join(FIGURES)}")
+    rows = load_rows(paths)
+    if not rows:
+        raise ValueError(f"no complete runs in {', '.join([paths] if isinstance(paths, str) else paths)}")
+    os.makedirs(out_dir, exist_ok=True)
+    figures = []
+
+    def emit(name, fn, *a, **kw):
+        if only and os.path.splitext(name)[0] not in only:
+            return
+        fn(*a, os.path.join(out_dir, name), **kw)
+        figures.append(name)
+
+    rr = ratio_rows(rows)
+    if rr:
+        emit("accuracy_vs_ratio.png", fig_accuracy, rr)
+        emit("dm_robots_vs_ratio.png", fig_bands, rr, field="dm_robots_steady",
+             ylabel="DM robots at steady state", title="DM robots")
+        emit("convergence_time_vs_ratio.png", fig_bands, rr, field="decision_time_s",
+             ylabel="convergence (decision) time (s)", title="Convergence time")
+    if any(fixed_s_of(r) > 0 and r["strategy"] in ("leader", "distributed") for r in rows):
+        emit("dm_over_time_per_s.png", fig_dm_over_time, rows)
+    cov = [r for r in rows if occupancy(r) is not None]
+    if cov:
+        emit("coverage_heatmaps.png", fig_coverage, cov)
+        emit("moran_i.png", fig_moran, cov)
+    if any(fixed_s_of(r) == 0 for r in rows):
+        emit("dm_by_disturbance.png", fig_disturbance, rows)
+    sources = [paths] if isinstance(paths, str) else list(paths)
+    md = markdown(rows, figures, sources)
+    md_path = os.path.join(out_dir, "report.md")
+    with open(md_path, "w") as fh:
+        fh.write(md)
+    summary = {"rows": len(rows), "figures": [os.path.join(out_dir, f) for f in figures],
+               "markdown": md_path}
+    with open(os.path.join(out_dir, "report.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    return summary
+
+
+def cmd_report(args) -> int:
+    import sys
+    try:
+        only = [f.strip().removesuffix(".png") for f in args.figures.split(",")] if args.figures else None
+        summary = write_report(args.results, args.out, only)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"subcdm report: {exc}", file=sys.stderr)
+        return 2
+    for f in summary["figures"]:
+        print(f)
+    print(summary["markdown"])
+    return 0
+
+
+def register(sub):
+    p = sub.add_parser("report", help="the paper's figures (PNG) and a markdown table from sweep results")
+    p.add_argument("results", nargs="+", help="results JSONL file(s) written by `subcdm sweep`")
+    p.add_argument("--out", default="report", help="output directory (default: report/)")
+    p.add_argument("--figures", help=f"only these figures, comma separated: {', '.join(FIGURES)}")
+    p.set_defaults(func=cmd_report)

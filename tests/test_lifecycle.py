@@ -1,0 +1,229 @@
+"""``subcdm run`` as a user runs it, in a subprocess: Ctrl-C (SIGINT to its
+process group) and SIGTERM stop every process of the run within 3 s with no
+orphan and a complete results file; a crashed world or range gate is a
+'failed' run with a clear error and a non-zero exit, never a hang; and even a
+SIGKILLed orchestrator leaves no robot process behind."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from orchestrator.results import REQUIRED_KEYS
+from proctable import descendants_of, processes_with, role_of, run_id_of, wait_gone, wait_until
+
+SUBCDM = os.path.join(os.path.dirname(sys.executable), "subcdm")
+ROBOTS = 20
+MAX_TIME = 600.0       # far longer than any test waits: the run is always cut short
+
+
+def measured(name, value):
+    print(f"\nMEASURED {name}: {value}")
+
+
+class CliRun:
+    """``subcdm run`` in its own session, as a shell would start it."""
+
+    def __init__(self, out_dir, name="life"):
+        self.out_dir, self.name = out_dir, name
+        self.proc = subprocess.Popen(
+            [SUBCDM, "run", "--strategy", "distributed", "--robots", str(ROBOTS),
+             "--black", "0.44", "--seed", "5", "--max-time", str(MAX_TIME),
+             "--out", str(out_dir), "--name", name],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            start_new_session=True, cwd=str(out_dir))
+        self.stdout, self.stderr = [], []
+        self.readers = [threading.Thread(target=self._drain, args=(fh, buf), daemon=True)
+                        for fh, buf in ((self.proc.stdout, self.stdout),
+                                        (self.proc.stderr, self.stderr))]
+        for t in self.readers:
+            t.start()
+        self.run_id = None
+        self.pids = {}
+
+    @staticmethod
+    def _drain(fh, buf):
+        for chunk in iter(lambda: fh.read1(4096), b""):
+            buf.append(chunk)
+
+    def err(self) -> str:
+        return b"".join(self.stderr).decode(errors="replace")
+
+    def out(self) -> str:
+        return b"".join(self.stdout).decode(errors="replace")
+
+    def wait_running(self, timeout=60.0):
+        """Until world, gate and every robot process run and at least 100
+        ticks (the first progress line) are done."""
+        def all_up():      # (a child between fork and exec still shows our argv)
+            kids = descendants_of(self.proc.pid)   # world, gate, zygote, its robots
+            return (len(kids) == ROBOTS + 3 and all(run_id_of(a) for a in kids.values())
+                    and kids)
+        kids = wait_until(all_up, timeout, step=0.05)
+        assert kids, f"the run's processes did not all start: {self.err()[-2000:]}"
+        self.pids = kids
+        ids = {run_id_of(argv) for argv in kids.values()}
+        assert len(ids) == 1 and None not in ids
+        self.run_id = ids.pop()
+        assert wait_until(lambda: " t=" in self.err() or self.proc.poll() is not None,
+                          timeout), "no progress line"
+        assert self.proc.poll() is None, f"subcdm run ended early: {self.err()[-2000:]}"
+        assert set(processes_with(self.run_id)) == set(self.pids)
+
+    def pid_of(self, role):
+        [pid] = [p for p, argv in self.pids.items() if role_of(argv) == role]
+        return pid
+
+    def result(self):
+        with open(os.path.join(self.out_dir, f"{self.name}.json")) as fh:
+            return json.load(fh)
+
+    def kill(self):
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(5)
+        for t in self.readers:
+            t.join(5)
+
+
+@pytest.fixture
+def cli(tmp_path):
+    runs = []
+
+    def start(name="life"):
+        run = CliRun(tmp_path, name)
+        runs.append(run)
+        return run
+    yield start
+    for run in runs:                 # whatever happened, leave nothing running
+        run.kill()
+        if run.run_id:
+            for pid in processes_with(run.run_id):
+                os.kill(pid, signal.SIGKILL)
+
+
+def state_of(pid):
+    """The /proc state letter of ``pid`` (R, S, Z, ...), None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None
+
+
+def stopped_within(run, limit, reaped=True):
+    """Seconds until the orchestrator and every process of the run are gone.
+    ``reaped=False``: the orchestrator died first, so its children were
+    re-parented to init, which may not have reaped them yet (zombies, dead)."""
+    t0 = time.monotonic()
+    left = wait_gone(run.run_id, limit + 2.0)
+    try:
+        run.proc.wait(max(0.1, limit + 2.0 - (time.monotonic() - t0)))
+    except subprocess.TimeoutExpired:
+        pass
+    elapsed = time.monotonic() - t0
+    assert run.proc.poll() is not None, "subcdm run did not exit"
+    assert not left, f"processes of the run left: {left}"
+    for pid in run.pids:
+        state = state_of(pid)
+        assert state is None or (state == "Z" and not reaped), f"pid {pid} left, state {state}"
+    return elapsed
+
+
+def assert_complete_up_to_now(result, run):
+    missing = [k for k in REQUIRED_KEYS if k not in result]
+    assert not missing, f"results file lacks {missing}"
+    assert result["run_id"] == run.run_id and result["engine"] == "emulator"
+    ticks = result["ticks"]
+    assert 100 <= ticks < MAX_TIME * 10
+    assert result["sim_time_s"] == ticks / 10
+    assert len(result["dm_robots_per_s"]) == math.ceil(ticks / 10)
+    assert len(result["trace_sha256"]) == 64
+    assert result["robots"] == ROBOTS and result["strategy"] == "distributed"
+    assert result["lost_robots"] == [], "robots stopping at the end are not lost"
+    # the tick cut short by the stop is nobody's: no robot late, nothing stale
+    assert result["late_robot_ticks"] == {"world": 0, "gate": 0}
+    d = result["dropped_messages"]
+    assert (d["world"], d["gate"], d["orchestrator"], d["agents"]) == ({}, {}, 0, 0), d
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_interrupt_stops_everything_and_writes_the_result(cli, sig):
+    run = cli()
+    run.wait_running()
+    t_sig = time.monotonic()
+    if sig == "SIGINT":
+        os.killpg(run.proc.pid, signal.SIGINT)      # what Ctrl-C in a terminal does
+    else:
+        os.kill(run.proc.pid, signal.SIGTERM)
+    elapsed = stopped_within(run, 3.0)
+    measured(f"{sig}: every process of the run gone after, s", round(elapsed, 2))
+    assert elapsed <= 3.0
+    assert run.proc.returncode == 130
+    result = run.result()
+    assert result["status"] == "interrupted"
+    assert_complete_up_to_now(result, run)
+    assert "[interrupted]" in run.out()
+    assert time.monotonic() - t_sig < 10
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("victim", ["world", "gate"])
+def test_a_crashed_world_or_gate_fails_the_run_without_hanging(cli, victim):
+    run = cli()
+    run.wait_running()
+    os.kill(run.pid_of(victim), signal.SIGKILL)
+    elapsed = stopped_within(run, 10.0)
+    measured(f"kill -9 of the {victim}: subcdm run exited after, s", round(elapsed, 2))
+    assert run.proc.returncode not in (0, 130) and run.proc.returncode > 0
+    process = {"world": "world", "gate": "gate"}[victim]
+    err = run.err()
+    assert f"the {process} process exited with code -9" in err, err[-2000:]
+    result = run.result()
+    assert result["status"] == "failed"
+    assert f"the {process} process exited with code -9" in result["error"]
+    missing = [k for k in REQUIRED_KEYS if k not in result]
+    assert not missing
+    assert result["ticks"] >= 100
+
+
+@pytest.mark.timeout(60)
+def test_a_killed_orchestrator_takes_its_processes_with_it(cli):
+    run = cli()
+    run.wait_running()
+    os.kill(run.proc.pid, signal.SIGKILL)
+    elapsed = stopped_within(run, 3.0, reaped=False)
+    measured("kill -9 of subcdm run: every process of the run gone after, s", round(elapsed, 2))
+    assert elapsed <= 3.0
+
+
+@pytest.mark.timeout(60)
+def test_a_robot_dying_during_start_up_fails_the_run_at_once():
+    from orchestrator.config import build
+    from orchestrator.emulator import Emulator
+    cfg = build({"strategy": "distributed", "robots": ROBOTS, "seed": 5, "max_time": 60.0})
+    assert cfg.emulator.start_timeout_s >= 60
+    em = Emulator(cfg)
+
+    def kill_robot_0():
+        proc = wait_until(lambda: em.procs.procs.get("agent/0"), 30)
+        os.kill(proc.pid, signal.SIGKILL)
+    killer = threading.Thread(target=kill_robot_0, daemon=True)
+    killer.start()
+    t0 = time.monotonic()
+    result = em.run()
+    elapsed = time.monotonic() - t0
+    killer.join(1)
+    assert result["status"] == "failed"
+    assert "robot 0 with code -9" in result["error"] and "start-up" in result["error"]
+    assert result["ticks"] == 0
+    assert elapsed < 15, "waited for the start-up limit instead of failing"
+    assert not wait_gone(em.run_id, 3.0)

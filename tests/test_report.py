@@ -1,0 +1,125 @@
+"""subcdm report: figures and the markdown table from sweep rows."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from orchestrator.cli import main                      # noqa: E402
+from orchestrator.report import accuracy, load_rows, wilson, write_report   # noqa: E402
+from orchestrator.sweep import load_spec, run_sweep    # noqa: E402
+
+PNG = b"\x89PNG\r\n\x1a\n"
+RATIO_FIGS = ("accuracy_vs_ratio.png", "dm_robots_vs_ratio.png", "convergence_time_vs_ratio.png")
+ALL_FIGS = RATIO_FIGS + ("dm_over_time_per_s.png", "coverage_heatmaps.png", "moran_i.png",
+                         "dm_by_disturbance.png")
+
+
+def fake_row(i, strategy, black, rep, scenario=None, fixed_s=0, coverage=True, rng=None):
+    rng = rng or np.random.default_rng(i)
+    decided = rng.random() < 0.9
+    length = int(rng.integers(50, 120))
+    dm = {"swarm": 30}.get(strategy, 5 + 2 * fixed_s)
+    row = {
+        "key": f"k{i}", "rep": rep, "seed": 100 + rep, "root_seed": 1, "status": "complete",
+        "strategy": strategy, "black": black, "robots": 30, "scenario": scenario,
+        "axes": {"strategy": strategy, "black": black},
+        "point": {"strategy": strategy, "black": black,
+                  **({"fixed_s": fixed_s} if fixed_s else {}),
+                  **({"scenario": scenario} if scenario else {})},
+        "decision": (1 if rng.random() < 0.8 else 0) if decided else None,
+        "decision_time_s": float(length) if decided else None,
+        "dm_robots_steady": float(dm + rng.integers(0, 4)),
+        "dm_robots_per_s": [min(dm, 1 + t // 10) for t in range(length)],
+        "sim_time_s": float(length), "wall_time_s": 1.0, "engine": "in-process",
+        "config": {"controller": {}},
+    }
+    row["correct"] = None if row["decision"] is None else row["decision"] == 1
+    if coverage:
+        counts = rng.poisson(0.3, size=(10, 10))
+        counts[:3, :3] += 5 if strategy != "swarm" else 0
+        row["coverage"] = {"cells": 10, "cell_m": 0.8, "window_s": 500.0, "sample_every_s": 1.0,
+                           "samples": length, "sampled_s": float(length),
+                           "counts": counts.tolist(), "moran_i": 0.1}
+    return row
+
+
+def fake_results(path):
+    rows, i = [], 0
+    for rep in range(3):
+        for strategy in ("leader", "distributed", "swarm"):
+            for black in (0.34, 0.40, 0.46):
+                rows.append(fake_row(i, strategy, black, rep)); i += 1
+            for scenario in ("noise-10", "comm-reduced"):
+                rows.append(fake_row(i, strategy, 0.44, rep, scenario=scenario)); i += 1
+        for strategy in ("leader", "distributed"):
+            for s in (1, 2, 4):
+                rows.append(fake_row(i, strategy, 0.44, rep, fixed_s=s, coverage=False)); i += 1
+    with open(path, "w") as fh:
+        for r in rows:
+            fh.write(json.dumps(r) + "\n")
+        fh.write('{"key": "torn", "sta')      # a torn last line is ignored
+    return rows
+
+
+def assert_png(path):
+    with open(path, "rb") as fh:
+        assert fh.read(8) == PNG, path
+    assert os.path.getsize(path) > 5000
+
+
+def test_report_writes_every_figure_and_the_table(tmp_path):
+    src = str(tmp_path / "r.jsonl")
+    rows = fake_results(src)
+    out = str(tmp_path / "rep")
+    assert main(["report", src, "--out", out]) == 0
+    for name in ALL_FIGS:
+        assert_png(os.path.join(out, name))
+    md = open(os.path.join(out, "report.md")).read()
+    assert f"{len(rows)} runs" in md
+    assert "| leader-based | 0.34 (0.52) | 3 |" in md
+    assert "| whole swarm | 0.46 (0.85) | 3 |" in md
+    assert "## By disturbance" in md and "| distributed | noise-10 | 3 |" in md
+    assert "## Fixed s" in md and "| leader-based | 4 | 3 |" in md
+    assert "rook contiguity" in md and "row-standardised" in md
+    for name in ALL_FIGS:
+        assert f"({name})" in md
+
+
+def test_report_only_what_the_rows_hold(tmp_path):
+    src = str(tmp_path / "r.jsonl")
+    with open(src, "w") as fh:
+        for i, s in enumerate(("leader", "swarm")):
+            fh.write(json.dumps(fake_row(i, s, 0.4, 0, coverage=False)) + "\n")
+    summary = write_report(src, str(tmp_path / "rep"))
+    names = {os.path.basename(f) for f in summary["figures"]}
+    assert names == set(RATIO_FIGS) | {"dm_by_disturbance.png"}
+    # --figures: only those
+    assert main(["report", src, "--out", str(tmp_path / "one"), "--figures",
+                 "accuracy_vs_ratio"]) == 0
+    assert sorted(os.listdir(tmp_path / "one")) == ["accuracy_vs_ratio.png", "report.json",
+                                                    "report.md"]
+    assert main(["report", src, "--out", str(tmp_path / "x"), "--figures", "nosuch"]) == 2
+
+
+def test_accuracy_counts_undecided_as_wrong_and_wilson_band():
+    rows = [{"correct": True}, {"correct": False}, {"correct": None}, {"correct": True}]
+    assert accuracy(rows) == (0.5, 2, 4)
+    lo, hi = wilson(8, 10)
+    assert lo < 0.8 < hi and 0.44 < lo < 0.5 and 0.94 < hi < 0.98   # 95 % Wilson: 0.490-0.943
+    assert wilson(0, 0)[0] != wilson(0, 0)[0]
+
+
+def test_report_from_a_real_sweep(tmp_path):
+    out = str(tmp_path / "s.jsonl")
+    spec = load_spec(None, {"strategy": "distributed,swarm", "black": "0.4", "robots": "6",
+                            "max_time": "6"}, {"reps": 1, "coverage": True})
+    run_sweep(spec, out, jobs=1, quiet=True)
+    assert len(load_rows(out)) == 2
+    summary = write_report(out, str(tmp_path / "rep"))
+    for f in summary["figures"]:
+        assert_png(f)
+    assert {os.path.basename(f) for f in summary["figures"]} >= set(RATIO_FIGS) | {
+        "coverage_heatmaps.png", "moran_i.png"}
