@@ -2,6 +2,19 @@
 
 Flags follow the zenoh-python examples: ``--mode``, ``--connect``/``-e``,
 ``--listen``/``-l`` and ``--config`` (a Zenoh JSON5 config file).
+
+Environment (for containers and remote hosts; flags win):
+  SUBCDM_CONNECT        router endpoint(s), comma-separated, e.g. tcp/10.0.0.5:7447
+  SUBCDM_ZENOH_CONFIG   a Zenoh JSON5 config file (e.g. TLS settings)
+  SUBCDM_CREDENTIALS    a ``user:password`` file (Zenoh's dictionary format); the
+                        process uses the line of its own user name
+  SUBCDM_PASSWORD       the password of this process's user (if no file line)
+  SUBCDM_USER           the user of a process that has no fixed role (orchestrator)
+  SUBCDM_CONFIG_TIMEOUT_S  how long a process waits for the run's config (30 s)
+User names are fixed by role: ``orchestrator``, ``world``, ``gate``,
+``robot-<id>`` and ``claim`` (see deploy/README.md and orchestrator/acl.py).
+Give credentials only for a router that asks for them: a Zenoh 1.10 client
+that presents a user/password to a router without authentication is refused.
 """
 from __future__ import annotations
 
@@ -22,8 +35,35 @@ def add_zenoh_flags(parser, config_flag: str = "--config"):
     parser.add_argument(config_flag, dest="zenoh_config", help="Zenoh JSON5 config file")
 
 
+def password_for(user: str):
+    """The password of ``user`` from $SUBCDM_CREDENTIALS, else $SUBCDM_PASSWORD, else None."""
+    path = os.environ.get("SUBCDM_CREDENTIALS")
+    if path:
+        with open(path, encoding="utf-8") as fh:
+            for line in fh:
+                name, sep, password = line.rstrip("\r\n").partition(":")
+                if sep and name == user:
+                    return password
+        if not os.environ.get("SUBCDM_PASSWORD"):
+            import sys
+            print(f"subcdm: no password for user {user!r} in {path}", file=sys.stderr)
+    return os.environ.get("SUBCDM_PASSWORD") or None
+
+
+def add_auth(conf: zenoh.Config, user=None, password=None) -> None:
+    """User/password authentication (Zenoh usrpwd) if a password is given or
+    known for ``user`` (default $SUBCDM_USER)."""
+    user = user or os.environ.get("SUBCDM_USER")
+    if password is None and user:
+        password = password_for(user)
+    if user and password is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+
+
 def make_config(mode="client", connect=(), listen=(), config_file=None,
-                lease_ms=DEFAULT_LEASE_MS) -> zenoh.Config:
+                lease_ms=DEFAULT_LEASE_MS, user=None, password=None) -> zenoh.Config:
+    config_file = config_file or os.environ.get("SUBCDM_ZENOH_CONFIG") or None
     conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     connect = list(connect) or [e for e in os.environ.get("SUBCDM_CONNECT", "").split(",") if e]
     conf.insert_json5("mode", json.dumps(mode))
@@ -38,15 +78,18 @@ def make_config(mode="client", connect=(), listen=(), config_file=None,
         conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     conf.insert_json5("transport/link/tx/keep_alive", "4")
+    if mode != "router":
+        add_auth(conf, user, password)
     return conf
 
 
 def open_session(args=None, mode=None, connect=(), listen=(), config_file=None,
-                 lease_ms=DEFAULT_LEASE_MS) -> zenoh.Session:
+                 lease_ms=DEFAULT_LEASE_MS, user=None, password=None) -> zenoh.Session:
     if args is not None:
         mode, connect, listen = args.mode, args.connect, args.listen
         config_file = args.zenoh_config
-    return zenoh.open(make_config(mode or "client", connect, listen, config_file, lease_ms))
+    return zenoh.open(make_config(mode or "client", connect, listen, config_file, lease_ms,
+                                  user, password))
 
 
 def blocking_publisher(session, key_expr):
@@ -54,10 +97,12 @@ def blocking_publisher(session, key_expr):
     return session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.BLOCK)
 
 
-def fetch_config(session, key_expr, timeout_s: float = 30.0) -> bytes:
+def fetch_config(session, key_expr, timeout_s=None) -> bytes:
     """Ask the orchestrator's queryable for the run's configuration, retrying
-    until it answers (it may start after us)."""
+    until it answers (it may start after us; $SUBCDM_CONFIG_TIMEOUT_S, 30 s)."""
     import time
+    if timeout_s is None:
+        timeout_s = float(os.environ.get("SUBCDM_CONFIG_TIMEOUT_S") or 30.0)
     deadline = time.monotonic() + timeout_s
     last_error = "no reply"
     while time.monotonic() < deadline:

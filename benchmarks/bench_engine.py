@@ -4,6 +4,8 @@
     python benchmarks/bench_engine.py --robots 100 --seconds 500 --reps 5
     python benchmarks/bench_engine.py --robots 100 --profile          # where the time goes
     python benchmarks/bench_engine.py --robots 100 --profile --cprofile 25
+    PYTHONPATH=/tmp/old-tree python benchmarks/bench_engine.py   # another version of the code
+                                       # (e.g. ``git archive <commit> | tar -x -C /tmp/old-tree``)
 
 For each robot count and strategy it runs ``--seconds`` simulated seconds
 ``--reps`` times and prints the median real-time factor (simulated s / wall s),
@@ -24,8 +26,11 @@ robot-ticks per second, milliseconds per tick and peak RSS, plus the spread
   separately as set-up time.
 - ``--profile`` times the engine's phases by wrapping the World's and the
   engine's collaborators (sense, route, physics, trace, monitor); the rest of
-  the tick is the controllers and the engine's own loop. ``--cprofile N``
-  additionally prints the N functions with the most own time.
+  the tick is the controllers and the engine's own loop. The World's one
+  neighbour search per tick (shared by the proximity sensors and the range
+  gate) is counted in sense. Phases are CPU time (``time.process_time``), so
+  other load on the machine inflates them less. ``--cprofile N`` additionally
+  prints the N functions with the most own time, from one extra run per cell.
 """
 from __future__ import annotations
 
@@ -77,8 +82,9 @@ def machine() -> dict:
 
 
 def _timed(fn, bucket: dict, name: str):
-    """Wrap ``fn`` so its inclusive wall time accumulates in ``bucket[name]``."""
-    clock = time.perf_counter
+    """Wrap ``fn`` so its inclusive CPU time accumulates in ``bucket[name]``
+    (CPU rather than wall time: robust to other processes on a shared machine)."""
+    clock = time.process_time
 
     def wrapper(*args, **kwargs):
         t0 = clock()
@@ -99,8 +105,10 @@ def instrument(engine, bucket: dict) -> None:
     w.step = _timed(w.step, bucket, "physics")
     engine.trace.record = _timed(engine.trace.record, bucket, "trace")
     engine.monitor.observe = _timed(engine.monitor.observe, bucket, "monitor")
-    # route is a module-level function the engine looks up at each call
-    eng_mod.route = _timed(eng_mod.route, bucket, "route")
+    # the range gate is a module-level function the engine looks up at each call
+    for name in ("route_with_pairs", "route"):
+        if hasattr(eng_mod, name):
+            setattr(eng_mod, name, _timed(getattr(eng_mod, name), bucket, "route"))
 
 
 def run_child(spec: dict) -> dict:
@@ -130,20 +138,20 @@ def run_child(spec: dict) -> dict:
     step = engine.step
     if profiler:
         profiler.enable()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(ticks):
         step()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if profiler:
         profiler.disable()
     engine.trace.close()
-    out = {"wall_s": wall, "setup_s": setup, "ticks": ticks,
+    out = {"wall_s": wall, "cpu_s": cpu, "setup_s": setup, "ticks": ticks,
            "sim_s": ticks / cfg.tick_rate,
            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
            "trace_sha256": engine.trace.hexdigest()}
     if bucket:
         other = sum(v for k, v in bucket.items() if k != "controllers+loop")
-        bucket["controllers+loop"] = max(0.0, wall - other)
+        bucket["controllers+loop"] = max(0.0, cpu - other)
         out["phases"] = bucket
     if profiler:
         import io
@@ -215,8 +223,11 @@ def main(argv=None) -> int:
     print(f"run: {args.seconds:g} simulated s per run, {args.reps} reps (median), seed {args.seed}, "
           f"black {args.black}, arena {'8 m fixed' if args.fixed_arena else 'scaled to density'}"
           f"{', pinned to CPU %d' % args.pin if args.pin is not None else ''}")
-    header = (f"{'robots':>6} {'arena m':>7} {'strategy':<11} {'RTF x':>8} {'(min..max)':>15} "
-              f"{'robot-ticks/s':>13} {'ms/tick':>8} {'setup s':>7} {'peak RSS MB':>11}")
+    print("RTF = simulated s / wall s (median, min..max over reps); RTF-cpu = simulated s / CPU s\n"
+          "of the run's process (less sensitive to other load); robot-ticks/s and ms/tick from wall.")
+    header = (f"{'robots':>6} {'arena m':>7} {'strategy':<11} {'RTF x':>7} {'(min..max)':>15} "
+              f"{'RTF-cpu x':>9} {'robot-ticks/s':>13} {'ms/tick':>8} {'setup s':>7} "
+              f"{'peak RSS MB':>11}")
     print(header)
     print("-" * len(header))
     rows = []
@@ -228,10 +239,12 @@ def main(argv=None) -> int:
                     "profile": args.profile}
             reps = [run_one(spec) for _ in range(args.reps)]
             rtf = [r["sim_s"] / r["wall_s"] for r in reps]
+            rtf_cpu = [r["sim_s"] / r["cpu_s"] for r in reps]
             wall = statistics.median(r["wall_s"] for r in reps)
             ticks = reps[0]["ticks"]
             row = {"robots": n, "arena_m": size, "strategy": strategy,
                    "rtf_median": statistics.median(rtf), "rtf_min": min(rtf), "rtf_max": max(rtf),
+                   "rtf_cpu_median": statistics.median(rtf_cpu),
                    "robot_ticks_per_s": n * ticks / wall, "ms_per_tick": 1000.0 * wall / ticks,
                    "setup_s": statistics.median(r["setup_s"] for r in reps),
                    "peak_rss_mb": statistics.median(r["peak_rss_mb"] for r in reps),
@@ -240,15 +253,15 @@ def main(argv=None) -> int:
                 print(f"WARNING: repetitions of {n}/{strategy} gave different traces")
             rows.append(row)
             spread = f"({row['rtf_min']:.1f}..{row['rtf_max']:.1f})"
-            print(f"{n:>6} {size:>7.1f} {strategy:<11} {row['rtf_median']:>8.1f} {spread:>15} "
-                  f"{row['robot_ticks_per_s']:>13,.0f} {row['ms_per_tick']:>8.3f} "
+            print(f"{n:>6} {size:>7.1f} {strategy:<11} {row['rtf_median']:>7.1f} {spread:>15} "
+                  f"{row['rtf_cpu_median']:>9.1f} {row['robot_ticks_per_s']:>13,.0f} {row['ms_per_tick']:>8.3f} "
                   f"{row['setup_s']:>7.2f} {row['peak_rss_mb']:>11.1f}", flush=True)
             if args.profile:
                 phases = {k: statistics.median(r["phases"][k] for r in reps) for k in PHASES}
                 total = sum(phases.values())
-                parts = "  ".join(f"{k} {1000 * v / ticks:.3f} ms ({100 * v / total:.0f}%)"
+                parts = "  ".join(f"{k} {1000 * v / ticks:.3f} ({100 * v / total:.0f}%)"
                                   for k, v in phases.items())
-                print(f"{'':>6}   per tick: {parts}", flush=True)
+                print(f"{'':>6}   CPU ms/tick: {parts}", flush=True)
                 row["phases_ms_per_tick"] = {k: 1000 * v / ticks for k, v in phases.items()}
             if args.cprofile:
                 prof = run_one(dict(spec, profile=False, cprofile=args.cprofile))

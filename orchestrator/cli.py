@@ -28,6 +28,8 @@ def add_run_flags(p: argparse.ArgumentParser):
     p.add_argument("--name", help="run name (default: strategy-bBLACK-nROBOTS-sSEED)")
     p.add_argument("--trace", action="store_true", help="also write <run>.trace.jsonl")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    from orchestrator.recorder import add_recording_flags
+    add_recording_flags(p)   # --spawn, --rerun-connect, --serve-web, --rrd, --no-rrd
 
 
 def config_from_args(args):
@@ -75,11 +77,16 @@ def cmd_simulate(args) -> int:
                       monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
                       tick / cfg.tick_rate / max(wall, 1e-9))
 
-    engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress)
+    from orchestrator import recorder
+    recording = recorder.start_recording(args, cfg, name, "in-process")
+    engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress,
+                             observers=recorder.observers_of(recording))
     result = engine.run()
     result["run"] = name
+    recorder.end_recording(recording, result)
     path = write_json(os.path.join(args.out, f"{name}.json"), result)
     print_summary(result, path)
+    recorder.serve_recording(recording)
     return 130 if result["status"] == "interrupted" else 0
 
 
@@ -98,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_simulate)
     sc = sub.add_parser("scenarios", help="list the built-in robustness scenarios")
     sc.set_defaults(func=cmd_scenarios)
+    from orchestrator import report, sweep
+    sweep.register(sub)
+    report.register(sub)
     try:
         from orchestrator import cli_emulator
         cli_emulator.register(sub, add_run_flags)

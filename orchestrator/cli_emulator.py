@@ -9,7 +9,6 @@ from orchestrator.config import build
 
 
 def cmd_run(args) -> int:
-    from orchestrator.emulator import Emulator
     from orchestrator.results import run_name, write_json
     cfg = config_from_args(args)
     em_over = {}
@@ -32,12 +31,18 @@ def cmd_run(args) -> int:
                       tick / cfg.tick_rate / max(wall, 1e-9),
                       f"  white(DM)={dm_share}  robots alive={len(em.alive['agent'])}")
 
-    em = Emulator(cfg, connect=args.connect, progress=None if args.quiet else progress,
-                  log_dir=args.log_dir, trace_path=trace)
+    from orchestrator import recorder
+    recording = recorder.start_recording(args, cfg, name, "emulator")
+    from orchestrator.external import emulator_for   # --run-id, --external-agents/-world
+    em = emulator_for(args, cfg, connect=args.connect, progress=None if args.quiet else progress,
+                      log_dir=args.log_dir, trace_path=trace,
+                      observers=recorder.observers_of(recording))
     result = em.run()
     result["run"] = name
+    recorder.end_recording(recording, result)
     path = write_json(os.path.join(args.out, f"{name}.json"), result)
     print_summary(result, path)
+    recorder.serve_recording(recording)
     if result["status"] == "failed":
         print(f"subcdm run: {result.get('error')}", file=sys.stderr)
         return 1
@@ -52,4 +57,6 @@ def register(sub, add_run_flags):
     p.add_argument("--connect", help="external Zenoh router, e.g. tcp/HOST:7447 "
                                      "(default: an embedded router on a free loopback port)")
     p.add_argument("--log-dir", help="write each child process's output here")
+    from orchestrator.external import add_flags
+    add_flags(p)
     p.set_defaults(func=cmd_run)

@@ -16,6 +16,7 @@ from agent.seeding import derive_seed
 from world import sensors
 from world.floor import Floor
 from world.physics import Physics
+from world.spatial import pairs_within
 
 
 _new_sense = partial(tuple.__new__, Sense)   # Sense from one (tick, ground, proximity) tuple
@@ -68,6 +69,9 @@ class World:
         self.ids = list(range(cfg.robots))
         self.noise = cfg.noise.ground
         self._poses = self.physics.poses()
+        # one neighbour search per tick serves the proximity sensors and the radio
+        self.neighbour_range = max(cfg.comm.range, 2 * self.radius + body.proximity_range)
+        self._pairs_of = self._pairs = None
 
     def poses(self) -> np.ndarray:
         """(N, 3) x, y, theta at the start of the current tick."""
@@ -79,18 +83,31 @@ class World:
     def true_ground(self) -> np.ndarray:
         return sensors.ground(self._poses, self.floor)
 
+    def neighbours(self):
+        """(a, b, d): pairs of robot indices within ``neighbour_range`` at the
+        current poses, with distances (``world.spatial.pairs_within``; not
+        sorted: neither user needs it). Computed once per tick: the proximity
+        sensors use the near ones and the in-process engine hands them to the
+        range gate for the next tick, so the grid search runs once per tick
+        instead of twice."""
+        poses = self._poses
+        if self._pairs_of is not poses:
+            self._pairs = pairs_within(poses[:, :2], self.neighbour_range, ordered=False)
+            self._pairs_of = poses
+        return self._pairs
+
     def sense(self, tick: int) -> list:
         """Senses of every robot at ``tick`` (perception noise drawn here)."""
         poses = self._poses
         g = sensors.apply_noise(sensors.ground(poses, self.floor), self.noise, self.noise_rng)
-        prox = sensors.proximity(poses, self.radius, self.cfg.body.proximity_range,
-                                 self.cfg.arena.size)
-        # Most robots see nothing: converting only the rows that see something
-        # (and a fresh list of zeros for the others) beats ``prox.tolist()``.
+        prox, candidates = sensors.proximity_rows(poses, self.radius, self.cfg.body.proximity_range,
+                                                  self.cfg.arena.size, self.neighbours())
+        # Most robots see nothing: converting only the rows that may see
+        # something (and a fresh list of zeros for the others) beats
+        # ``prox.tolist()``.
         width = prox.shape[1]
         rows = [[0.0] * width for _ in range(len(prox))]
-        seen = np.flatnonzero(prox.any(axis=1))
-        for k, row in zip(seen.tolist(), prox[seen].tolist()):
+        for k, row in zip(candidates.tolist(), prox[candidates].tolist()):
             rows[k] = row
         # tuple.__new__ builds the NamedTuples without a Python-level call each
         return list(map(_new_sense, zip(repeat(tick), g.tolist(), rows)))

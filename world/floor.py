@@ -28,18 +28,21 @@ class Floor:
     def black_fraction(self) -> float:
         return float(self.black.mean())
 
-    def _cell_index(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        top = self.cells - 1
-        ix = np.minimum(np.maximum((x / self.tile).astype(np.int64), 0), top)
-        iy = np.minimum(np.maximum((y / self.tile).astype(np.int64), 0), top)
-        return ix * self.cells + iy
+    def _cell_index(self, xy: np.ndarray) -> np.ndarray:
+        """Flat tile index of points with (x, y) in the last axis (clamped to
+        the floor, as points on or beyond the walls read the border tiles)."""
+        t = (xy / self.tile).astype(np.int64)
+        np.maximum(t, 0, out=t)
+        np.minimum(t, self.cells - 1, out=t)
+        return t[..., 0] * self.cells + t[..., 1]
 
     def is_white(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return ~self.black.ravel()[self._cell_index(x, y)]
+        return ~self.black.ravel()[self._cell_index(np.stack((x, y), axis=-1))]
 
-    def white_values(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """``is_white`` as float64: 1.0 white, 0.0 black (a new array)."""
-        return self._white_flat[self._cell_index(x, y)]
+    def white_values(self, xy: np.ndarray) -> np.ndarray:
+        """1.0 where the tile under a point (x, y in the last axis) is white,
+        0.0 where black: a new float64 array of the points' leading shape."""
+        return self._white_flat[self._cell_index(xy)]
 
     def image(self) -> np.ndarray:
         """uint8 image, row 0 at the top (max y), for viewers."""

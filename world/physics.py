@@ -20,12 +20,30 @@ import pymunk.batch as _batch
 # by numpy on all robots at once with the same IEEE operations as the scalar
 # formulas (np.cos/np.sin agree with math.cos/math.sin bit for bit here, and
 # the traces are checked to be unchanged). The batch API is marked
-# experimental (its packing order of several fields changed between 7.x
-# releases), so only one field is moved per call and every record is
-# identified by BODY_ID rather than by assumed order.
-_ID, _POSITION, _ANGLE = (_batch.BodyFields.BODY_ID, _batch.BodyFields.POSITION,
-                          _batch.BodyFields.ANGLE)
-_VELOCITY, _ANGULAR_VELOCITY = _batch.BodyFields.VELOCITY, _batch.BodyFields.ANGULAR_VELOCITY
+# experimental, and its packing order of several fields changed between 7.x
+# releases: so several fields share one call only where pymunk publishes the
+# packing (``get_body_layout``), otherwise each field gets its own call, and
+# every record is identified by BODY_ID rather than by assumed order.
+_F = _batch.BodyFields
+_SIZES = {_F.POSITION: 2, _F.ANGLE: 1, _F.VELOCITY: 2, _F.ANGULAR_VELOCITY: 1}
+
+
+def _groups(fields) -> list:
+    """Batch calls that move ``fields``: [(flags, record stride, columns)],
+    the columns being where the fields' components sit in a record, in the
+    order given."""
+    if hasattr(_batch, "get_body_layout"):
+        flags = fields[0]
+        for f in fields[1:]:
+            flags = flags | f
+        layout = _batch.get_body_layout(flags)
+        cols = [layout[f][0] + k for f in fields for k in range(_SIZES[f])]
+        return [(flags, layout.float_stride, np.array(cols))]
+    return [(f, _SIZES[f], np.arange(_SIZES[f])) for f in fields]
+
+
+_READ = _groups((_F.POSITION, _F.ANGLE))                  # -> x, y, theta
+_WRITE = _groups((_F.VELOCITY, _F.ANGULAR_VELOCITY))      # <- vx, vy, omega
 _STILL = (0.0, 0.0)
 
 WALL_THICKNESS = 0.1   # thick walls: no tunnelling at 3.2 cm per tick
@@ -60,6 +78,7 @@ class Physics:
         self.bodies = []
         self.down = []
         self._out = _batch.Buffer()   # reused for every read-out
+        self._writes = []
         self._layout_stale = True
 
     def add_robot(self, x: float, y: float, theta: float):
@@ -93,35 +112,36 @@ class Physics:
         """Map robots to the space's native body order (the order of batch
         records) and allocate the velocity records the batch setter reads."""
         self._out.clear()
-        _batch.get_space_bodies(self.space, _ID, self._out)
+        _batch.get_space_bodies(self.space, _F.BODY_ID, self._out)
         native = {int(bid): k for k, bid in
                   enumerate(np.frombuffer(self._out.int_buf(), dtype=np.uintp).tolist())}
-        self._records = len(native)          # robots + the static body of the walls
+        records = len(native)                # robots + the static body of the walls
         self._native = np.array([native[b.id] for b in self.bodies], dtype=np.int64)
         # The setter reads exactly one record per body, so the arrays hold every
         # body; records of bodies that are not robots stay zero.
-        self._velocity = np.zeros((self._records, 2))
-        self._angular = np.zeros(self._records)
-        self._velocity_in = _batch.Buffer()
-        self._velocity_in.set_float_buf(self._velocity.reshape(-1))
-        self._angular_in = _batch.Buffer()
-        self._angular_in.set_float_buf(self._angular)
+        self._writes = []
+        col = 0
+        for flags, stride, cols in _WRITE:
+            array = np.zeros((records, stride))
+            buffer = _batch.Buffer()
+            buffer.set_float_buf(array.reshape(-1))
+            self._writes.append((flags, array, buffer, self._native[:, None], cols,
+                                 slice(col, col + len(cols))))
+            col += len(cols)
         self._still = np.array(self.down, dtype=bool)
         self._layout_stale = False
         self._state = self._read_state()
 
     def _read_state(self) -> np.ndarray:
         """(N, 3) x, y, theta of the robots, a new array."""
-        out = self._out
-        out.clear()
-        _batch.get_space_bodies(self.space, _POSITION, out)
-        xy = np.frombuffer(out.float_buf(), dtype=np.float64).reshape(-1, 2)
-        state = np.empty((len(self.bodies), 3))
-        state[:, :2] = xy[self._native]
-        out.clear()
-        _batch.get_space_bodies(self.space, _ANGLE, out)
-        state[:, 2] = np.frombuffer(out.float_buf(), dtype=np.float64)[self._native]
-        return state
+        out, native = self._out, self._native[:, None]
+        parts = []
+        for flags, stride, cols in _READ:
+            out.clear()
+            _batch.get_space_bodies(self.space, flags, out)
+            records = np.frombuffer(out.float_buf(), dtype=np.float64).reshape(-1, stride)
+            parts.append(records[native, cols])
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
     def poses(self) -> np.ndarray:
         """(N, 3) x, y, theta now. A new array after every step: callers keep
@@ -143,19 +163,19 @@ class Physics:
             wheels = [_STILL if w is None else w for w in wheels]
         lr = np.fromiter(chain.from_iterable(wheels), np.float64, 2 * n).reshape(n, 2)
         cap = self.max_speed
-        left = np.minimum(cap, np.maximum(-cap, lr[:, 0]))
-        right = np.minimum(cap, np.maximum(-cap, lr[:, 1]))
+        lr = np.minimum(cap, np.maximum(-cap, lr))
+        left, right = lr[:, 0], lr[:, 1]
         v = 0.5 * (left + right)
         a = self._state[:, 2]                # the bodies' angles now
-        vx, vy, w = v * np.cos(a), v * np.sin(a), (right - left) / self.wheel_base
+        vel = np.empty((n, 3))               # vx, vy, omega
+        np.multiply(v, np.cos(a), out=vel[:, 0])
+        np.multiply(v, np.sin(a), out=vel[:, 1])
+        np.divide(right - left, self.wheel_base, out=vel[:, 2])
         if still.any():
-            vx[still] = vy[still] = w[still] = 0.0
-        native = self._native
-        self._velocity[native, 0] = vx
-        self._velocity[native, 1] = vy
-        self._angular[native] = w
-        _batch.set_space_bodies(self.space, _VELOCITY, self._velocity_in)
-        _batch.set_space_bodies(self.space, _ANGULAR_VELOCITY, self._angular_in)
+            vel[still] = 0.0
+        for flags, array, buffer, rows, cols, part in self._writes:
+            array[rows, cols] = vel[:, part]
+            _batch.set_space_bodies(self.space, flags, buffer)
         sub = dt / SUBSTEPS
         for _ in range(SUBSTEPS):
             self.space.step(sub)

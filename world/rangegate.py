@@ -10,6 +10,7 @@ neither send nor receive.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -19,12 +20,39 @@ from world.spatial import pairs_within
 _TWO_PI = 2.0 * math.pi
 
 
+@lru_cache(maxsize=8)
+def _indices(n: int) -> list:
+    """[0, 1, ..., n - 1], to recognise ids that are plain indices."""
+    return list(range(n))
+
+
+def _order_by(first: np.ndarray, second: np.ndarray, lo: int, span: int) -> np.ndarray:
+    """Indices that sort by (first, second), both ids in [lo, lo + span). One
+    argsort of first * span + second: np.lexsort is several times slower."""
+    if span * span >= 1 << 62:      # absurdly spread ids would overflow the key
+        return np.lexsort((second, first))
+    if lo:
+        first, second = first - lo, second - lo
+    return np.argsort(first * span + second)
+
+
 def route(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommParams,
           rng: np.random.Generator, muted=frozenset()) -> dict:
     """``ids[k]`` is the robot whose pose is ``poses[k]`` = (x, y, theta) at the
     tick of sending; ``outboxes`` maps sender id to payload (absent or None:
     silent). Returns receiver id -> list of Received, sorted by sender id, for
     every robot in ``ids`` that is not muted."""
+    return route_with_pairs(send_tick, ids, poses, outboxes, comm, rng, muted)
+
+
+def route_with_pairs(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommParams,
+                     rng: np.random.Generator, muted=frozenset(), pairs=None,
+                     pairs_range: float = 0.0) -> dict:
+    """``route``, optionally with the neighbour pairs of ``poses`` already
+    known: ``pairs`` = (a, b, d) as ``pairs_within(poses[:, :2], pairs_range)``
+    gives them (in any order), with pairs_range >= comm.range (the in-process
+    engine reuses the World's, computed for the proximity sensors). Same
+    result as ``route``: deliveries are put in order here."""
     if muted:
         inboxes = {rid: [] for rid in ids if rid not in muted}
     else:
@@ -32,44 +60,68 @@ def route(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommPara
     if comm.period > 1 and send_tick % comm.period:
         return inboxes
     n = len(ids)
-    get = outboxes.get
-    sending = np.fromiter((get(rid) is not None and rid not in muted for rid in ids), bool, n)
+    if None in outboxes.values():
+        get = outboxes.get
+        sending = np.fromiter((get(rid) is not None for rid in ids), bool, n)
+    else:   # the engine's outboxes hold only real broadcasts: a C-level map suffices
+        sending = np.fromiter(map(outboxes.__contains__, ids), bool, n)
+    listening = np.fromiter((rid not in muted for rid in ids), bool, n) if muted else None
+    if muted:
+        sending &= listening
     if not sending.any():
         return inboxes
-    a, b, d = pairs_within(poses[:, :2], comm.range)
+    if pairs is None:
+        a, b, d = pairs_within(poses[:, :2], comm.range)
+    elif pairs_range > comm.range:
+        a, b, d = pairs
+        keep = np.flatnonzero(d <= comm.range)
+        a, b, d = a[keep], b[keep], d[keep]
+    elif pairs_range == comm.range:
+        a, b, d = pairs
+    else:
+        raise ValueError(f"pairs within {pairs_range} m cannot serve a {comm.range} m radio")
     # directed deliveries: a -> b and b -> a
     src = np.concatenate((a, b))
     dst = np.concatenate((b, a))
     dist = np.concatenate((d, d))
-    ok = sending[src]
-    if muted:
-        ok &= np.fromiter((rid not in muted for rid in ids), bool, n)[dst]
-    src, dst, dist = src[ok], dst[ok], dist[ok]
+    if muted or not sending.all():
+        ok = sending[src]
+        if muted:
+            ok &= listening[dst]
+        ok = np.flatnonzero(ok)
+        src, dst, dist = src[ok], dst[ok], dist[ok]
     if len(src) == 0:
         return inboxes
-    id_arr = np.asarray(ids)
-    src_id, dst_id = id_arr[src], id_arr[dst]
+    # Ids are usually the indices themselves (0..n-1): then the id lookups are
+    # skipped. Otherwise sort keys and senders come from the ids.
+    by_index = list(ids) == _indices(n)
+    if by_index:
+        src_id, dst_id, lo, span = src, dst, 0, n
+    else:
+        id_arr = np.asarray(ids)
+        src_id, dst_id = id_arr[src], id_arr[dst]
+        lo, span = min(ids), max(ids) - min(ids) + 1
     if comm.drop > 0.0:
         # one draw per delivery, in (sender, receiver) order
-        order = np.lexsort((dst_id, src_id))
+        order = _order_by(src_id, dst_id, lo, span)
         keep = order[rng.random(len(order)) >= comm.drop]
-        src, dst, dist, src_id, dst_id = src[keep], dst[keep], dist[keep], src_id[keep], dst_id[keep]
-        if len(src) == 0:
+        if len(keep) == 0:
             return inboxes
+        src, dst, dist, src_id, dst_id = src[keep], dst[keep], dist[keep], src_id[keep], dst_id[keep]
     # Grouped by receiver, each group sorted by sender: every inbox is then
     # one slice of a single list of tuples built by zip, far cheaper than
     # appending delivery by delivery.
-    order = np.lexsort((src_id, dst_id))
-    src, dst, dist, src_id, dst_id = src[order], dst[order], dist[order], src_id[order], dst_id[order]
-    dx = poses[src, 0] - poses[dst, 0]
-    dy = poses[src, 1] - poses[dst, 1]
-    bearing = np.arctan2(dy, dx) - poses[dst, 2]
+    order = _order_by(dst_id, src_id, lo, span)
+    src, dst, dist = src[order], dst[order], dist[order]
+    src_id, dst_id = (src, dst) if by_index else (src_id[order], dst_id[order])
+    x, y = poses[:, 0], poses[:, 1]
+    bearing = np.arctan2(y[src] - y[dst], x[src] - x[dst]) - poses[:, 2][dst]
     bearing = (bearing + math.pi) % _TWO_PI - math.pi
     senders = src_id.tolist()
     # plain tuples shaped like Received: building NamedTuples is the hot spot
     items = list(zip(senders, dist.tolist(), bearing.tolist(), map(outboxes.__getitem__, senders)))
     cuts = (np.flatnonzero(dst_id[1:] != dst_id[:-1]) + 1).tolist()
     receivers = dst_id[[0] + cuts].tolist()
-    for r, lo, hi in zip(receivers, [0] + cuts, cuts + [len(items)]):
-        inboxes[r] = items[lo:hi]
+    for r, first, last in zip(receivers, [0] + cuts, cuts + [len(items)]):
+        inboxes[r] = items[first:last]
     return inboxes

@@ -4,8 +4,9 @@ Performance notes: with ~100 robots each numpy call costs more in overhead
 than in arithmetic, and cos/sin over all N x 24 rays (~20 us each) dominated
 the proximity model although most robots see nothing. So rays are only
 evaluated for the robots that can see something: those near a wall and those
-with another robot within 2 * radius + reach. Every value is computed with
-the same formula as for the full array, so the readings are bit-identical.
+with another robot within 2 * radius + reach (from the World's one neighbour
+search per tick). Every value is computed with the same formula as for the
+full array, so the readings are bit-identical to evaluating every ray.
 """
 from __future__ import annotations
 
@@ -15,20 +16,26 @@ from agent.params import GROUND_OFFSETS, PROXIMITY_ANGLES
 from world.spatial import pairs_within
 
 _GROUND = np.array(GROUND_OFFSETS)          # (4, 2) body frame
-_GROUND_X = np.ascontiguousarray(_GROUND[:, 0])
-_GROUND_Y = np.ascontiguousarray(_GROUND[:, 1])
+_GROUND_OX = _GROUND[:, 0:1].copy()                            # (4, 1): ox_k for x and y
+_GROUND_OY = np.stack((-_GROUND[:, 1], _GROUND[:, 1]), axis=1)  # (4, 2): -oy_k for x, +oy_k for y
 _ANGLES = np.array(PROXIMITY_ANGLES)        # (24,)
 # A robot whose centre is farther than radius + reach (+ this slack, far above
 # rounding error) from every wall cannot see a wall with any ray.
 _WALL_SLACK = 1e-6
+_NONE = np.zeros(0, dtype=np.int64)
 
 
 def ground(poses: np.ndarray, floor) -> np.ndarray:
     """(N, 4) readings: 1.0 white, 0.0 black, no noise."""
-    c, s = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
-    gx = poses[:, 0:1] + c * _GROUND_X - s * _GROUND_Y
-    gy = poses[:, 1:2] + s * _GROUND_X + c * _GROUND_Y
-    return floor.white_values(gx, gy)
+    # Sensor k of a robot at (x, y, th) is at
+    #   gx = x + cos(th) * ox_k - sin(th) * oy_k,  gy = y + sin(th) * ox_k + cos(th) * oy_k
+    # computed for x and y at once on (N, 4, 2) arrays (x, y in the last axis):
+    # (p + cs * ox) + sc * (-oy, +oy), which is the same IEEE arithmetic as the
+    # two formulas (a - b == a + (-b) and -(s * o) == s * (-o) exactly).
+    cs = np.concatenate((np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])), axis=1)[:, None, :]
+    sc = cs[..., ::-1]
+    gxy = (poses[:, None, 0:2] + cs * _GROUND_OX) + sc * _GROUND_OY
+    return floor.white_values(gxy)
 
 
 def apply_noise(readings: np.ndarray, p: float, rng: np.random.Generator) -> np.ndarray:
@@ -41,48 +48,65 @@ def apply_noise(readings: np.ndarray, p: float, rng: np.random.Generator) -> np.
     return readings
 
 
-def proximity(poses: np.ndarray, radius: float, reach: float, size: float) -> np.ndarray:
+def proximity(poses: np.ndarray, radius: float, reach: float, size: float,
+              pairs=None) -> np.ndarray:
     """(N, 24) readings in [0, 1]: 1 - d / reach for the nearest obstacle (wall
-    or robot) along each ray from the body's rim, 0 if none within reach."""
+    or robot) along each ray from the body's rim, 0 if none within reach.
+    ``pairs``: (a, b, d) from ``pairs_within(poses[:, :2], R)`` for some
+    R >= 2 * radius + reach, if already known (the World shares them)."""
+    return proximity_rows(poses, radius, reach, size, pairs)[0]
+
+
+def proximity_rows(poses: np.ndarray, radius: float, reach: float, size: float, pairs=None):
+    """``proximity`` and the sorted indices of the robots that may see
+    something (all other rows are zero)."""
     n = len(poses)
     best = np.zeros((n, len(_ANGLES)))
     x, y = poses[:, 0], poses[:, 1]
     edge = radius + reach + _WALL_SLACK
     walled = np.flatnonzero((x < edge) | (x > size - edge) | (y < edge) | (y > size - edge))
-    a, b, _ = pairs_within(poses[:, :2], 2 * radius + reach)
+    near = 2 * radius + reach
+    if pairs is None:
+        a, b, _ = pairs_within(poses[:, :2], near)
+    else:
+        a, b, d = pairs
+        keep = np.flatnonzero(d <= near)
+        a, b = a[keep], b[keep]
     if len(walled) == 0 and len(a) == 0:
-        return best
-    # Rays of the robots that can see something: row k of dx/dy/ox/oy belongs
-    # to robot rows[k]; slot[robot] is that k.
-    rows = np.unique(np.concatenate((walled, a, b)))
-    slot = np.empty(n, dtype=np.int64)
-    slot[rows] = np.arange(len(rows))
-    ang = poses[rows, 2:3] + _ANGLES
-    dx, dy = np.cos(ang), np.sin(ang)
-    ox = poses[rows, 0:1] + radius * dx
-    oy = poses[rows, 1:2] + radius * dy
+        return best, _NONE
     if len(walled):
-        w = slot[walled]
-        wdx, wdy, wox, woy = dx[w], dy[w], ox[w], oy[w]
+        # rays from the rim of each robot near a wall, against the four walls
+        ang = poses[walled, 2:3] + _ANGLES
+        dx, dy = np.cos(ang), np.sin(ang)
+        ox = poses[walled, 0:1] + radius * dx
+        oy = poses[walled, 1:2] + radius * dy
         with np.errstate(divide="ignore", invalid="ignore"):
-            tx = np.where(wdx > 0, (size - wox) / wdx, np.where(wdx < 0, -wox / wdx, np.inf))
-            ty = np.where(wdy > 0, (size - woy) / wdy, np.where(wdy < 0, -woy / wdy, np.inf))
+            tx = np.where(dx > 0, (size - ox) / dx, np.where(dx < 0, -ox / dx, np.inf))
+            ty = np.where(dy > 0, (size - oy) / dy, np.where(dy < 0, -oy / dy, np.inf))
         t = np.maximum(np.minimum(tx, ty), 0.0)
         best[walled] = np.where(t <= reach, 1.0 - t / reach, 0.0)
     if len(a):
+        # rays of robot src against the disc of robot dst, for every close pair
+        # both ways (a robot in several pairs has its rays computed once per
+        # pair: cheaper than gathering them from a per-robot table)
         src = np.concatenate((a, b))
         dst = np.concatenate((b, a))
-        s = slot[src]
+        ang = poses[src, 2:3] + _ANGLES
+        dx, dy = np.cos(ang), np.sin(ang)
         # ray o + t d against the disc of radius ``radius`` around c
-        cx = poses[dst, 0:1] - ox[s]
-        cy = poses[dst, 1:2] - oy[s]
-        proj = cx * dx[s] + cy * dy[s]
-        disc = proj * proj - (cx * cx + cy * cy - radius * radius)
+        cx = poses[dst, 0:1] - (poses[src, 0:1] + radius * dx)
+        cy = poses[dst, 1:2] - (poses[src, 1:2] + radius * dy)
+        proj = cx * dx + cy * dy
+        c2 = cx * cx + cy * cy
+        r2 = radius * radius
+        disc = proj * proj - (c2 - r2)
         with np.errstate(invalid="ignore"):
             hit_t = proj - np.sqrt(disc)
-        inside = (cx * cx + cy * cy) <= radius * radius
+        inside = c2 <= r2
         hit_t = np.where(inside, 0.0, hit_t)
         hit = (disc >= 0) & (hit_t >= 0) & (hit_t <= reach) | inside
-        val = np.where(hit, 1.0 - np.clip(hit_t, 0.0, reach) / reach, 0.0)
+        # where hit, 0 <= hit_t <= reach already: no clipping needed
+        val = np.where(hit, 1.0 - hit_t / reach, 0.0)
         np.maximum.at(best, src, val)
-    return best
+        return best, np.unique(np.concatenate((walled, a, b)))
+    return best, walled

@@ -1,22 +1,23 @@
 """Uniform-grid neighbour search: all pairs within a radius in O(N) for a
 bounded density, instead of comparing all N^2 pairs.
 
-Performance notes (this runs twice per tick, for the proximity sensors and the
-range gate, usually on ~100 points, where numpy's per-call overhead rather
-than arithmetic dominates):
+Performance notes. This runs every tick on ~100 points, where each numpy call
+costs a few microseconds of overhead and the arithmetic almost nothing, so
+the code is written to make few calls, each over all points at once:
 - the grid is a dense table of per-cell counts (``np.bincount``) over points
   sorted by cell, and the five half-neighbourhood cells of every point are
   looked up in one vectorised pass;
 - candidates are generated in sorted-position space, where "same cell, later
   point" is simply the positions after one's own, so no candidate is made
   twice and none has to be filtered out afterwards;
-- ``np.hypot`` is slow (~12 ns per element), so a squared-distance test with a
-  generous margin discards far candidates first and the exact hypot test is
-  applied to the few survivors only. The margin can only keep extra
-  candidates, never lose one, so the result is exactly the plain definition.
+- ``np.hypot`` is slow (~12 ns per element), so for many candidates a
+  squared-distance test with a generous margin discards far ones first; the
+  margin can only keep extra candidates, never lose one, and the exact
+  ``hypot`` test decides, so the result is exactly the plain definition.
 """
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -27,7 +28,8 @@ _HALF = ((1, -1), (1, 0), (1, 1), (0, 1))
 _EMPTY = np.zeros(0, dtype=np.int64)
 # hypot(dx, dy) <= r implies dx*dx + dy*dy <= r*r * (1 + 1e-9) in floating point
 _MARGIN = 1.0 + 1e-9
-_MAX_CELLS_PER_POINT = 16
+_PREFILTER_ABOVE = 2000     # candidates; below this one hypot over all is cheaper
+_MAX_CELLS_PER_POINT = 16   # dense table size bound for sparse points
 
 
 @lru_cache(maxsize=16)
@@ -38,50 +40,57 @@ def _positions(n: int) -> np.ndarray:
     return p
 
 
-def pairs_within(xy: np.ndarray, radius: float):
+def pairs_within(xy: np.ndarray, radius: float, ordered: bool = True):
     """Index pairs (i, j), i < j, with ``np.hypot(xi - xj, yi - yj) <= radius``,
-    sorted by (i, j), and those distances."""
+    and those distances; sorted by (i, j) unless ``ordered`` is False (then
+    in an order that depends only on ``xy``)."""
     n = len(xy)
     if n < 2:
         return _EMPTY, _EMPTY, np.zeros(0)
-    x, y = xy[:, 0], xy[:, 1]
     cell = radius
-    xmin, ymin = x.min(), y.min()
-    span = max(x.max() - xmin, y.max() - ymin) / radius + 3
-    if span * span > _MAX_CELLS_PER_POINT * n + 4096:
+    c = np.floor(xy / cell)                         # (n, 2) cell coordinates
+    (cx0, cy0), (cx1, cy1) = c.min(axis=0).tolist(), c.max(axis=0).tolist()
+    if (cx1 - cx0 + 3) * (cy1 - cy0 + 3) > _MAX_CELLS_PER_POINT * n + 4096:
         # Sparse points in a large area: coarser cells keep the dense table
         # small. Any cell size >= radius finds every pair within radius.
-        cell = radius * span / np.sqrt(_MAX_CELLS_PER_POINT * n + 4096)
-    cx = np.floor(x / cell).astype(np.int64)
-    cy = np.floor(y / cell).astype(np.int64)
-    cx -= cx.min()
-    cy -= cy.min()
-    # A spare row and column, so dy = +-1 and dx = +1 never wrap into a cell
-    # that holds points.
-    ny = int(cy.max()) + 2
-    key = cx * ny + cy
-    counts = np.bincount(key, minlength=(int(cx.max()) + 2) * ny)
+        cell = radius * (max(cx1 - cx0, cy1 - cy0) + 3) / math.sqrt(_MAX_CELLS_PER_POINT * n + 4096)
+        c = np.floor(xy / cell)
+        (cx0, cy0), (cx1, cy1) = c.min(axis=0).tolist(), c.max(axis=0).tolist()
+    # Cells shifted to start at 0, with a spare row and column so dy = +-1 and
+    # dx = +1 never wrap into a cell that holds points; key = cx * ny + cy
+    # (a float dot product: small integers are exact in float64).
+    ny = int(cy1 - cy0) + 2
+    cells = (int(cx1 - cx0) + 2) * ny
+    key = ((c - (cx0, cy0)) @ np.array((float(ny), 1.0))).astype(np.int64)
+    counts = np.bincount(key, minlength=cells)
     order = np.argsort(key, kind="stable")          # point at each sorted position
     skey = key[order]
-    start = np.cumsum(counts) - counts              # first sorted position of each cell
+    end = np.cumsum(counts)                         # one past the last sorted position of a cell
+    start = end - counts
     pos = np.arange(n, dtype=np.int64)
     # Candidate ranges of sorted positions for each (lookup, point): first the
     # rest of the point's own cell, then its four half-neighbourhood cells.
     nkey = skey + np.array([dx * ny + dy for dx, dy in _HALF], dtype=np.int64)[:, None]
     lo = np.concatenate((pos + 1, start[nkey].ravel()))
-    cnt = np.concatenate((start[skey] + counts[skey] - pos - 1, counts[nkey].ravel()))
+    cnt = np.concatenate((end[skey] - pos - 1, counts[nkey].ravel()))
     total = int(cnt.sum())
     if total == 0:
         return _EMPTY, _EMPTY, np.zeros(0)
     p = np.repeat(_positions(n), cnt)
     q = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt) + np.arange(total)
     i, j = order[p], order[q]
+    x, y = xy[:, 0], xy[:, 1]
     dx, dy = x[i] - x[j], y[i] - y[j]
-    near = np.flatnonzero(dx * dx + dy * dy <= radius * radius * _MARGIN)
-    i, j = i[near], j[near]
+    if total > _PREFILTER_ABOVE:
+        near = np.flatnonzero(dx * dx + dy * dy <= radius * radius * _MARGIN)
+        i, j, dx, dy = i[near], j[near], dx[near], dy[near]
+    # hypot(xi - xj, yi - yj) == hypot(xj - xi, yj - yi) exactly (negation is
+    # exact and hypot takes magnitudes), so the order within a pair is free
+    d = np.hypot(dx, dy)
+    keep = np.flatnonzero(d <= radius)
+    i, j, d = i[keep], j[keep], d[keep]
     a, b = np.minimum(i, j), np.maximum(i, j)
-    d = np.hypot(x[a] - x[b], y[a] - y[b])
-    keep = d <= radius
-    a, b, d = a[keep], b[keep], d[keep]
+    if not ordered:
+        return a, b, d
     srt = np.argsort(a * n + b)                     # (a, b) is unique: one key suffices
     return a[srt], b[srt], d[srt]

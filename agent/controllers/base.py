@@ -6,9 +6,19 @@ returns wheel speeds, an optional broadcast and its telemetry.
 """
 from __future__ import annotations
 
+from functools import partial
+
 from agent.controllers.dmvd import Dmvd, ground_colour
 from agent.controllers.walk import RandomWalk
+from agent.messages import Output, Telemetry
 from agent.params import ControllerParams
+
+# Output and Telemetry built straight from a tuple of all their fields. A
+# NamedTuple's generated __new__ is a Python-level call; every robot makes two
+# per tick, so the hot controllers use these (the same objects, all fields,
+# Telemetry's ``final`` included, must be given).
+make_output = partial(tuple.__new__, Output)
+make_telemetry = partial(tuple.__new__, Telemetry)
 
 
 class Controller:

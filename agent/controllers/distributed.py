@@ -7,7 +7,7 @@ raises its own s_i by one.
 from __future__ import annotations
 
 from agent.controllers.base import Controller, make_output, make_telemetry
-from agent.controllers.dmvd import DISSEMINATE
+from agent.controllers.dmvd import DISSEMINATE, ground_colour
 from agent.controllers.walk import exp_ticks
 from agent.messages import Output
 from agent.params import ROLE_DM, ROLE_RELAY
@@ -124,7 +124,7 @@ class DistributedController(Controller):
                 self.relay.entries = {}
         if self.member:
             dmvd = self.dmvd
-            colour = self.colour(sense)
+            colour = ground_colour(sense.ground, self.rng)   # = self.colour(sense), inlined
             # DMVD listens only while disseminating; building the list of
             # everything heard is skipped while it explores.
             if dmvd.state == DISSEMINATE:

@@ -27,10 +27,11 @@ def ground_colour(ground, rng) -> int:
 
 class Dmvd:
     __slots__ = ("p", "rng", "tick_rate", "opinion", "state", "remaining",
-                 "t_o", "t_e", "quality", "heard", "last_two")
+                 "t_o", "t_e", "quality", "heard", "last_two", "_two")
 
     def __init__(self, p: DmvdParams, rng, tick_rate: int, opinion: int):
         self.p, self.rng, self.tick_rate = p, rng, tick_rate
+        self._two = p.voter_rule == "two-neighbours"
         self.opinion = opinion
         self.quality = 0.0
         self.heard = {}
@@ -67,8 +68,13 @@ class Dmvd:
                 self.last_two = []
                 return True
             return False
-        for rid, op in neighbours:
-            self.hear(rid, op)
+        if self._two:
+            for rid, op in neighbours:
+                self.hear(rid, op)
+        else:
+            heard = self.heard       # ``hear`` inlined: once per message per tick
+            for rid, op in neighbours:
+                heard[rid] = op
         if self.remaining <= 0:
             self.vote()
             self.start()

@@ -1,15 +1,20 @@
 """Whole-swarm DMVD baseline: every robot decides, all the time."""
 from __future__ import annotations
 
-from agent.controllers.base import Controller, disseminated
-from agent.messages import Output, Telemetry
+from agent.controllers.base import Controller, disseminated, make_output, make_telemetry
+from agent.controllers.dmvd import DISSEMINATE, ground_colour
+from agent.messages import Output
 from agent.params import ROLE_DM
 
 
 class SwarmController(Controller):
     def step(self, sense, inbox) -> Output:
-        diss = self.dmvd.step(self.colour(sense), disseminated(inbox))
+        dmvd = self.dmvd
+        colour = ground_colour(sense.ground, self.rng)   # = self.colour(sense), inlined
+        # DMVD listens only while disseminating: no need to scan the inbox
+        # while it explores
+        diss = dmvd.step(colour, disseminated(inbox) if dmvd.state == DISSEMINATE else ())
         command = self.walk.step(sense.proximity)
-        op = self.dmvd.opinion
+        op = dmvd.opinion
         broadcast = {"o": op, "d": 1} if diss else None
-        return Output(command, broadcast, Telemetry(op, ROLE_DM, 0, None))
+        return make_output((command, broadcast, make_telemetry((op, ROLE_DM, 0, None, None))))

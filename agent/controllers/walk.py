@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from itertools import compress
 
 from agent.params import PROXIMITY_ANGLES, WalkParams
 
@@ -21,7 +22,7 @@ def exp_ticks(rng, mean_ticks: float) -> int:
 
 class RandomWalk:
     __slots__ = ("p", "rng", "tick_rate", "state", "remaining", "turn", "direction",
-                 "_hard", "_soft", "_none", "_cone")
+                 "_hard", "_soft", "_none", "_cone", "_v")
 
     def __init__(self, p: WalkParams, rng, tick_rate: int):
         self.p, self.rng, self.tick_rate = p, rng, tick_rate
@@ -29,13 +30,14 @@ class RandomWalk:
         self._soft = math.radians(p.soft_turn_deg)
         self._none = math.radians(p.no_turn_deg)
         self._cone = math.radians(p.avoid_angle_deg)
+        self._v = p.max_speed
         self.turn = NO_TURN
         self.direction = 1
         self.state = STRAIGHT
         self.remaining = exp_ticks(rng, p.straight_mean_s * tick_rate)
 
     def step(self, proximity) -> tuple:
-        v = self.p.max_speed
+        v = self._v
         self.remaining -= 1
         if self.state == ROTATE:
             if self.remaining <= 0:
@@ -51,8 +53,11 @@ class RandomWalk:
         if not any(proximity):
             self.turn = NO_TURN
             return (v, v)
+        # Sum over the rays that see something only (compress skips zero
+        # readings in C): adding r * c = +-0.0 never changes a sum that starts
+        # at +0.0, so the result is bit-identical to summing all 24 rays.
         sx = sy = 0.0
-        for r, c, s in zip(proximity, _COS, _SIN):
+        for r, c, s in compress(zip(proximity, _COS, _SIN), proximity):
             sx += r * c
             sy += r * s
         angle = math.atan2(sy, sx)

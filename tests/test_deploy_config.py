@@ -1,0 +1,299 @@
+"""The deploy/ files agree with the code (issue 6): the compose file, the
+Kubernetes manifests, the Dockerfile, the entrypoint and the router config are
+parsed and checked against the service names, ports, entry points, flags and
+environment variables the code really has. No Docker engine or cluster runs."""
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import re
+import tomllib
+from importlib.metadata import version
+
+import pytest
+import yaml
+import zenoh
+
+from agent.identity import hostname_ordinal, parse_id_spec
+from orchestrator import acl
+from orchestrator.cli import build_parser
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEPLOY = os.path.join(ROOT, "deploy")
+ZENOH_PORT = 7447
+ZENOH_VERSION = version("eclipse-zenoh")
+SECRET_FILES = {"router.txt", "orchestrator.txt", "world.txt", "gate.txt", "claim.txt",
+                "robots.txt"}
+
+
+def read(*parts) -> str:
+    with open(os.path.join(ROOT, *parts), encoding="utf-8") as fh:
+        return fh.read()
+
+
+def code_env_vars() -> set:
+    """Every SUBCDM_* variable the Python code reads."""
+    names = set()
+    for pkg in ("agent", "world", "orchestrator"):
+        for dirpath, _, files in os.walk(os.path.join(ROOT, pkg)):
+            for f in files:
+                if f.endswith(".py"):
+                    names |= set(re.findall(r"SUBCDM_[A-Z_]+", read(dirpath, f)))
+    return names
+
+
+def entrypoint_roles() -> dict:
+    """role -> the program the entrypoint runs for it."""
+    text = read("deploy", "entrypoint.sh")
+    roles = {}
+    for m in re.finditer(r"^  ([a-z|-]+)\)\n(.*?);;", text, re.S | re.M):
+        exec_line = re.search(r"exec (.+)", m.group(2))
+        for role in m.group(1).split("|"):
+            roles[role] = exec_line.group(1).strip() if exec_line else None
+    return roles
+
+
+def check_role_args(argv: list, where: str):
+    """A container's command: a known role, and arguments its program accepts."""
+    roles = entrypoint_roles()
+    role, rest = argv[0], [str(a) for a in argv[1:]]
+    assert role in roles and role not in ("help", "-h", "--help"), f"{where}: unknown role {role!r}"
+    program = roles[role]
+    m = re.match(r"python -m ([\w.]+)", program)
+    if m:
+        assert importlib.util.find_spec(m.group(1)) is not None, f"{where}: no module {m.group(1)}"
+        mod = importlib.import_module(m.group(1))
+        main = getattr(mod, "main", None) or importlib.import_module(m.group(1) + ".node").main
+        assert callable(main), where
+    if role == "orchestrator":
+        # the entrypoint adds --connect and --run-id; the parser must take it all
+        scripts = tomllib.loads(read("pyproject.toml"))["project"]["scripts"]
+        assert program.startswith("subcdm run") and scripts["subcdm"] == "orchestrator.cli:main"
+        args = build_parser().parse_args(["run", "--connect", f"tcp/router:{ZENOH_PORT}",
+                                          "--run-id", "r1", *rest])
+        assert args.func.__name__ == "cmd_run"
+        return args
+    return None
+
+
+def interpolate(value, env=None):
+    """Compose ${NAME:-default} with the defaults (or ``env``)."""
+    env = env or {}
+    return re.sub(r"\$\{(\w+):-([^}]*)\}", lambda m: env.get(m.group(1), m.group(2)), str(value))
+
+
+def yaml_docs(path):
+    with open(path, encoding="utf-8") as fh:
+        return [d for d in yaml.safe_load_all(fh) if d]
+
+
+# -- compose ------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def compose():
+    return yaml.safe_load(read("deploy", "compose.yaml"))
+
+
+def test_compose_services_images_and_ports(compose):
+    services = compose["services"]
+    assert set(services) == {"router", "orchestrator", "world", "gate", "agent"}
+    router = services["router"]
+    # the official image, of the Zenoh version the Python package speaks
+    assert router["image"] == f"eclipse/zenoh:{ZENOH_VERSION}"
+    assert f"{ZENOH_PORT}:{ZENOH_PORT}" in router["ports"]
+    conf = router["command"][router["command"].index("-c") + 1]
+    mounts = {v.split(":")[1]: v.split(":")[0] for v in router["volumes"]}
+    assert mounts[conf] == "./zenoh/router.json5"
+    dictionary = acl.router_config()["transport"]["auth"]["usrpwd"]["dictionary_file"]
+    assert mounts[dictionary] == "./secrets/router.txt"
+    for name in ("orchestrator", "world", "gate", "agent"):
+        s = services[name]
+        assert s["build"]["dockerfile"] == "deploy/Dockerfile"
+        assert os.path.exists(os.path.join(DEPLOY, s["build"]["context"], s["build"]["dockerfile"]))
+        # every process reaches the router service on the Zenoh port
+        assert interpolate(s["environment"]["SUBCDM_CONNECT"]) == f"tcp/router:{ZENOH_PORT}"
+        assert "router" in s["depends_on"]
+
+
+def test_compose_commands_roles_and_environment(compose):
+    services = compose["services"]
+    known = code_env_vars()
+    secrets = compose["secrets"]
+    for name in ("orchestrator", "world", "gate", "agent"):
+        s = services[name]
+        cmd = [interpolate(a) for a in s["command"]]
+        args = check_role_args(cmd, f"compose service {name}")
+        assert cmd[0] == {"orchestrator": "orchestrator", "world": "world", "gate": "gate",
+                          "agent": "agent"}[name]
+        env = s["environment"]
+        assert set(env) <= known, f"{name}: variables the code never reads: {set(env) - known}"
+        assert interpolate(env["SUBCDM_RUN"])
+        # its credentials: a compose secret from one of the generated files
+        (secret,) = s["secrets"]
+        assert env["SUBCDM_CREDENTIALS"] == f"/run/secrets/{secret}"
+        assert os.path.basename(secrets[secret]["file"]) in SECRET_FILES
+        if name == "orchestrator":
+            assert args.external_agents and args.external_world
+            replicas = int(interpolate(services["agent"]["deploy"]["replicas"]))
+            assert int(args.robots) == replicas, "one agent container per robot"
+            assert "./results:/results" in s["volumes"] and args.out == "/results"
+    agent = services["agent"]["environment"]
+    assert parse_id_spec(agent["SUBCDM_ROBOT_ID"])[1], "compose agents claim their ids"
+    assert services["agent"]["secrets"] == ["claim"]
+
+
+# -- Kubernetes -----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def kustomization():
+    return yaml.safe_load(read("deploy", "kustomization.yaml"))
+
+
+@pytest.fixture(scope="module")
+def manifests(kustomization):
+    objs = []
+    for res in kustomization["resources"]:
+        path = os.path.join(DEPLOY, res)
+        assert os.path.exists(path), res
+        objs += yaml_docs(path)
+    return {(o["kind"], o["metadata"]["name"]): o for o in objs}
+
+
+def containers(obj):
+    return obj["spec"]["template"]["spec"]["containers"]
+
+
+def test_manifests_names_ports_and_generated_objects(manifests, kustomization):
+    ns = kustomization["namespace"]
+    assert ("Namespace", ns) in manifests
+    for (kind, name), o in manifests.items():
+        if kind != "Namespace":
+            assert o["metadata"].get("namespace") == ns, (kind, name)
+    # config map and secrets come from the generators, from real or generated files
+    generated = {g["name"]: g for g in kustomization["configMapGenerator"]}
+    generated.update({g["name"]: g for g in kustomization["secretGenerator"]})
+    for g in generated.values():
+        for spec in g["files"]:
+            src = spec.split("=", 1)[1]
+            if src.startswith("secrets/"):
+                assert os.path.basename(src) in SECRET_FILES, src
+            else:
+                assert os.path.exists(os.path.join(DEPLOY, src)), src
+    used = set()
+    for o in manifests.values():
+        if "template" not in o.get("spec", {}):
+            continue
+        for v in o["spec"]["template"]["spec"].get("volumes", []):
+            name = (v.get("configMap") or {}).get("name") or (v.get("secret") or {}).get("secretName")
+            if name:
+                used.add(name)
+    assert used <= set(generated), used - set(generated)
+    # the router: the official image, its config and dictionary where the config says
+    router = manifests[("Deployment", "subcdm-router")]
+    (z,) = containers(router)
+    assert z["image"] == f"eclipse/zenoh:{ZENOH_VERSION}"
+    assert [p["containerPort"] for p in z["ports"]] == [ZENOH_PORT]
+    conf = z["args"][z["args"].index("-c") + 1]
+    mounts = {m["mountPath"]: m for m in z["volumeMounts"]}
+    assert mounts[conf]["subPath"] == "router.json5"
+    dictionary = acl.router_config()["transport"]["auth"]["usrpwd"]["dictionary_file"]
+    assert dictionary in mounts
+    svc = manifests[("Service", "subcdm-router")]
+    assert svc["spec"]["selector"] == router["spec"]["template"]["metadata"]["labels"]
+    assert [(p["port"], p["targetPort"]) for p in svc["spec"]["ports"]] == [(ZENOH_PORT, ZENOH_PORT)]
+    run = manifests[("ConfigMap", "subcdm-run")]["data"]
+    assert run["SUBCDM_CONNECT"] == f"tcp/{svc['metadata']['name']}:{ZENOH_PORT}"
+    assert set(run) <= code_env_vars()
+
+
+def test_manifests_roles_environment_and_robot_ids(manifests, kustomization):
+    known = code_env_vars()
+    image = kustomization["images"][0]["name"]
+    run = manifests[("ConfigMap", "subcdm-run")]
+    orchestrator_args = None
+    for (kind, name), o in manifests.items():
+        if kind not in ("Job", "StatefulSet"):
+            continue
+        (c,) = containers(o)
+        assert c["image"].split(":")[0] == image, name
+        args = check_role_args(c["args"], f"{kind} {name}")
+        if args is not None:
+            orchestrator_args = args
+        assert [e["configMapRef"]["name"] for e in c["envFrom"]] == [run["metadata"]["name"]]
+        env = {e["name"]: e["value"] for e in c.get("env", [])}
+        assert set(env) <= known, f"{name}: {set(env) - known}"
+        mount = {m["name"]: m["mountPath"] for m in c["volumeMounts"]}["credentials"]
+        assert os.path.dirname(env["SUBCDM_CREDENTIALS"]) == mount
+    assert orchestrator_args.external_agents and orchestrator_args.external_world
+    sts = manifests[("StatefulSet", "subcdm-agent")]
+    assert sts["spec"]["replicas"] == int(orchestrator_args.robots)
+    assert sts["spec"]["podManagementPolicy"] == "Parallel"
+    headless = manifests[("Service", sts["spec"]["serviceName"])]
+    assert headless["spec"]["clusterIP"] == "None"
+    # pod <name>-<k> is robot k
+    (c,) = containers(sts)
+    spec = {e["name"]: e["value"] for e in c["env"]}["SUBCDM_ROBOT_ID"]
+    os.environ["HOSTNAME"], old = f"{sts['metadata']['name']}-17", os.environ.get("HOSTNAME")
+    try:
+        fixed, claim, want = parse_id_spec(spec)
+        assert want == 17 and hostname_ordinal() == 17
+    finally:
+        if old is None:
+            os.environ.pop("HOSTNAME")
+        else:
+            os.environ["HOSTNAME"] = old
+
+
+# -- image, entrypoint, router config, docs ------------------------------------------
+def test_dockerfile_installs_the_packages_and_the_entrypoint():
+    text = read("deploy", "Dockerfile")
+    pkgs = tomllib.loads(read("pyproject.toml"))["tool"]["setuptools"]["packages"]["find"]["include"]
+    for pkg in pkgs:
+        assert re.search(rf"^COPY {pkg.rstrip('*')} ", text, re.M), pkg
+    assert re.search(r"^RUN pip install \.", text, re.M)
+    assert re.search(r"^COPY deploy/entrypoint.sh (\S+)", text, re.M).group(1) == \
+        "/usr/local/bin/subcdm-entrypoint"
+    assert 'ENTRYPOINT ["subcdm-entrypoint"]' in text
+    assert f"EXPOSE {ZENOH_PORT}" in text
+    roles = entrypoint_roles()
+    assert {"orchestrator", "world", "gate", "agent", "agents", "router", "acl"} <= set(roles)
+    for role, program in roles.items():
+        m = re.match(r"python -m ([\w.]+)", program or "")
+        if m:
+            assert importlib.util.find_spec(m.group(1)) is not None, role
+
+
+def test_router_config_is_generated_and_parses():
+    text = read("deploy", "zenoh", "router.json5")
+    assert text == acl.render(acl.router_config(100)), \
+        "deploy/zenoh/router.json5 is stale: python -m orchestrator.acl router-config > it"
+    zenoh.Config.from_file(os.path.join(DEPLOY, "zenoh", "router.json5"))
+    conf = acl.router_config(100)
+    assert conf["listen"]["endpoints"] == [f"tcp/[::]:{ZENOH_PORT}"]
+    a = conf["access_control"]
+    assert a["enabled"] and a["default_permission"] == "deny"
+    rules = {r["id"] for r in a["rules"]}
+    subjects = {s["id"] for s in a["subjects"]}
+    assert subjects == set(acl.users(100))
+    for p in a["policies"]:
+        assert set(p["rules"]) <= rules and set(p["subjects"]) <= subjects
+    assert {p["subjects"][0] for p in a["policies"]} == subjects
+    # only the orchestrator may put on ctl
+    for r in a["rules"]:
+        if "put" in r["messages"] and "ingress" in r["flows"]:
+            hits = [k for k in r["key_exprs"] if k.endswith("/ctl") or k == "subcdm/**"]
+            assert not hits or r["id"] == "orchestrator-all", r["id"]
+
+
+def test_build_script_builds_the_matching_zenohd():
+    text = read("deploy", "build-zenohd.sh")
+    assert 'version("eclipse-zenoh")' in text
+    assert re.search(r"cargo install zenohd --version \"=\$ZENOHD_VERSION\" --locked", text)
+    assert "zenohd-$ZENOHD_VERSION" in text
+
+
+def test_readme_documents_every_variable_and_port():
+    text = read("deploy", "README.md")
+    for name in sorted(code_env_vars()):
+        assert name in text, f"deploy/README.md does not mention {name}"
+    assert str(ZENOH_PORT) in text and "30447" in text
+    assert re.search(r"threat model", text, re.I)

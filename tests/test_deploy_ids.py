@@ -1,0 +1,112 @@
+"""Robot ids and credentials for processes started anywhere (issue 6): id
+specs, host-name ordinals, id ranges, the orchestrator's claim rules, the
+credential files, and the launcher with one OS process per robot."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from agent.identity import hostname_ordinal, parse_id_spec, parse_ids
+from agent.zenoh_session import make_config, password_for
+from orchestrator.claims import IdClaims, read_passwords
+
+
+def test_id_specs(monkeypatch):
+    monkeypatch.delenv("SUBCDM_ROBOT_ID", raising=False)
+    monkeypatch.delenv("SUBCDM_ROBOT_ID_OFFSET", raising=False)
+    assert parse_id_spec("17") == (17, False, 17)
+    assert parse_id_spec("claim") == (None, True, -1)
+    assert parse_id_spec("claim:5") == (None, True, 5)
+    monkeypatch.setenv("HOSTNAME", "subcdm-agent-42")
+    assert parse_id_spec("hostname") == (42, False, 42)
+    assert parse_id_spec("claim:hostname") == (None, True, 42)
+    monkeypatch.setenv("SUBCDM_ROBOT_ID_OFFSET", "100")
+    assert hostname_ordinal() == 142
+    monkeypatch.setenv("SUBCDM_ROBOT_ID", "claim")
+    assert parse_id_spec(None) == (None, True, -1)
+    for bad in ("", "-1", "x", "claim:x"):
+        monkeypatch.setenv("SUBCDM_ROBOT_ID", bad)
+        with pytest.raises(ValueError):
+            parse_id_spec(None)
+    with pytest.raises(ValueError):
+        hostname_ordinal("agent")
+    assert hostname_ordinal("subcdm-agent-7.subcdm-agent.subcdm.svc") == 107
+
+
+def test_id_ranges():
+    assert parse_ids("0-3,7,9-10") == [0, 1, 2, 3, 7, 9, 10]
+    assert parse_ids("5, 5, 4") == [4, 5]
+    for bad in ("", "3-1", "-2", "a"):
+        with pytest.raises(ValueError):
+            parse_ids(bad)
+
+
+def test_claims_grant_free_ids_once_per_claim():
+    now = [0.0]
+    alive = set()
+    c = IdClaims("r", 4, lambda: set(alive), passwords={"robot-2": "pw2"}, hold_s=30,
+                 clock=lambda: now[0])
+    assert c.grant("n0000000") == 0
+    assert c.grant("n0000000") == 0, "a retried claim gets the same id"
+    assert c.grant("n1111111", want=2) == 2, "a wanted id, if free"
+    assert c.grant("n2222222", want=2) == 1, "else the lowest free one"
+    alive.add(3)
+    assert c.grant("n3333333") is None, "an alive id is not free"
+    assert c.refused == 1
+    now[0] = 31.0          # robot 0 never came: its id is free again after the hold
+    assert c.grant("n4444444") == 0
+    alive.add(0)
+    now[0] = 100.0
+    assert c.grant("n5555555") == 1, "holds expire; alive ids stay taken"
+
+
+def test_credentials_files(tmp_path, monkeypatch):
+    f = tmp_path / "c.txt"
+    f.write_text("robot-1:pw:with:colons\nworld:w\n")
+    monkeypatch.setenv("SUBCDM_CREDENTIALS", str(f))
+    monkeypatch.delenv("SUBCDM_PASSWORD", raising=False)
+    assert password_for("robot-1") == "pw:with:colons"
+    assert password_for("robot-2") is None
+    monkeypatch.setenv("SUBCDM_PASSWORD", "fallback")
+    assert password_for("robot-2") == "fallback"
+    assert read_passwords(str(f)) == {"robot-1": "pw:with:colons", "world": "w"}
+    conf = make_config(mode="client", connect=["tcp/127.0.0.1:1"], user="world")
+    assert '"world"' in conf.get_json("transport/auth/usrpwd/user")
+    # a router never presents credentials
+    conf = make_config(mode="router", listen=["tcp/127.0.0.1:1"], user="world")
+    assert conf.get_json("transport/auth/usrpwd/user") == "null"
+
+
+def test_launcher_runs_one_process_per_robot_and_stops_them(tmp_path):
+    """No router listening: each robot waits to connect; SIGTERM to the
+    launcher ends every one of them."""
+    env = dict(os.environ, SUBCDM_CONNECT="tcp/127.0.0.1:9", PYTHONUNBUFFERED="1")
+    env.pop("SUBCDM_CREDENTIALS", None)
+    p = subprocess.Popen([sys.executable, "-m", "agent.launcher", "--run", "lt1", "--ids", "0-2,5"],
+                         env=env, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        from proctable import children_of
+        end = time.monotonic() + 20
+        kids = {}
+        while time.monotonic() < end:
+            # (a child caught between fork and exec still has the launcher's argv)
+            kids = {pid: argv for pid, argv in children_of(p.pid).items() if "--id" in argv}
+            if len(kids) == 4:
+                break
+            time.sleep(0.1)
+        ids = sorted(argv[argv.index("--id") + 1] for argv in kids.values())
+        assert ids == ["0", "1", "2", "5"]
+        assert all(argv[argv.index("--run") + 1] == "lt1" for argv in kids.values())
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(10) == 0
+        for pid in kids:
+            assert not os.path.exists(f"/proc/{pid}") or open(f"/proc/{pid}/stat").read().split()[2] == "Z"
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()

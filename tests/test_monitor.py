@@ -1,0 +1,114 @@
+"""Decision detectors and run metrics (orchestrator/monitor.py) fed with
+scripted telemetry: the paper's rule (>= 80 % holding one opinion for >= 30 s)
+over the whole swarm, over the current S_DM, and the leader's final decision."""
+from __future__ import annotations
+
+from agent.messages import Telemetry
+from agent.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
+from orchestrator.config import build
+from orchestrator.monitor import HoldDetector, RunMonitor
+from orchestrator.results import REQUIRED_KEYS, build_result
+
+
+def test_hold_detector_needs_threshold_for_hold_ticks():
+    d = HoldDetector(0.8, 300)
+    ops = [1] * 8 + [0] * 2                       # exactly 80 %: counts
+    for t in range(299):
+        assert d.observe(t, ops) is False
+    assert d.observe(299, ops) is True
+    assert d.decision == 1 and d.onset_tick == 0 and d.tick == 299
+    assert d.summary(10) == {"decision": 1, "time_s": 30.0, "onset_s": 0.0}
+    assert d.observe(300, [0] * 10) is True and d.decision == 1    # decided for good
+
+
+def test_hold_detector_restarts_when_share_breaks_or_flips():
+    d = HoldDetector(0.8, 100)
+    for t in range(90):
+        d.observe(t, [0] * 9 + [1])
+    d.observe(90, [0] * 7 + [1] * 3)              # 70 %: broken
+    for t in range(91, 190):
+        assert not d.observe(t, [0] * 10)
+    assert d.observe(190, [0] * 10) and d.decision == 0 and d.onset_tick == 91
+    d = HoldDetector(0.8, 100)
+    for t in range(50):
+        d.observe(t, [1] * 10)
+    for t in range(50, 149):                      # flips to black: a new hold
+        assert not d.observe(t, [0] * 10)
+    assert d.observe(149, [0] * 10) and d.decision == 0
+
+
+def test_hold_detector_min_size_and_empty():
+    d = HoldDetector(0.8, 1, min_size=3)
+    assert not d.observe(0, [])
+    assert not d.observe(1, [1, 1])
+    assert d.observe(2, [1, 1, 1])
+
+
+def tel(opinion, role, s=0, alpha=None, final=None):
+    return Telemetry(opinion, role, s, alpha, final)
+
+
+def test_subset_detector_judges_only_decision_makers():
+    cfg = build({"strategy": "distributed", "robots": 10, "black": 0.34,
+                 "decision": {"hold_s": 1.0}})
+    m = RunMonitor(cfg)
+    # 3 members all white, 7 relays all black: the subset decided white
+    t = [tel(1, ROLE_DM, 2, 0.9)] * 3 + [tel(0, ROLE_RELAY, 4, 0.7)] * 7
+    done = [m.observe(k, t) for k in range(10)]
+    assert done == [False] * 9 + [True]
+    assert m.decision == 1 and m.swarm.decision is None
+    s = m.summary()
+    assert s["correct"] is True and s["decision_time_s"] == 1.0
+    assert s["dm_robots_per_s"] == [3] and s["s_distribution"] == {"2": 3, "4": 7}
+    assert s["final_s"] == round((3 * 2 + 7 * 4) / 10, 3)
+    assert s["detectors"]["primary"] == "subset"
+
+
+def test_swarm_detector_and_correctness():
+    cfg = build({"strategy": "swarm", "robots": 10, "black": 0.34,
+                 "decision": {"hold_s": 2.0}})
+    m = RunMonitor(cfg)
+    for k in range(20):
+        m.observe(k, [tel(0, ROLE_DM)] * 9 + [tel(1, ROLE_DM)])
+    s = m.summary()
+    assert s["decision"] == 0 and s["correct"] is False and s["decision_time_s"] == 2.0
+    cfg = build({"strategy": "swarm", "robots": 10, "black": 0.5})
+    m = RunMonitor(cfg)
+    for k in range(400):
+        m.observe(k, [tel(1, ROLE_DM)] * 10)
+    assert m.decision == 1 and m.summary()["correct"] is None     # no right answer at 50 %
+
+
+def test_leader_strategy_ends_on_the_leaders_final_decision():
+    cfg = build({"strategy": "leader", "robots": 5, "black": 0.34})
+    m = RunMonitor(cfg)
+    idle = [tel(0, ROLE_IDLE, 3)] * 4
+    for k in range(50):                           # the subset is unanimous, but that is
+        assert not m.observe(k, [tel(1, ROLE_LEADER, 3)] + idle)   # not the leader's rule
+    assert m.observe(50, [tel(1, ROLE_LEADER, 3, final=1)] + idle)
+    s = m.summary()
+    assert s["decision"] == 1 and s["correct"] is True and s["decision_time_s"] == 5.1
+    assert s["final_s"] == 3
+    # a down robot's stale telemetry does not count
+    m = RunMonitor(cfg)
+    assert not m.observe(0, [tel(1, ROLE_DOWN, 3, final=1)] + idle)
+
+
+def test_per_second_series_and_steady_state():
+    cfg = build({"strategy": "distributed", "robots": 4, "black": 0.34,
+                 "decision": {"steady_window_s": 3.0}})
+    m = RunMonitor(cfg)
+    counts = [0, 1, 2, 4, 3, 2]                   # DM robots during seconds 0..5
+    for sec, c in enumerate(counts):
+        for k in range(10):
+            t = [tel(1, ROLE_DM)] * c + [tel(0, ROLE_RELAY)] * (4 - c)
+            m.observe(sec * 10 + k, t)
+    s = m.summary()
+    assert s["dm_robots_per_s"] == counts
+    assert s["dm_robots_steady"] == 3             # median of the last 3 s: 4, 3, 2
+    assert s["white_share_dm_per_s"][0] is None and s["white_share_dm_per_s"][1] == 1.0
+    assert s["white_share_all_per_s"] == [c / 4 for c in counts]
+    res = build_result(cfg, m, engine="in-process", ticks=60, wall_time_s=0.5,
+                       trace_sha256="0" * 64)
+    assert all(k in res for k in REQUIRED_KEYS)
+    assert res["sim_time_s"] == 6.0 and res["real_time_factor"] == 12.0

@@ -1,0 +1,290 @@
+"""Rerun recordings of real runs (issue 5, "What must be shown"): checked
+with the ``rerun`` CLI that ships with rerun-sdk (``rrd verify``, ``rrd
+print``, ``rrd compare``) and read back with its chunk reader; the recorder
+never changes what the robots do."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from agent.messages import Telemetry
+from agent.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
+from orchestrator.cli import main as cli_main
+from orchestrator.config import build
+from orchestrator.emulator import Emulator
+from orchestrator.engine import InProcessEngine
+from orchestrator.monitor import RunMonitor
+from orchestrator.recorder import Recorder, Recording, floor_of, recording_id
+from world.engine import World
+
+RERUN = os.path.join(os.path.dirname(sys.executable), "rerun")
+
+ARENA = {"/arena/floor", "/arena/walls", "/arena/robots", "/arena/robots/role"}
+PLOTS = {"/plots/dm_robots", "/plots/white_share/dm", "/plots/white_share/all",
+         "/plots/robots_down"}
+PER_STRATEGY = {
+    "swarm": set(),
+    "leader": {"/plots/s"},
+    "distributed": {"/plots/s", "/plots/s_distribution", "/plots/alpha"},
+}
+
+
+def cfg_for(strategy="leader", seed=5, robots=20, max_time=30.0, **extra):
+    data = {"strategy": strategy, "robots": robots, "seed": seed, "black": 0.44,
+            "max_time": max_time}
+    data.update(extra)
+    return build(data)
+
+
+def rerun_cli(*args, check=True):
+    env = dict(os.environ, RUST_LOG="warn")
+    proc = subprocess.run([RERUN, *args], capture_output=True, text=True, timeout=120, env=env)
+    if check:
+        assert proc.returncode == 0, f"rerun {' '.join(args)}: {proc.stderr[-2000:]}"
+    return proc
+
+
+def record(cfg, path, engine="in-process", **kw):
+    """One in-process run saved to ``path``; returns the run's result."""
+    rec = Recording(cfg, engine, rrd_path=str(path), **kw)
+    result = InProcessEngine(cfg, observers=[rec.observer]).run()
+    rec.close()
+    return result
+
+
+def read_chunks(path):
+    """entity path -> {"ticks": sorted ticks, "static": bool, "rows": [pydict rows]}."""
+    from rerun.chunk import RrdReader
+    reader = RrdReader(str(path))
+    [store] = reader.recordings()
+    out = {}
+    for chunk in reader.stream(store=store):
+        ent = out.setdefault(chunk.entity_path, {"ticks": [], "static": False, "data": []})
+        if chunk.is_static:
+            ent["static"] = True
+            continue
+        data = chunk.to_record_batch().to_pydict()
+        ent["ticks"].extend(data["tick"])
+        ent["data"].append(data)
+    for ent in out.values():
+        ent["ticks"].sort()
+    return store, out
+
+
+def events_of(chunks):
+    rows = []
+    for data in chunks.get("/events", {"data": []})["data"]:
+        for t, texts in zip(data["tick"], data["TextLog:text"]):
+            rows.extend((t, text) for text in texts)
+    return sorted(rows, key=lambda r: r[0])
+
+
+# -- the recorder does not change the run ---------------------------------------
+@pytest.mark.parametrize("strategy", ["swarm", "leader", "distributed"])
+def test_recording_leaves_the_trace_unchanged(strategy, tmp_path):
+    cfg = cfg_for(strategy, max_time=30.0)
+    plain = InProcessEngine(cfg).run()
+    recorded = record(cfg, tmp_path / "run.rrd", links=True)
+    assert recorded["trace_sha256"] == plain["trace_sha256"]
+    assert recorded["ticks"] == plain["ticks"]
+    assert recorded["events"] == plain["events"]
+
+
+def test_floor_is_the_worlds_floor():
+    cfg = cfg_for(seed=11)
+    assert np.array_equal(floor_of(cfg).black, World(cfg, cfg.seed).floor.black)
+
+
+# -- real recordings checked with the rerun CLI ---------------------------------
+@pytest.mark.parametrize("strategy", ["leader", "distributed"])
+def test_cli_simulate_saves_a_recording_next_to_the_result(strategy, tmp_path):
+    out = tmp_path / "results"
+    code = cli_main(["simulate", "--strategy", strategy, "--robots", "20", "--seed", "3",
+                     "--max-time", "40", "--out", str(out), "--quiet", "--name", "r"])
+    assert code == 0
+    result = json.loads((out / "r.json").read_text())
+    rrd = out / "r.rrd"
+    assert result["recording"] == str(rrd) and rrd.exists()
+    rerun_cli("rrd", "verify", str(rrd))
+    printed = rerun_cli("rrd", "print", str(rrd)).stdout
+    expected = ARENA | PLOTS | PER_STRATEGY[strategy] | {"/events"}
+    for entity in expected:
+        assert f" - {entity} - " in printed, f"{entity} not in `rerun rrd print`"
+    store, chunks = read_chunks(rrd)
+    assert store.application_id == "subcdm"
+    assert store.recording_id == recording_id(cfg_for(strategy, seed=3, max_time=40.0), "in-process")
+    ticks = result["ticks"]
+    assert ticks == 400
+    for entity in ("/arena/robots", "/arena/robots/role", "/plots/dm_robots",
+                   "/plots/white_share/all", "/plots/robots_down"):
+        assert chunks[entity]["ticks"] == list(range(ticks)), entity
+    # the time series agree with the monitor's per-second figures
+    dm = sorted((t, v[0]) for data in chunks["/plots/dm_robots"]["data"]
+                for t, v in zip(data["tick"], data["Scalars:scalars"]))
+    assert [int(v) for t, v in dm if t % 10 == 0] == result["dm_robots_per_s"]
+    # one point per robot, of the robot's real radius, in the arena
+    data = chunks["/arena/robots"]["data"][0]
+    pos = np.array(data["Points2D:positions"][0])
+    assert pos.shape == (20, 2) and (pos > 0).all() and (pos < 8.0).all()
+    events = events_of(chunks)
+    if strategy == "leader":
+        assert events and events[0][0] == 0 and events[0][1].startswith("leader elected")
+    else:
+        assert any(text.startswith("s_i up") for _, text in events)
+    assert chunks["/arena/floor"]["static"]
+
+
+def test_flags_rrd_path_and_no_rrd(tmp_path):
+    out = tmp_path / "results"
+    where = tmp_path / "elsewhere" / "x.rrd"
+    args = ["simulate", "--strategy", "swarm", "--robots", "20", "--max-time", "5",
+            "--out", str(out), "--quiet", "--name", "a"]
+    assert cli_main(args + ["--rrd", str(where)]) == 0
+    assert where.exists() and not (out / "a.rrd").exists()
+    rerun_cli("rrd", "verify", str(where))
+    assert cli_main(args[:-1] + ["b", "--no-rrd"]) == 0
+    assert (out / "b.json").exists() and not (out / "b.rrd").exists()
+    assert "recording" not in json.loads((out / "b.json").read_text())
+
+
+def test_same_seed_recordings_compare_equal_different_seeds_do_not(tmp_path):
+    a, b, c = tmp_path / "a.rrd", tmp_path / "b.rrd", tmp_path / "c.rrd"
+    ra = record(cfg_for("distributed", seed=5, max_time=30.0), a)
+    rb = record(cfg_for("distributed", seed=5, max_time=30.0), b)
+    rc = record(cfg_for("distributed", seed=6, max_time=30.0), c)
+    assert ra["trace_sha256"] == rb["trace_sha256"] != rc["trace_sha256"]
+    rerun_cli("rrd", "compare", str(a), str(b))
+    assert rerun_cli("rrd", "compare", str(a), str(c), check=False).returncode != 0
+
+
+def test_events_from_telemetry_changes(tmp_path):
+    """Scripted telemetry: a robot goes down and comes back, the leader's s
+    rises, a new leader is elected; the monitor's own events come through."""
+    cfg = cfg_for("leader", robots=4)
+    path = tmp_path / "ev.rrd"
+    rec = Recording(cfg, "in-process", rrd_path=str(path), batch_ticks=7)
+    monitor = RunMonitor(cfg)
+    poses = np.array([[1.0, 1.0, 0.0], [2.0, 1.0, 0.0], [3.0, 1.0, 0.0], [4.0, 1.0, 0.0]])
+
+    def tel(tick):
+        leader = 0 if tick < 20 else 2
+        s = 1 if tick < 10 else 2
+        rows = []
+        for rid in range(4):
+            role = ROLE_LEADER if rid == leader else (ROLE_DM if rid == 1 else ROLE_IDLE)
+            if rid == 3 and 5 <= tick < 12:
+                role = ROLE_DOWN
+            rows.append(Telemetry(rid % 2, role, s if role != ROLE_DOWN else 0, None))
+        return rows
+
+    for tick in range(30):
+        if tick == 15:
+            monitor.events.append((15, "fault: robot 1 malfunctioning"))
+        rec.observer(tick, poses, tel(tick), monitor)
+    monitor.events.append((29, "decision reached"))   # after the last tick, as the emulator does
+    rec.close()
+    rerun_cli("rrd", "verify", str(path))
+    _, chunks = read_chunks(path)
+    events = events_of(chunks)
+    assert (0, "leader elected: robot 0 (s = 1)") in events
+    assert (5, "robots down: 3") in events
+    assert (10, "s 1 -> 2 (leader 0)") in events
+    assert (12, "robots back up: 3") in events
+    assert (15, "fault: robot 1 malfunctioning") in events
+    assert (20, "leader elected: robot 2 (s = 2)") in events
+    assert events[-1] == (29, "decision reached")
+    down = [v[0] for data in chunks["/plots/robots_down"]["data"]
+            for v in data["Scalars:scalars"]]
+    assert down == [1.0 if 5 <= t < 12 else 0.0 for t in range(30)]
+    roles = [list(r) for data in chunks["/arena/robots/role"]["data"]
+             for r in data["Points2D:class_ids"]]
+    assert roles[6] == [ROLE_LEADER, ROLE_DM, ROLE_IDLE, ROLE_DOWN]
+    assert ROLE_RELAY not in roles[6]
+
+
+# -- the emulator: fed over Zenoh, recorded by the orchestrator ------------------
+def test_emulator_run_with_recording(tmp_path):
+    cfg = cfg_for("distributed", robots=20, max_time=20.0)
+    reference = InProcessEngine(cfg).run()
+    path = tmp_path / "em.rrd"
+    rec = Recording(cfg, "emulator", rrd_path=str(path))
+    result = Emulator(cfg, observers=[rec.observer]).run()
+    rec.close()
+    assert result["status"] == "complete", result.get("error")
+    assert result["trace_sha256"] == reference["trace_sha256"]
+    rerun_cli("rrd", "verify", str(path))
+    store, chunks = read_chunks(path)
+    assert store.recording_id == recording_id(cfg, "emulator")
+    assert chunks["/arena/robots"]["ticks"] == list(range(result["ticks"]))
+    texts = [text for _, text in events_of(chunks)]
+    assert "run started" in texts
+    # the same poses and opinions as the in-process engine's recording
+    ref = tmp_path / "ref.rrd"
+    record(cfg, ref)
+    _, ref_chunks = read_chunks(ref)
+    for entity in ("/arena/robots", "/plots/white_share/all", "/plots/s"):
+        assert ([d[k] for d in chunks[entity]["data"] for k in d if ":" in k]
+                == [d[k] for d in ref_chunks[entity]["data"] for k in d if ":" in k]), entity
+
+
+# -- live: --rerun-connect to a running viewer ------------------------------------
+def _free_port():
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_rerun_connect_streams_the_run_to_a_viewer(tmp_path):
+    """A real viewer (``rerun --headless``, the one that ships with
+    rerun-sdk) receives the run through ``--rerun-connect``. Skipped where the
+    viewer cannot start (it needs a Vulkan adapter, e.g. Mesa's lavapipe)."""
+    from rerun.experimental import ViewerClient
+    import time
+    port = _free_port()
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    viewer = subprocess.Popen([RERUN, "--headless", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env=dict(os.environ, RUST_LOG="error"))
+    try:
+        client, deadline = None, time.monotonic() + 60
+        while client is None:
+            if viewer.poll() is not None or time.monotonic() > deadline:
+                pytest.skip("the Rerun viewer cannot start here (no graphics adapter?)")
+            try:
+                client = ViewerClient.connect(url)
+                client.get_state()
+            except Exception:
+                client = None
+                time.sleep(0.5)
+        out = tmp_path / "results"
+        assert cli_main(["simulate", "--strategy", "leader", "--robots", "20", "--seed", "3",
+                         "--max-time", "20", "--out", str(out), "--quiet", "--name", "live",
+                         "--rerun-connect", url]) == 0
+        assert (out / "live.rrd").exists()      # the file is written as well
+        expected = recording_id(cfg_for("leader", seed=3, max_time=20.0), "in-process")
+        deadline = time.monotonic() + 30
+        while True:
+            state = client.get_state()
+            recs = {r.store_id.rsplit(":", 1)[-1]: r for r in state.recordings
+                    if r.store_id.startswith("Recording")}
+            rec = recs.get(expected)
+            ticks = rec and {t.name: (t.start, t.end) for t in rec.timelines}.get("tick")
+            if ticks == (0, 199) or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
+        assert ticks == (0, 199), state
+        origins = {v.origin for v in state.views}
+        assert {"/arena", "/plots/dm_robots", "/plots/s", "/events"} <= origins
+    finally:
+        viewer.terminate()
+        try:
+            viewer.wait(10)
+        except subprocess.TimeoutExpired:
+            viewer.kill()
+            viewer.wait()
