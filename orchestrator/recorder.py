@@ -29,12 +29,12 @@ recorder logs ``(x, size - y)``: the picture is the arena seen from above with
 y up, as in the paper's figures.
 
 Efficiency: a tick only copies its values into arrays allocated once (a few
-microseconds, and no Python object left behind for the collector); every ``batch_ticks`` ticks (500, 50 simulated seconds) the
-buffers go out as columns (``send_columns``), about ten calls for the whole
-batch, so the per-call cost of the SDK is spread over many ticks; colours are
-packed uint32. With a live viewer (``--spawn``, ``--rerun-connect``,
-``--serve-web``) a batch also goes out after 0.25 s of wall time, so the view
-keeps up. ``benchmarks/bench_recording.py`` measures the cost against the
+microseconds, and no Python object left behind for the collector); every
+``batch_ticks`` ticks (500, 50 simulated seconds) the buffers go out as
+columns (``send_columns``), about ten calls for the whole batch, so the
+per-call cost of the SDK is spread over many ticks; colours are packed uint32.
+With a live viewer (``--spawn``, ``--rerun-connect``, ``--serve-web``) a batch
+also goes out after 0.25 s of wall time, so the view keeps up. ``benchmarks/bench_recording.py`` measures the cost against the
 same run without recording.
 
 Determinism: the recording id is derived from the run's config (and the
