@@ -248,9 +248,11 @@ def test_rerun_connect_streams_the_run_to_a_viewer(tmp_path):
     import time
     port = _free_port()
     url = f"rerun+http://127.0.0.1:{port}/proxy"
+    # its own process group: the `rerun` entry point runs the viewer binary as a
+    # child, which must go too when the test ends
     viewer = subprocess.Popen([RERUN, "--headless", "--port", str(port)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                              env=dict(os.environ, RUST_LOG="error"))
+                              env=dict(os.environ, RUST_LOG="error"), start_new_session=True)
     try:
         client, deadline = None, time.monotonic() + 60
         while client is None:
@@ -282,9 +284,14 @@ def test_rerun_connect_streams_the_run_to_a_viewer(tmp_path):
         origins = {v.origin for v in state.views}
         assert {"/arena", "/plots/dm_robots", "/plots/s", "/events"} <= origins
     finally:
-        viewer.terminate()
-        try:
-            viewer.wait(10)
-        except subprocess.TimeoutExpired:
-            viewer.kill()
-            viewer.wait()
+        import signal
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            try:
+                os.killpg(viewer.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                viewer.wait(5)
+                time.sleep(0.2)         # the group's other members get the signal too
+            except subprocess.TimeoutExpired:
+                continue
