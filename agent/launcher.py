@@ -15,7 +15,6 @@ all exited cleanly (a finished run), else 1.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import os
 import signal
 import subprocess
@@ -24,19 +23,9 @@ import threading
 import time
 
 from agent.identity import parse_ids
-from agent.zenoh_session import add_zenoh_flags
-
-# one Zenoh runtime thread per robot process (the orchestrator uses the same)
-AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
-                       "acc: (handover: app), net: (handover: app))")
-_PR_SET_PDEATHSIG = 1
+from agent.zenoh_session import AGENT_ZENOH_RUNTIME, add_zenoh_flags, die_with_parent
 
 
-def _die_with_parent():
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-    except Exception:
-        pass
 
 
 def child_argv(args, spec: str, life: int = 0) -> list:
@@ -83,7 +72,7 @@ class Launcher:
         self.procs[slot] = subprocess.Popen(
             child_argv(self.args, self.specs[slot], life), stdin=subprocess.DEVNULL,
             stdout=out, stderr=subprocess.STDOUT if out else None, env=self.env,
-            preexec_fn=_die_with_parent, close_fds=True)
+            preexec_fn=die_with_parent, close_fds=True)
 
     def run(self) -> int:
         for slot in range(len(self.specs)):

@@ -23,7 +23,23 @@ import os
 
 import zenoh
 
-DEFAULT_LEASE_MS = 1000   # a frozen or unplugged peer is seen gone after ~1 s
+DEFAULT_LEASE_MS = 1000
+
+# A robot process needs one Zenoh runtime thread, not Zenoh's default pools:
+# with 100 processes on 2 cores the idle threads' wake-ups dominated (measured).
+AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
+                       "acc: (handover: app), net: (handover: app))")
+
+
+def die_with_parent():
+    """In a child between fork and exec (or right after a fork): if the parent
+    dies, even by SIGKILL, the kernel sends this process SIGKILL."""
+    import ctypes
+    import signal
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except Exception:
+        pass   # a frozen or unplugged peer is seen gone after ~1 s
 
 
 def add_zenoh_flags(parser, config_flag: str = "--config"):

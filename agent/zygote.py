@@ -15,27 +15,20 @@ children inherit, so a run's robots can be found in the process table.
 """
 from __future__ import annotations
 
-import ctypes
 import os
 import select
 import signal
 import sys
 
 import agent.node  # noqa: F401  (pre-loaded for the children)
+from agent.zenoh_session import die_with_parent
 
-_PR_SET_PDEATHSIG = 1
 
-
-def _die_with_parent():
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-    except Exception:
-        pass
 
 
 def _child(log: str, argv: list, fds: tuple):
     os.setsid()                      # no terminal signals: the orchestrator stops us
-    _die_with_parent()
+    die_with_parent()
     for fd in fds:
         os.close(fd)
     out = os.open(os.devnull if log == "-" else log, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
@@ -62,7 +55,7 @@ def _child(log: str, argv: list, fds: tuple):
 
 
 def main() -> int:
-    _die_with_parent()
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     stdin, stdout = sys.stdin.fileno(), sys.stdout.fileno()
     buf = b""

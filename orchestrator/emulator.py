@@ -16,7 +16,7 @@ import numpy as np
 
 from agent import protocol as P
 from agent.messages import Telemetry
-from agent.zenoh_session import blocking_publisher, open_session
+from agent.zenoh_session import AGENT_ZENOH_RUNTIME, blocking_publisher, open_session
 from orchestrator.config import to_dict
 from orchestrator.engine import leader_of
 from orchestrator.faults import FaultInjector, fault_schedule, is_down, longest_down_s
@@ -34,12 +34,6 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-# A robot process needs one Zenoh runtime thread, not Zenoh's default pools:
-# with 100 processes on 2 cores the idle threads' wake-ups dominated (measured).
-AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
-                       "acc: (handover: app), net: (handover: app))")
 
 
 def agent_env() -> dict:

@@ -2,7 +2,6 @@
 orchestrator's life (PR_SET_PDEATHSIG), stopped by PID, never orphaned."""
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import subprocess
@@ -10,16 +9,9 @@ import sys
 import threading
 import time
 
-_PR_SET_PDEATHSIG = 1
+from agent.zenoh_session import die_with_parent
 
 
-def _die_with_parent():
-    # Runs in the child between fork and exec: if the orchestrator dies, even
-    # by SIGKILL, the kernel sends this child SIGKILL.
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-    except Exception:
-        pass
 
 
 class ForkedProcess:
@@ -60,7 +52,7 @@ class Zygote:
         self.proc = subprocess.Popen([sys.executable, "-m", "agent.zygote", *tag],
                                      stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, start_new_session=True,
-                                     preexec_fn=_die_with_parent, env=env, close_fds=True)
+                                     preexec_fn=die_with_parent, env=env, close_fds=True)
         self.by_pid = {}
         self.waiting = {}      # name -> (Event, [ForkedProcess])
         self.lock = threading.Lock()
@@ -138,7 +130,7 @@ class ProcessGroup:
             self._logs.append(out)
         proc = subprocess.Popen([sys.executable, "-m", module, *args], stdin=subprocess.DEVNULL,
                                 stdout=out, stderr=subprocess.STDOUT if self.log_dir else out,
-                                start_new_session=True, preexec_fn=_die_with_parent,
+                                start_new_session=True, preexec_fn=die_with_parent,
                                 env=env, close_fds=True)
         self.procs[name] = proc
         return proc
