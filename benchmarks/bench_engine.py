@@ -4,8 +4,8 @@
     python benchmarks/bench_engine.py --robots 100 --seconds 500 --reps 5
     python benchmarks/bench_engine.py --robots 100 --profile          # where the time goes
     python benchmarks/bench_engine.py --robots 100 --profile --cprofile 25
-    PYTHONPATH=/tmp/old-tree python benchmarks/bench_engine.py   # another version of the code
-                                       # (e.g. ``git archive <commit> | tar -x -C /tmp/old-tree``)
+    python benchmarks/bench_engine.py --baseline /tmp/old    # before/after, same load
+                        # (/tmp/old: ``git archive <commit> | tar -x -C /tmp/old``)
 
 For each robot count and strategy it runs ``--seconds`` simulated seconds
 ``--reps`` times and prints the median real-time factor (simulated s / wall s),
@@ -13,15 +13,17 @@ robot-ticks per second, milliseconds per tick and peak RSS, plus the spread
 (min..max real-time factor), because the machine is shared and noisy.
 
 - Every repetition runs in a fresh child process (the same script with
-  ``--child``), so peak RSS belongs to that one configuration and no run warms
-  another's caches. The child's engine is single-threaded; BLAS/OpenMP pools
+  ``--child``, importing the engine from this source tree, or from the
+  ``--baseline`` tree), so peak RSS belongs to that one configuration and no
+  run warms another's caches. The child's engine is single-threaded; BLAS/OpenMP pools
   are limited to one thread and ``--pin CPU`` pins the child to one core.
 - The arena grows with the swarm so the density stays the paper's (100 robots
   in 8 x 8 m): size = 8 * sqrt(N / 100), rounded to whole 20 cm tiles so the
   floor covers the arena exactly. ``--fixed-arena`` keeps 8 m.
 - The run never stops early: the benchmark steps the engine for exactly the
   requested ticks and ignores the decision (``decision.hold_s`` is also set
-  huge, so the detectors do their usual per-tick work without firing).
+  huge, so the detectors do their usual per-tick work without firing), under
+  the same garbage-collector setting as ``InProcessEngine.run``.
 - Only stepping is timed; building the world and controllers is reported
   separately as set-up time.
 - ``--profile`` times the engine's phases by wrapping the World's and the
@@ -35,6 +37,7 @@ robot-ticks per second, milliseconds per tick and peak RSS, plus the spread
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -136,14 +139,19 @@ def run_child(spec: dict) -> dict:
         import cProfile
         profiler = cProfile.Profile()
     step = engine.step
-    if profiler:
-        profiler.enable()
-    t0, c0 = time.perf_counter(), time.process_time()
-    for _ in range(ticks):
-        step()
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    if profiler:
-        profiler.disable()
+    # InProcessEngine.run() steps under quiet_gc(); so does the benchmark (a
+    # baseline tree without it steps under the default collector)
+    import orchestrator.engine as engine_module
+    quiet_gc = getattr(engine_module, "quiet_gc", contextlib.nullcontext)
+    with quiet_gc():
+        if profiler:
+            profiler.enable()
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(ticks):
+            step()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if profiler:
+            profiler.disable()
     engine.trace.close()
     out = {"wall_s": wall, "cpu_s": cpu, "setup_s": setup, "ticks": ticks,
            "sim_s": ticks / cfg.tick_rate,
@@ -165,13 +173,18 @@ def run_child(spec: dict) -> dict:
 # -------------------------------------------------------------------- parent
 
 
-def run_one(spec: dict) -> dict:
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run_one(spec: dict, tree: str = ROOT) -> dict:
+    """One measurement in a fresh process, importing the engine from ``tree``
+    (a source tree with agent/, world/, orchestrator/; default: this one)."""
     env = dict(os.environ)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = "1"
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = os.pathsep.join([tree] + [p for p in [env.get("PYTHONPATH")] if p])
     proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", json.dumps(spec)],
-                          capture_output=True, text=True, env=env, cwd=root)
+                          capture_output=True, text=True, env=env, cwd=tree)
     if proc.returncode != 0:
         sys.stderr.write(proc.stderr)
         raise SystemExit(f"benchmark child failed for {spec}")
@@ -208,6 +221,10 @@ def main(argv=None) -> int:
                    help="per-phase breakdown (sense, route, controllers, physics, trace, monitor)")
     p.add_argument("--cprofile", type=int, default=0, metavar="N",
                    help="with one cProfile'd extra run per cell, print the top N functions")
+    p.add_argument("--baseline", metavar="DIR",
+                   help="also measure the engine of another source tree (e.g. an older commit: "
+                        "git archive <commit> | tar -x -C DIR), alternating repetitions with "
+                        "this one, and print the speed-up")
     p.add_argument("--json", metavar="PATH", help="also write all measurements as JSON")
     p.add_argument("--child", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -223,11 +240,16 @@ def main(argv=None) -> int:
     print(f"run: {args.seconds:g} simulated s per run, {args.reps} reps (median), seed {args.seed}, "
           f"black {args.black}, arena {'8 m fixed' if args.fixed_arena else 'scaled to density'}"
           f"{', pinned to CPU %d' % args.pin if args.pin is not None else ''}")
+    trees = [("", ROOT)]
+    if args.baseline:
+        trees = [("before", os.path.abspath(args.baseline)), ("after", ROOT)]
+        print(f"before = {trees[0][1]}, after = {ROOT}; their repetitions alternate, so both "
+              f"see the same load")
     print("RTF = simulated s / wall s (median, min..max over reps); RTF-cpu = simulated s / CPU s\n"
           "of the run's process (less sensitive to other load); robot-ticks/s and ms/tick from wall.")
-    header = (f"{'robots':>6} {'arena m':>7} {'strategy':<11} {'RTF x':>7} {'(min..max)':>15} "
-              f"{'RTF-cpu x':>9} {'robot-ticks/s':>13} {'ms/tick':>8} {'setup s':>7} "
-              f"{'peak RSS MB':>11}")
+    header = (f"{'robots':>6} {'arena m':>7} {'strategy':<11} {'code':<6} {'RTF x':>7} "
+              f"{'(min..max)':>15} {'RTF-cpu x':>9} {'robot-ticks/s':>13} {'ms/tick':>8} "
+              f"{'setup s':>7} {'peak RSS MB':>11}")
     print(header)
     print("-" * len(header))
     rows = []
@@ -237,32 +259,19 @@ def main(argv=None) -> int:
             spec = {"robots": n, "strategy": strategy, "seconds": args.seconds,
                     "seed": args.seed, "black": args.black, "arena": size, "pin": args.pin,
                     "profile": args.profile}
-            reps = [run_one(spec) for _ in range(args.reps)]
-            rtf = [r["sim_s"] / r["wall_s"] for r in reps]
-            rtf_cpu = [r["sim_s"] / r["cpu_s"] for r in reps]
-            wall = statistics.median(r["wall_s"] for r in reps)
-            ticks = reps[0]["ticks"]
-            row = {"robots": n, "arena_m": size, "strategy": strategy,
-                   "rtf_median": statistics.median(rtf), "rtf_min": min(rtf), "rtf_max": max(rtf),
-                   "rtf_cpu_median": statistics.median(rtf_cpu),
-                   "robot_ticks_per_s": n * ticks / wall, "ms_per_tick": 1000.0 * wall / ticks,
-                   "setup_s": statistics.median(r["setup_s"] for r in reps),
-                   "peak_rss_mb": statistics.median(r["peak_rss_mb"] for r in reps),
-                   "trace_sha256": reps[0]["trace_sha256"], "reps": reps}
-            if len({r["trace_sha256"] for r in reps}) != 1:
-                print(f"WARNING: repetitions of {n}/{strategy} gave different traces")
-            rows.append(row)
-            spread = f"({row['rtf_min']:.1f}..{row['rtf_max']:.1f})"
-            print(f"{n:>6} {size:>7.1f} {strategy:<11} {row['rtf_median']:>7.1f} {spread:>15} "
-                  f"{row['rtf_cpu_median']:>9.1f} {row['robot_ticks_per_s']:>13,.0f} {row['ms_per_tick']:>8.3f} "
-                  f"{row['setup_s']:>7.2f} {row['peak_rss_mb']:>11.1f}", flush=True)
-            if args.profile:
-                phases = {k: statistics.median(r["phases"][k] for r in reps) for k in PHASES}
-                total = sum(phases.values())
-                parts = "  ".join(f"{k} {1000 * v / ticks:.3f} ({100 * v / total:.0f}%)"
-                                  for k, v in phases.items())
-                print(f"{'':>6}   CPU ms/tick: {parts}", flush=True)
-                row["phases_ms_per_tick"] = {k: 1000 * v / ticks for k, v in phases.items()}
+            reps = {label: [] for label, _ in trees}
+            for _ in range(args.reps):
+                for label, tree in trees:
+                    reps[label].append(run_one(spec, tree))
+            cell = {}
+            for label, tree in trees:
+                row = summarise(reps[label], n, size, strategy, label, tree)
+                rows.append(row)
+                cell[label] = row
+                print_row(row, args.profile)
+            if args.baseline:
+                gain = cell["after"]["rtf_median"] / cell["before"]["rtf_median"]
+                print(f"{'':>6} {'':>7} {'':<11} speed-up x{gain:.2f} (median RTF after / before)")
             if args.cprofile:
                 prof = run_one(dict(spec, profile=False, cprofile=args.cprofile))
                 print(prof["cprofile"])
@@ -273,6 +282,39 @@ def main(argv=None) -> int:
                                                  if k != "child"}, "rows": rows}, fh, indent=1)
     return 0
 
+
+def summarise(reps: list, n: int, size: float, strategy: str, label: str, tree: str) -> dict:
+    rtf = [r["sim_s"] / r["wall_s"] for r in reps]
+    wall = statistics.median(r["wall_s"] for r in reps)
+    ticks = reps[0]["ticks"]
+    row = {"robots": n, "arena_m": size, "strategy": strategy, "code": label or "current",
+           "tree": tree, "ticks": ticks,
+           "rtf_median": statistics.median(rtf), "rtf_min": min(rtf), "rtf_max": max(rtf),
+           "rtf_cpu_median": statistics.median(r["sim_s"] / r["cpu_s"] for r in reps),
+           "robot_ticks_per_s": n * ticks / wall, "ms_per_tick": 1000.0 * wall / ticks,
+           "setup_s": statistics.median(r["setup_s"] for r in reps),
+           "peak_rss_mb": statistics.median(r["peak_rss_mb"] for r in reps),
+           "trace_sha256": reps[0]["trace_sha256"], "reps": reps}
+    if len({r["trace_sha256"] for r in reps}) != 1:
+        print(f"WARNING: repetitions of {n}/{strategy} ({row['code']}) gave different traces")
+    if "phases" in reps[0]:
+        row["phases_ms_per_tick"] = {
+            k: 1000 * statistics.median(r["phases"][k] for r in reps) / ticks for k in PHASES}
+    return row
+
+
+def print_row(row: dict, profile: bool) -> None:
+    spread = f"({row['rtf_min']:.1f}..{row['rtf_max']:.1f})"
+    label = "" if row["code"] == "current" else row["code"]
+    print(f"{row['robots']:>6} {row['arena_m']:>7.1f} {row['strategy']:<11} {label:<6} "
+          f"{row['rtf_median']:>7.1f} {spread:>15} {row['rtf_cpu_median']:>9.1f} "
+          f"{row['robot_ticks_per_s']:>13,.0f} {row['ms_per_tick']:>8.3f} "
+          f"{row['setup_s']:>7.2f} {row['peak_rss_mb']:>11.1f}", flush=True)
+    if profile and "phases_ms_per_tick" in row:
+        phases = row["phases_ms_per_tick"]
+        total = sum(phases.values())
+        parts = "  ".join(f"{k} {v:.3f} ({100 * v / total:.0f}%)" for k, v in phases.items())
+        print(f"{'':>6}   CPU ms/tick: {parts}", flush=True)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -9,7 +9,9 @@ Lock-step semantics of tick t (the emulator does the same across processes):
 """
 from __future__ import annotations
 
+import gc
 import time
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -24,6 +26,32 @@ from orchestrator.results import build_result
 from orchestrator.trace import TraceRecorder
 from world.engine import World
 from world.rangegate import route_with_pairs
+
+
+_NOBODY = frozenset()
+
+
+@contextmanager
+def quiet_gc(threshold: int = 10000):
+    """Run the body with rare cyclic garbage collection.
+
+    A tick allocates thousands of short-lived containers (senses, inboxes,
+    broadcasts, outputs), freed by reference counting, yet each allocation
+    counts towards CPython's generation-0 threshold (700): the collector ran
+    ~9 times per tick and cost ~10 % of a 100-robot run. Here the objects
+    that live through the run (world, controllers) are frozen out of the
+    collector's scans and generation 0 is collected every ``threshold``
+    allocations; both are restored afterwards. Collection never changes what
+    the run computes, only when unreachable cycles are freed.
+    """
+    old = gc.get_threshold()
+    gc.freeze()
+    gc.set_threshold(threshold, old[1], old[2])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*old)
+        gc.unfreeze()
 
 
 def leader_of(cfg):
@@ -109,7 +137,8 @@ class InProcessEngine:
         done = self.monitor.observe(tick, telemetry)
         for obs in self.observers:
             obs(tick, poses, telemetry, self.monitor)
-        self._prev_poses, self._prev_tx, self._prev_down = poses, tx, frozenset(self.down)
+        self._prev_poses, self._prev_tx = poses, tx
+        self._prev_down = frozenset(self.down) if self.down else _NOBODY
         self._prev_pairs = pairs
         self.tick += 1
         return done
@@ -119,11 +148,12 @@ class InProcessEngine:
         start = time.perf_counter()
         status = "complete"
         try:
-            while self.tick < cfg.max_ticks:
-                if self.step():
-                    break
-                if self.progress and self.tick % (10 * cfg.tick_rate) == 0:
-                    self.progress(self.tick, self.monitor, time.perf_counter() - start)
+            with quiet_gc():
+                while self.tick < cfg.max_ticks:
+                    if self.step():
+                        break
+                    if self.progress and self.tick % (10 * cfg.tick_rate) == 0:
+                        self.progress(self.tick, self.monitor, time.perf_counter() - start)
         except KeyboardInterrupt:
             status = "interrupted"
         finally:

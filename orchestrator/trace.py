@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import struct
+from array import array
 
 import numpy as np
 
@@ -20,34 +21,29 @@ class TraceRecorder:
         self.ticks = 0
 
     def record(self, tick: int, poses: np.ndarray, telemetry: list) -> None:
-        # One transposition of the telemetry tuples (zip in C) instead of a
-        # generator pass per field; the hashed bytes are the same as ever:
-        # tick int64, poses float64, opinion int8, role int8, s int16, alpha
-        # float64 (-1 for none), all little-endian / native.
+        # The hashed bytes, per tick: tick int64 little-endian, poses float64,
+        # opinion int8, role int8, s int16, alpha float64 (-1 for none), all in
+        # native order. They are built from one C-level transposition of the
+        # telemetry with bytes()/array(), which give the same bytes as numpy
+        # arrays of those dtypes at a fraction of numpy's per-element
+        # conversion cost (this runs every tick).
         n = len(telemetry)
-        if n:
-            cols = tuple(zip(*telemetry))
-            ops, roles, ss, alphas = cols[0], cols[1], cols[2], cols[3]
-        else:
-            ops = roles = ss = alphas = ()
-        opinion = np.array(ops, dtype=np.int8).reshape(n)
-        role = np.array(roles, dtype=np.int8).reshape(n)
-        s = np.array(ss, dtype=np.int16).reshape(n)
-        alpha = np.array([-1.0 if a is None else a for a in alphas], dtype=np.float64).reshape(n)
+        ops, roles, ss, alphas, _ = zip(*telemetry) if n else ((),) * 5
+        alpha = [-1.0 if a is None else a for a in alphas]
+        try:
+            # opinions and roles are small non-negative ints: bytes() == int8
+            tel = (bytes(ops), bytes(roles), array("h", ss).tobytes(), array("d", alpha).tobytes())
+        except (TypeError, ValueError, OverflowError):   # unusual values: numpy converts them
+            tel = (np.array(ops, dtype=np.int8).tobytes(), np.array(roles, dtype=np.int8).tobytes(),
+                   np.array(ss, dtype=np.int16).tobytes(), np.array(alpha, dtype=np.float64).tobytes())
         poses = np.ascontiguousarray(poses, dtype=np.float64)
-        h = self.sha
-        h.update(struct.pack("<q", tick))
-        h.update(poses.tobytes())
-        h.update(opinion.tobytes())
-        h.update(role.tobytes())
-        h.update(s.tobytes())
-        h.update(alpha.tobytes())
+        self.sha.update(b"".join((struct.pack("<q", tick), poses.tobytes()) + tel))
         self.ticks += 1
         if self.fh:
             self.fh.write(json.dumps({
                 "tick": tick, "x": poses[:, 0].tolist(), "y": poses[:, 1].tolist(),
-                "theta": poses[:, 2].tolist(), "opinion": opinion.tolist(),
-                "role": role.tolist(), "s": s.tolist(),
+                "theta": poses[:, 2].tolist(), "opinion": [int(v) for v in ops],
+                "role": [int(v) for v in roles], "s": [int(v) for v in ss],
                 "alpha": list(alphas)}) + "\n")
 
     def hexdigest(self) -> str:

@@ -16,7 +16,10 @@ from agent.seeding import derive_seed
 from world import sensors
 from world.floor import Floor
 from world.physics import Physics
-from world.spatial import pairs_within
+from world.spatial import NeighbourList
+
+# Verlet skin of the World's neighbour list (m): robots move <= 3.2 cm per tick
+NEIGHBOUR_SKIN = 0.4
 
 
 _new_sense = partial(tuple.__new__, Sense)   # Sense from one (tick, ground, proximity) tuple
@@ -71,6 +74,7 @@ class World:
         self._poses = self.physics.poses()
         # one neighbour search per tick serves the proximity sensors and the radio
         self.neighbour_range = max(cfg.comm.range, 2 * self.radius + body.proximity_range)
+        self._neighbours = NeighbourList(self.neighbour_range, NEIGHBOUR_SKIN)
         self._pairs_of = self._pairs = None
 
     def poses(self) -> np.ndarray:
@@ -85,14 +89,14 @@ class World:
 
     def neighbours(self):
         """(a, b, d): pairs of robot indices within ``neighbour_range`` at the
-        current poses, with distances (``world.spatial.pairs_within``; not
-        sorted: neither user needs it). Computed once per tick: the proximity
-        sensors use the near ones and the in-process engine hands them to the
-        range gate for the next tick, so the grid search runs once per tick
-        instead of twice."""
+        current poses, with distances: exactly ``world.spatial.pairs_within``'s
+        pairs, unsorted (neither user needs an order). Computed once per tick
+        (with a Verlet list, so the grid search itself runs only every few
+        ticks): the proximity sensors use the near ones and the in-process
+        engine hands them to the range gate for the next tick."""
         poses = self._poses
         if self._pairs_of is not poses:
-            self._pairs = pairs_within(poses[:, :2], self.neighbour_range, ordered=False)
+            self._pairs = self._neighbours.pairs(poses[:, :2])
             self._pairs_of = poses
         return self._pairs
 
@@ -105,8 +109,7 @@ class World:
         # Most robots see nothing: converting only the rows that may see
         # something (and a fresh list of zeros for the others) beats
         # ``prox.tolist()``.
-        width = prox.shape[1]
-        rows = [[0.0] * width for _ in range(len(prox))]
+        rows = list(map(list, repeat((0.0,) * prox.shape[1], len(prox))))
         for k, row in zip(candidates.tolist(), prox[candidates].tolist()):
             rows[k] = row
         # tuple.__new__ builds the NamedTuples without a Python-level call each

@@ -171,7 +171,7 @@ class Physics:
         np.multiply(v, np.cos(a), out=vel[:, 0])
         np.multiply(v, np.sin(a), out=vel[:, 1])
         np.divide(right - left, self.wheel_base, out=vel[:, 2])
-        if still.any():
+        if np.logical_or.reduce(still):
             vel[still] = 0.0
         for flags, array, buffer, rows, cols, part in self._writes:
             array[rows, cols] = vel[:, part]

@@ -33,7 +33,7 @@ def _order_by(first: np.ndarray, second: np.ndarray, lo: int, span: int) -> np.n
         return np.lexsort((second, first))
     if lo:
         first, second = first - lo, second - lo
-    return np.argsort(first * span + second)
+    return (first * span + second).argsort()
 
 
 def route(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommParams,
@@ -68,13 +68,13 @@ def route_with_pairs(send_tick: int, ids, poses: np.ndarray, outboxes: dict, com
     listening = np.fromiter((rid not in muted for rid in ids), bool, n) if muted else None
     if muted:
         sending &= listening
-    if not sending.any():
+    if not np.logical_or.reduce(sending):
         return inboxes
     if pairs is None:
         a, b, d = pairs_within(poses[:, :2], comm.range)
     elif pairs_range > comm.range:
         a, b, d = pairs
-        keep = np.flatnonzero(d <= comm.range)
+        keep = (d <= comm.range).nonzero()[0]
         a, b, d = a[keep], b[keep], d[keep]
     elif pairs_range == comm.range:
         a, b, d = pairs
@@ -84,11 +84,11 @@ def route_with_pairs(send_tick: int, ids, poses: np.ndarray, outboxes: dict, com
     src = np.concatenate((a, b))
     dst = np.concatenate((b, a))
     dist = np.concatenate((d, d))
-    if muted or not sending.all():
+    if muted or not np.logical_and.reduce(sending):
         ok = sending[src]
         if muted:
             ok &= listening[dst]
-        ok = np.flatnonzero(ok)
+        ok = ok.nonzero()[0]
         src, dst, dist = src[ok], dst[ok], dist[ok]
     if len(src) == 0:
         return inboxes
@@ -120,7 +120,7 @@ def route_with_pairs(send_tick: int, ids, poses: np.ndarray, outboxes: dict, com
     senders = src_id.tolist()
     # plain tuples shaped like Received: building NamedTuples is the hot spot
     items = list(zip(senders, dist.tolist(), bearing.tolist(), map(outboxes.__getitem__, senders)))
-    cuts = (np.flatnonzero(dst_id[1:] != dst_id[:-1]) + 1).tolist()
+    cuts = ((dst_id[1:] != dst_id[:-1]).nonzero()[0] + 1).tolist()
     receivers = dst_id[[0] + cuts].tolist()
     for r, first, last in zip(receivers, [0] + cuts, cuts + [len(items)]):
         inboxes[r] = items[first:last]

@@ -64,26 +64,30 @@ def proximity_rows(poses: np.ndarray, radius: float, reach: float, size: float, 
     best = np.zeros((n, len(_ANGLES)))
     x, y = poses[:, 0], poses[:, 1]
     edge = radius + reach + _WALL_SLACK
-    walled = np.flatnonzero((x < edge) | (x > size - edge) | (y < edge) | (y > size - edge))
+    walled = ((x < edge) | (x > size - edge) | (y < edge) | (y > size - edge)).nonzero()[0]
     near = 2 * radius + reach
     if pairs is None:
         a, b, _ = pairs_within(poses[:, :2], near)
     else:
-        a, b, d = pairs
-        keep = np.flatnonzero(d <= near)
+        a, b, dist = pairs
+        keep = (dist <= near).nonzero()[0]
         a, b = a[keep], b[keep]
     if len(walled) == 0 and len(a) == 0:
         return best, _NONE
     if len(walled):
-        # rays from the rim of each robot near a wall, against the four walls
+        # Rays from the rim of each robot near a wall, against the four walls:
+        # the x components (rows 0..w-1) and the y components (rows w..2w-1)
+        # are stacked so each step below is one numpy call for both axes.
+        w = len(walled)
         ang = poses[walled, 2:3] + _ANGLES
-        dx, dy = np.cos(ang), np.sin(ang)
-        ox = poses[walled, 0:1] + radius * dx
-        oy = poses[walled, 1:2] + radius * dy
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tx = np.where(dx > 0, (size - ox) / dx, np.where(dx < 0, -ox / dx, np.inf))
-            ty = np.where(dy > 0, (size - oy) / dy, np.where(dy < 0, -oy / dy, np.inf))
-        t = np.maximum(np.minimum(tx, ty), 0.0)
+        d = np.concatenate((np.cos(ang), np.sin(ang)))              # directions
+        o = poses[walled, 0:2].T.reshape(2 * w, 1) + radius * d     # ray origins on the rim
+        # distance to the wall ahead on each axis: (size - o) / d going up,
+        # -o / d going down, inf along it (masked divisions: no errstate needed)
+        t = np.full_like(d, np.inf)
+        np.divide(size - o, d, out=t, where=d > 0)
+        np.divide(-o, d, out=t, where=d < 0)
+        t = np.maximum(np.minimum(t[:w], t[w:]), 0.0)                # nearest wall, x or y
         best[walled] = np.where(t <= reach, 1.0 - t / reach, 0.0)
     if len(a):
         # rays of robot src against the disc of robot dst, for every close pair
@@ -91,22 +95,28 @@ def proximity_rows(poses: np.ndarray, radius: float, reach: float, size: float, 
         # pair: cheaper than gathering them from a per-robot table)
         src = np.concatenate((a, b))
         dst = np.concatenate((b, a))
+        m = len(src)
         ang = poses[src, 2:3] + _ANGLES
-        dx, dy = np.cos(ang), np.sin(ang)
-        # ray o + t d against the disc of radius ``radius`` around c
-        cx = poses[dst, 0:1] - (poses[src, 0:1] + radius * dx)
-        cy = poses[dst, 1:2] - (poses[src, 1:2] + radius * dy)
-        proj = cx * dx + cy * dy
-        c2 = cx * cx + cy * cy
+        # ray o + t d against the disc of radius ``radius`` around c, with the
+        # x components (rows 0..m-1) and y components (rows m..2m-1) stacked:
+        # c - o = (cx, cy), then proj = cx dx + cy dy and c2 = cx^2 + cy^2
+        d = np.concatenate((np.cos(ang), np.sin(ang)))
+        c = poses[dst, 0:2].T.reshape(2 * m, 1) - (poses[src, 0:2].T.reshape(2 * m, 1) + radius * d)
+        cd, cc = c * d, c * c
+        proj = cd[:m] + cd[m:]
+        c2 = cc[:m] + cc[m:]
         r2 = radius * radius
         disc = proj * proj - (c2 - r2)
-        with np.errstate(invalid="ignore"):
-            hit_t = proj - np.sqrt(disc)
-        inside = c2 <= r2
-        hit_t = np.where(inside, 0.0, hit_t)
-        hit = (disc >= 0) & (hit_t >= 0) & (hit_t <= reach) | inside
+        # NaN where disc < 0 (a miss: the square root is masked, so no warning)
+        hit_t = proj - np.sqrt(disc, out=np.full_like(disc, np.nan), where=disc >= 0)
+        # a ray starting inside the disc hits at 0; a miss's NaN fails both
+        # comparisons below
+        hit_t = np.where(c2 <= r2, 0.0, hit_t)
+        hit = (hit_t >= 0) & (hit_t <= reach)
         # where hit, 0 <= hit_t <= reach already: no clipping needed
         val = np.where(hit, 1.0 - hit_t / reach, 0.0)
         np.maximum.at(best, src, val)
-        return best, np.unique(np.concatenate((walled, a, b)))
+        seen = np.zeros(n, dtype=bool)      # (a mask is several times cheaper than np.unique)
+        seen[walled] = seen[src] = True
+        return best, seen.nonzero()[0]
     return best, walled

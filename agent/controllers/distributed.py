@@ -18,8 +18,8 @@ class Confidence:
     heard this tick; s_i rises while alpha_i is below 1 - step * s_i for longer
     than the hold time (0 in the paper: at once)."""
 
-    __slots__ = ("p", "alpha", "s", "below", "hold_ticks", "events", "_gamma", "_s_max",
-                 "_step")
+    __slots__ = ("p", "alpha", "s", "below", "hold_ticks", "events", "settled", "_gamma",
+                 "_s_max", "_step")
 
     def __init__(self, p, tick_rate: int):
         self.p = p
@@ -28,6 +28,10 @@ class Confidence:
         self.below = 0
         self.hold_ticks = p.alpha_hold_s * tick_rate
         self.events = []
+        # True when the last update left alpha above the threshold of s (or s
+        # fixed): an update that observes nothing then changes nothing, so
+        # callers may skip it (most robots hear no member on most ticks).
+        self.settled = False
         # read every tick by every robot: cached off the (frozen) parameters
         self._gamma, self._s_max, self._step = p.gamma, p.s_max, p.alpha_step
 
@@ -37,7 +41,9 @@ class Confidence:
         for op in observed:
             a = a + g * (1.0 - a) if op == reference else a - g * a
         self.alpha = a
+        self.settled = False
         if self.p.fixed_s:
+            self.settled = True
             return
         while self.s < self._s_max and a < 1.0 - self._step * self.s - 1e-12:
             self.below += 1
@@ -47,6 +53,7 @@ class Confidence:
             self.below = 0
             self.events.append(("s_i", self.s))
         self.below = 0
+        self.settled = True
 
 
 class RelayTable:
@@ -112,7 +119,9 @@ class DistributedController(Controller):
                 if op != self.virtual:
                     self.virtual = op
             reference = self.virtual
-        self.confidence.update(reference, [op for _, op in direct] if direct else ())
+        confidence = self.confidence
+        if direct or not confidence.settled:
+            confidence.update(reference, [op for _, op in direct])
         self.role_remaining -= 1
         if self.role_remaining <= 0:
             self.role_remaining = exp_ticks(self.rng, self.dp.role_mean_s * self.tick_rate)

@@ -22,7 +22,7 @@ def exp_ticks(rng, mean_ticks: float) -> int:
 
 class RandomWalk:
     __slots__ = ("p", "rng", "tick_rate", "state", "remaining", "turn", "direction",
-                 "_hard", "_soft", "_none", "_cone", "_v")
+                 "_hard", "_soft", "_none", "_cone", "_v", "_ahead")
 
     def __init__(self, p: WalkParams, rng, tick_rate: int):
         self.p, self.rng, self.tick_rate = p, rng, tick_rate
@@ -31,6 +31,7 @@ class RandomWalk:
         self._none = math.radians(p.no_turn_deg)
         self._cone = math.radians(p.avoid_angle_deg)
         self._v = p.max_speed
+        self._ahead = (p.max_speed, p.max_speed)   # the common answer, one shared tuple
         self.turn = NO_TURN
         self.direction = 1
         self.state = STRAIGHT
@@ -52,7 +53,7 @@ class RandomWalk:
                 self._go_straight()
         if not any(proximity):
             self.turn = NO_TURN
-            return (v, v)
+            return self._ahead
         # Sum over the rays that see something only (compress skips zero
         # readings in C): adding r * c = +-0.0 never changes a sum that starts
         # at +0.0, so the result is bit-identical to summing all 24 rays.
