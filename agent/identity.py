@@ -7,10 +7,10 @@ one of these ids (flag ``--id`` or $SUBCDM_ROBOT_ID):
 - ``hostname``: the ordinal at the end of the host name (a Kubernetes
   StatefulSet pod ``subcdm-agent-17`` is robot 17), plus $SUBCDM_ROBOT_ID_OFFSET;
 - ``claim``: the next free id, handed out by the orchestrator's claim
-  queryable (``subcdm/<run>/claim``, see orchestrator/claims.py);
+  queryable (``subcdm/<run>/claim``, see orchestrator/deployment/claims.py);
   ``claim:hostname`` or ``claim:17`` asks for that id first.
 
-Credentials (Zenoh user/password authentication, see agent/zenoh_session.py):
+Credentials (Zenoh user/password authentication, see core/zenoh_session.py):
 a robot with a fixed id is the user ``robot-<id>`` and finds its password in
 $SUBCDM_CREDENTIALS (or $SUBCDM_PASSWORD). A claiming robot connects as the
 user ``claim``, which may do nothing but claim; the orchestrator's reply
@@ -25,7 +25,7 @@ import socket
 import time
 import uuid
 
-from agent import protocol as P
+from core import protocol as P
 
 CLAIM_USER = "claim"
 
@@ -109,7 +109,7 @@ def claim_id(session, run: str, want: int = -1, timeout_s: float = 60.0,
 
 def open_robot_session(args, open_session):
     """(session, robot id) of a robot process, following ``args.robot_id``
-    (or $SUBCDM_ROBOT_ID); ``open_session`` is agent.zenoh_session's."""
+    (or $SUBCDM_ROBOT_ID); ``open_session`` is core.zenoh_session's."""
     rid, claim, want = parse_id_spec(args.robot_id)
     if not claim:
         return open_session(args, lease_ms=args.lease_ms, user=robot_user(rid)), rid

@@ -23,7 +23,7 @@ import threading
 import time
 
 from agent.identity import parse_ids
-from agent.zenoh_session import AGENT_ZENOH_RUNTIME, add_zenoh_flags, die_with_parent
+from core.zenoh_session import AGENT_ZENOH_RUNTIME, add_zenoh_flags, die_with_parent
 
 
 

@@ -14,13 +14,13 @@ import signal
 import sys
 import threading
 
-from agent import protocol as P
+from core import protocol as P
 from agent.controllers import make_controller
 from agent.identity import open_robot_session
-from agent.messages import Sense
-from agent.params import controller_params_from_dict
-from agent.plan import initial_opinions
-from agent.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_config, open_session
+from core.messages import Sense
+from core.params import controller_params_from_dict
+from core.initial import initial_opinions
+from core.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_config, open_session
 
 
 class RobotNode:

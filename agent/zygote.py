@@ -21,7 +21,7 @@ import signal
 import sys
 
 import agent.node  # noqa: F401  (pre-loaded for the children)
-from agent.zenoh_session import die_with_parent
+from core.zenoh_session import die_with_parent
 
 
 

@@ -53,9 +53,9 @@ def main():
     ap.add_argument("--strategy", default="distributed")
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args()
-    from orchestrator.config import load
-    from orchestrator.emulator import Emulator
-    from orchestrator.engine import InProcessEngine
+    from core.config import load
+    from orchestrator.running.emulator import Emulator
+    from orchestrator.running.inprocess import InProcessEngine
     cfg = load(None, {"strategy": args.strategy, "robots": args.robots, "seed": args.seed,
                       "max_time": args.seconds, "black": 0.44,
                       "decision": {"hold_s": 1e6}})   # no early stop: a fixed length

@@ -11,6 +11,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /opt/subcdm
 COPY pyproject.toml README.md ./
+COPY core ./core
 COPY agent ./agent
 COPY world ./world
 COPY orchestrator ./orchestrator
@@ -23,7 +24,7 @@ USER 10001
 WORKDIR /home/subcdm
 # the orchestrator writes its results here
 VOLUME ["/results"]
-# the router role (python -m orchestrator.router) listens here
+# the router role (python -m orchestrator.deployment.router) listens here
 EXPOSE 7447
 ENTRYPOINT ["subcdm-entrypoint"]
 CMD ["help"]

@@ -2,7 +2,7 @@
 # with the access-control config of zenoh/router.json5), the world, the range
 # gate, the orchestrator and a scalable number of robot processes.
 #
-#   python -m orchestrator.acl secrets --robots 100 --out deploy/secrets   # once
+#   python -m orchestrator.deployment.acl secrets --robots 100 --out deploy/secrets   # once
 #   docker compose -f deploy/compose.yaml up --build
 #   SUBCDM_ROBOTS=20 docker compose -f deploy/compose.yaml up --scale agent=20
 #

@@ -6,8 +6,8 @@
 #   gate ARGS          python -m world.gate_node --run $SUBCDM_RUN ARGS
 #   agent ARGS         python -m agent ARGS        (id: $SUBCDM_ROBOT_ID or --id)
 #   agents ARGS        python -m agent.launcher ARGS  (--ids 0-49 | --claim K)
-#   router ARGS        python -m orchestrator.router ARGS  (a router without zenohd)
-#   acl ARGS           python -m orchestrator.acl ARGS     (router config, credentials)
+#   router ARGS        python -m orchestrator.deployment.router ARGS  (a router without zenohd)
+#   acl ARGS           python -m orchestrator.deployment.acl ARGS     (router config, credentials)
 #   anything else      run as a command
 # Every role reads SUBCDM_CONNECT (router endpoint) and SUBCDM_CREDENTIALS /
 # SUBCDM_PASSWORD; see deploy/README.md.
@@ -45,9 +45,9 @@ case "$role" in
     need_run; need_connect
     exec python -m agent.launcher "$@" ;;
   router)
-    exec python -m orchestrator.router "$@" ;;
+    exec python -m orchestrator.deployment.router "$@" ;;
   acl)
-    exec python -m orchestrator.acl "$@" ;;
+    exec python -m orchestrator.deployment.acl "$@" ;;
   help|-h|--help)
     sed -n '2,13p' "$0"
     exit 0 ;;

@@ -4,9 +4,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 
 from agent.controllers import STRATEGIES
-from orchestrator.config import PROFILES, ConfigError, build, load
+from core.config import PROFILES, ConfigError, build, load
 
 RUN_FLAGS = (  # flag -> config key
     ("strategy", "strategy"), ("black", "black"), ("robots", "robots"), ("seed", "seed"),
@@ -28,7 +29,7 @@ def add_run_flags(p: argparse.ArgumentParser):
     p.add_argument("--name", help="run name (default: strategy-bBLACK-nROBOTS-sSEED)")
     p.add_argument("--trace", action="store_true", help="also write <run>.trace.jsonl")
     p.add_argument("--quiet", action="store_true", help="no progress line")
-    from orchestrator.recorder import add_recording_flags
+    from orchestrator.observing.rerun_log import add_recording_flags
     add_recording_flags(p)   # --spawn, --rerun-connect, --serve-web, --rrd, --no-rrd
 
 
@@ -38,7 +39,7 @@ def config_from_args(args):
                  if getattr(args, flag, None) is not None}
     cfg = load(args.config, {"profile": overrides["profile"]} if "profile" in overrides else None)
     if getattr(args, "scenario", None):
-        from orchestrator.scenarios import apply_scenario
+        from orchestrator.experiments.scenarios import apply_scenario
         cfg = apply_scenario(cfg, args.scenario)
     rest = {k: v for k, v in overrides.items() if k != "profile"}
     return build(rest, "command line", base=cfg) if rest else cfg
@@ -65,19 +66,22 @@ def print_summary(result, path):
 
 
 def cmd_simulate(args) -> int:
-    from orchestrator.engine import InProcessEngine
-    from orchestrator.results import run_name, write_json
+    from orchestrator.running.inprocess import InProcessEngine
+    from orchestrator.observing.results import run_name, write_json
     cfg = config_from_args(args)
     name = args.name or run_name(cfg)
     os.makedirs(args.out, exist_ok=True)
     trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
 
-    def progress(tick, monitor, wall):
+    started = time.perf_counter()
+
+    def progress(tick, monitor):
+        wall = time.perf_counter() - started
         progress_line(cfg, tick, monitor.dm_per_s[-1] if monitor.dm_per_s else 0,
                       monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
                       tick / cfg.tick_rate / max(wall, 1e-9))
 
-    from orchestrator import recorder
+    from orchestrator.observing import rerun_log as recorder
     recording = recorder.start_recording(args, cfg, name, "in-process")
     engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress,
                              observers=recorder.observers_of(recording))
@@ -91,7 +95,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_scenarios(args) -> int:
-    from orchestrator.scenarios import builtin
+    from orchestrator.experiments.scenarios import builtin
     for name, (path, text) in builtin().items():
         print(f"{name:16s} {text}")
     return 0
@@ -105,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_simulate)
     sc = sub.add_parser("scenarios", help="list the built-in robustness scenarios")
     sc.set_defaults(func=cmd_scenarios)
-    from orchestrator import report, sweep
+    from orchestrator.experiments import sweep
+    from orchestrator.reports import figures as report
     sweep.register(sub)
     report.register(sub)
     try:

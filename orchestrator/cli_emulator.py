@@ -5,11 +5,11 @@ import os
 import sys
 
 from orchestrator.cli import config_from_args, print_summary, progress_line
-from orchestrator.config import build
+from core.config import build
 
 
 def cmd_run(args) -> int:
-    from orchestrator.results import run_name, write_json
+    from orchestrator.observing.results import run_name, write_json
     cfg = config_from_args(args)
     em_over = {}
     if args.clock:
@@ -31,9 +31,9 @@ def cmd_run(args) -> int:
                       tick / cfg.tick_rate / max(wall, 1e-9),
                       f"  white(DM)={dm_share}  robots alive={len(em.alive['agent'])}")
 
-    from orchestrator import recorder
+    from orchestrator.observing import rerun_log as recorder
     recording = recorder.start_recording(args, cfg, name, "emulator")
-    from orchestrator.external import emulator_for   # --run-id, --external-agents/-world
+    from orchestrator.deployment.external import emulator_for   # --run-id, --external-agents/-world
     em = emulator_for(args, cfg, connect=args.connect, progress=None if args.quiet else progress,
                       log_dir=args.log_dir, trace_path=trace,
                       observers=recorder.observers_of(recording))
@@ -57,6 +57,6 @@ def register(sub, add_run_flags):
     p.add_argument("--connect", help="external Zenoh router, e.g. tcp/HOST:7447 "
                                      "(default: an embedded router on a free loopback port)")
     p.add_argument("--log-dir", help="write each child process's output here")
-    from orchestrator.external import add_flags
+    from orchestrator.deployment.external import add_flags
     add_flags(p)
     p.set_defaults(func=cmd_run)

@@ -75,7 +75,7 @@ def router_argv(kind: str, endpoint: str, dictionary: str, zenohd_bin=None) -> l
     if kind == "zenohd":
         return [zenohd_bin, "-c", ROUTER_CONFIG, "-l", endpoint,
                 "--cfg", f'transport/auth/usrpwd/dictionary_file:"{dictionary}"']
-    return [sys.executable, "-m", "orchestrator.router", "-c", ROUTER_CONFIG, "-l", endpoint,
+    return [sys.executable, "-m", "orchestrator.deployment.router", "-c", ROUTER_CONFIG, "-l", endpoint,
             "--dictionary", dictionary]
 
 
@@ -98,7 +98,7 @@ def stop(proc, grace_s=3.0):
 
 def credentials(tmp_path, robots=100) -> dict:
     """Fresh credentials for the deploy config's users; name -> file path."""
-    from orchestrator.acl import write_secrets
+    from orchestrator.deployment.acl import write_secrets
     d = tmp_path / "secrets"
     write_secrets(str(d), robots)
     return {p.stem: str(p) for p in d.iterdir()}

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.results import REQUIRED_KEYS
+from orchestrator.observing.results import REQUIRED_KEYS
 
 SCRIPT = Path(sys.executable).with_name("subcdm")
 

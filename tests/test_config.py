@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from orchestrator.cli import build_parser, config_from_args
-from orchestrator.config import Config, ConfigError, build, from_dict, load, to_dict
+from core.config import Config, ConfigError, build, from_dict, load, to_dict
 
 
 def write(tmp_path, text, name="run.toml"):

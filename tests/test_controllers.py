@@ -21,11 +21,11 @@ from agent.controllers.dmvd import DISSEMINATE, EXPLORE, Dmvd, ground_colour
 from agent.controllers.leader import LeaderController, LeaderEvaluation
 from agent.controllers.swarm import SwarmController
 from agent.controllers.walk import RandomWalk, exp_ticks
-from agent.messages import Received, Sense
-from agent.params import (PROXIMITY_ANGLES, ROLE_DM, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY,
+from core.messages import Received, Sense
+from core.params import (PROXIMITY_ANGLES, ROLE_DM, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY,
                           ControllerParams, DistributedParams, DmvdParams, LeaderParams,
-                          WalkParams)
-from agent.plan import initial_leader, initial_opinions
+                          BodyParams, WalkParams)
+from core.initial import initial_leader, initial_opinions
 
 TR = 10  # ticks per second
 WHITE = (1.0, 1.0, 1.0, 1.0)
@@ -45,7 +45,7 @@ def within(observed, expected, sigma, k=4.0):
 
 
 def test_controllers_import_no_heavy_dependencies():
-    code = ("import agent.controllers, agent.messages, agent.params, agent.plan, sys; "
+    code = ("import agent.controllers, core.messages, core.params, core.initial, sys; "
             "print(sorted(m for m in sys.modules "
             "if m.split('.')[0] in {'zenoh', 'pymunk', 'rerun', 'numpy'}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -825,7 +825,7 @@ def test_avoidance_turn_away_rotates_heading_off_the_obstacle():
     for obstacle_deg in (20, -20, 50, -50):
         w = straight_walk()
         heading = 0.0
-        base = WalkParams().wheel_base
+        base = BodyParams().wheel_base
         for _ in range(5):
             rel = obstacle_deg - math.degrees(heading)
             left, right = w.step(proximity_with({sensor_towards(rel): 0.7}))

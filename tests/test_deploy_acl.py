@@ -1,6 +1,6 @@
 """Access control of the deploy/ router config (issue 6): against a router
 running deploy/zenoh/router.json5 (zenohd, and the embedded Python router
-as orchestrator.router), a client holding robot 3's credentials tries to
+as orchestrator.deployment.router), a client holding robot 3's credentials tries to
 publish on robot 4's keys, on the control key and on the world's keys, to
 declare others' liveliness tokens, to serve the run's config and to eavesdrop
 on robot 4. The router refuses all of it: a witness allowed to see everything
@@ -22,15 +22,15 @@ import time
 import pytest
 import zenoh
 
-from agent import protocol as P
-from agent.zenoh_session import make_config, open_session
+from core import protocol as P
+from core.zenoh_session import make_config, open_session
 from deploy_support import (credentials, free_port, measured, router_argv, stop,
                             wait_listening)
 from deploy_support import zenohd  # noqa: F401  (fixture)
-from orchestrator.config import build
-from orchestrator.emulator import Emulator
-from orchestrator.engine import InProcessEngine
-from orchestrator.external import ExternalEmulator
+from core.config import build
+from orchestrator.running.emulator import Emulator
+from orchestrator.running.inprocess import InProcessEngine
+from orchestrator.deployment.external import ExternalEmulator
 
 MARK = b'"x":"attack"'
 

@@ -16,7 +16,7 @@ import yaml
 import zenoh
 
 from agent.identity import hostname_ordinal, parse_id_spec
-from orchestrator import acl
+from orchestrator.deployment import acl
 from orchestrator.cli import build_parser
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -35,7 +35,7 @@ def read(*parts) -> str:
 def code_env_vars() -> set:
     """Every SUBCDM_* variable the Python code reads."""
     names = set()
-    for pkg in ("agent", "world", "orchestrator"):
+    for pkg in ("core", "agent", "world", "orchestrator"):
         for dirpath, _, files in os.walk(os.path.join(ROOT, pkg)):
             for f in files:
                 if f.endswith(".py"):
@@ -265,7 +265,7 @@ def test_dockerfile_installs_the_packages_and_the_entrypoint():
 def test_router_config_is_generated_and_parses():
     text = read("deploy", "zenoh", "router.json5")
     assert text == acl.render(acl.router_config(100)), \
-        "deploy/zenoh/router.json5 is stale: python -m orchestrator.acl router-config > it"
+        "deploy/zenoh/router.json5 is stale: python -m orchestrator.deployment.acl router-config > it"
     zenoh.Config.from_file(os.path.join(DEPLOY, "zenoh", "router.json5"))
     conf = acl.router_config(100)
     assert conf["listen"]["endpoints"] == [f"tcp/[::]:{ZENOH_PORT}"]

@@ -12,8 +12,8 @@ import time
 import pytest
 
 from agent.identity import hostname_ordinal, parse_id_spec, parse_ids
-from agent.zenoh_session import make_config, password_for
-from orchestrator.claims import IdClaims, read_passwords
+from core.zenoh_session import make_config, password_for
+from orchestrator.deployment.claims import IdClaims, read_passwords
 
 
 def test_id_specs(monkeypatch):

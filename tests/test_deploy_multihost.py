@@ -25,8 +25,8 @@ import pytest
 import netns
 from deploy_support import credentials, measured, router_argv, run_flags, subset
 from deploy_support import zenohd  # noqa: F401  (fixture)
-from orchestrator.config import build
-from orchestrator.engine import InProcessEngine
+from core.config import build
+from orchestrator.running.inprocess import InProcessEngine
 from proctable import processes_with
 
 REASON = netns.available()

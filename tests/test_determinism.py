@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from agent.controllers import STRATEGIES
-from agent.seeding import derive_seed, stream
-from orchestrator.config import build
-from orchestrator.engine import InProcessEngine
+from core.seeding import derive_seed, stream
+from core.config import build
+from orchestrator.running.inprocess import InProcessEngine
 
 # Runs that change between identical runs by nature.
 VOLATILE = {"wall_time_s", "real_time_factor", "host"}

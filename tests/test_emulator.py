@@ -13,13 +13,13 @@ import time
 import pytest
 import zenoh
 
-from agent import protocol as P
+from core import protocol as P
 from agent.controllers import STRATEGIES
-from agent.params import ROLE_DOWN
-from agent.zenoh_session import open_session
-from orchestrator.config import build
-from orchestrator.emulator import Emulator
-from orchestrator.engine import InProcessEngine
+from core.params import ROLE_DOWN
+from core.zenoh_session import open_session
+from core.config import build
+from orchestrator.running.emulator import Emulator
+from orchestrator.running.inprocess import InProcessEngine
 from proctable import processes_with, role_of, wait_gone
 
 # what differs between two runs of the same config by nature, or by engine

@@ -16,7 +16,7 @@ import time
 
 import pytest
 
-from orchestrator.results import REQUIRED_KEYS
+from orchestrator.observing.results import REQUIRED_KEYS
 from proctable import descendants_of, processes_with, role_of, run_id_of, wait_gone, wait_until
 
 SUBCDM = os.path.join(os.path.dirname(sys.executable), "subcdm")
@@ -207,8 +207,8 @@ def test_a_killed_orchestrator_takes_its_processes_with_it(cli):
 
 @pytest.mark.timeout(60)
 def test_a_robot_dying_during_start_up_fails_the_run_at_once():
-    from orchestrator.config import build
-    from orchestrator.emulator import Emulator
+    from core.config import build
+    from orchestrator.running.emulator import Emulator
     cfg = build({"strategy": "distributed", "robots": ROBOTS, "seed": 5, "max_time": 60.0})
     assert cfg.emulator.start_timeout_s >= 60
     em = Emulator(cfg)

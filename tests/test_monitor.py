@@ -1,13 +1,13 @@
-"""Decision detectors and run metrics (orchestrator/monitor.py) fed with
+"""Decision detectors and run metrics (orchestrator/observing/detectors.py) fed with
 scripted telemetry: the paper's rule (>= 80 % holding one opinion for >= 30 s)
 over the whole swarm, over the current S_DM, and the leader's final decision."""
 from __future__ import annotations
 
-from agent.messages import Telemetry
-from agent.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
-from orchestrator.config import build
-from orchestrator.monitor import HoldDetector, RunMonitor
-from orchestrator.results import REQUIRED_KEYS, build_result
+from core.messages import Telemetry
+from core.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
+from core.config import build
+from orchestrator.observing.detectors import HoldDetector, RunMonitor
+from orchestrator.observing.results import REQUIRED_KEYS, build_result
 
 
 def test_hold_detector_needs_threshold_for_hold_ticks():

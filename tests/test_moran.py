@@ -1,4 +1,4 @@
-"""Moran's I (orchestrator/moran.py) against closed-form cases, a brute-force
+"""Moran's I (orchestrator/observing/moran.py) against closed-form cases, a brute-force
 double sum written here from the definition, and esda/libpysal."""
 import math
 import warnings
@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from orchestrator.moran import expected_i, moran_i, moran_test
+from orchestrator.observing.moran import expected_i, moran_i, moran_test
 
 
 def brute_force(grid, queen=False, row_standardise=True):

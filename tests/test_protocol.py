@@ -1,4 +1,4 @@
-"""The wire contract (agent/protocol.py): keys, encode/decode round trips that
+"""The wire contract (core/protocol.py): keys, encode/decode round trips that
 keep floats exact, and every kind of malformed input raising ProtocolError
 (the receivers drop and count exactly what raises here)."""
 from __future__ import annotations
@@ -10,7 +10,7 @@ import struct
 
 import pytest
 
-from agent import protocol as P
+from core import protocol as P
 
 RUN = "distributed-s5-0123abcd"
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from world.params import CommParams
+from core.params import CommParams
 from world.rangegate import route
 from world.spatial import pairs_within
 

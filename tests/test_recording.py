@@ -12,15 +12,15 @@ import sys
 import numpy as np
 import pytest
 
-from agent.messages import Telemetry
-from agent.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
+from core.messages import Telemetry
+from core.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
 from orchestrator.cli import main as cli_main
-from orchestrator.config import build
-from orchestrator.emulator import Emulator
-from orchestrator.engine import InProcessEngine
-from orchestrator.monitor import RunMonitor
-from orchestrator.recorder import Recorder, Recording, floor_of, recording_id
-from world.engine import World
+from core.config import build
+from orchestrator.running.emulator import Emulator
+from orchestrator.running.inprocess import InProcessEngine
+from orchestrator.observing.detectors import RunMonitor
+from orchestrator.observing.rerun_log import Recorder, Recording, floor_of, recording_id
+from world.world import World
 
 RERUN = os.path.join(os.path.dirname(sys.executable), "rerun")
 
@@ -97,7 +97,7 @@ def test_recording_leaves_the_trace_unchanged(strategy, tmp_path):
 
 def test_floor_is_the_worlds_floor():
     cfg = cfg_for(seed=11)
-    assert np.array_equal(floor_of(cfg).black, World(cfg, cfg.seed).floor.black)
+    assert np.array_equal(floor_of(cfg).black, World.of_run(cfg).floor.black)
 
 
 # -- real recordings checked with the rerun CLI ---------------------------------

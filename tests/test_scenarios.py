@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agent.params import ROLE_DOWN, ROLE_LEADER
-from orchestrator.config import build, load, to_dict
-from orchestrator.emulator import Emulator
-from orchestrator.engine import InProcessEngine
-from orchestrator.scenarios import apply_scenario, builtin
+from core.params import ROLE_DOWN, ROLE_LEADER
+from core.config import build, load, to_dict
+from orchestrator.running.emulator import Emulator
+from orchestrator.running.inprocess import InProcessEngine
+from orchestrator.experiments.scenarios import apply_scenario, builtin
 
 
 def flat(d, prefix=""):
@@ -61,10 +61,10 @@ def test_frozen_robot_neither_moves_nor_communicates():
     down = eng.schedule["down"]
     assert down, "the schedule must hit someone at p = 0.5"
     poses, sent, roles = [], [], []
+    eng.observers.append(lambda tick, p, tel, mon: poses.append(p.copy()))
     while eng.tick < cfg.max_ticks:
         eng.step()
-        poses.append(eng._prev_poses.copy())
-        sent.append(set(eng._prev_tx))
+        sent.append({rid for rid, b in eng.gate.pending.items() if b is not None})
         roles.append([t.role for t in eng.monitor.last])
     checked = 0
     for rid, ivs in down.items():

@@ -23,8 +23,8 @@ from statistics import mean
 
 import pytest
 
-from orchestrator.config import build
-from orchestrator.engine import InProcessEngine
+from core.config import build
+from orchestrator.running.inprocess import InProcessEngine
 
 ROBOTS = 100
 BLACK = 0.34

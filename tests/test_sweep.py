@@ -11,11 +11,11 @@ import time
 import numpy as np
 import pytest
 
-from agent.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
-from agent.messages import Telemetry
-from orchestrator.config import Config, ConfigError
-from orchestrator.coverage import CoverageAccumulator
-from orchestrator.sweep import (JsonlWriter, config_for, expand, fixed_s_of, frange, load_spec,
+from core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
+from core.messages import Telemetry
+from core.config import Config, ConfigError
+from orchestrator.observing.coverage import CoverageAccumulator
+from orchestrator.experiments.sweep import (JsonlWriter, config_for, expand, fixed_s_of, frange, load_spec,
                                 parse_values, read_rows, rep_seed, run_key, run_sweep)
 
 SUBCDM = [sys.executable, "-m", "orchestrator"]
@@ -104,7 +104,7 @@ def test_run_key_is_stable_and_covers_settings_seed_engine_coverage():
 
 
 def test_fixed_s_axis_sets_both_strategies_keys():
-    from orchestrator.config import SECTIONS
+    from core.config import SECTIONS
     import dataclasses
     fields = {f.name for f in dataclasses.fields(SECTIONS["leader"][1])}
     spec = load_spec(None, {"fixed_s": "1:3", "strategy": "leader,distributed"})

@@ -8,11 +8,11 @@ import random
 import numpy as np
 import pytest
 
-from agent.params import GROUND_OFFSETS, PROXIMITY_ANGLES
-from orchestrator.config import build
-from orchestrator.engine import InProcessEngine
+from core.params import GROUND_OFFSETS, PROXIMITY_ANGLES
+from core.config import build
+from orchestrator.running.inprocess import InProcessEngine
 from world import sensors
-from world.engine import World, place_robots
+from world.world import World, place_robots
 from world.floor import Floor
 from world.physics import Physics
 from world.spatial import pairs_within
@@ -49,9 +49,9 @@ def test_black_tile_count_is_rounded_fraction(fraction):
 
 
 def test_world_floor_uses_config_fraction_and_seed():
-    w1 = World(build({"black": 0.34, "robots": 4, "seed": 1}), 1)
-    w2 = World(build({"black": 0.34, "robots": 4, "seed": 2}), 2)
-    w1b = World(build({"black": 0.34, "robots": 4, "seed": 1}), 1)
+    w1 = World.of_run(build({"black": 0.34, "robots": 4, "seed": 1}))
+    w2 = World.of_run(build({"black": 0.34, "robots": 4, "seed": 2}))
+    w1b = World.of_run(build({"black": 0.34, "robots": 4, "seed": 1}))
     assert int(w1.floor.black.sum()) == int(w2.floor.black.sum()) == 544
     assert w1.floor.black_fraction == pytest.approx(0.34)
     assert (w1.floor.black == w1b.floor.black).all()
@@ -74,7 +74,7 @@ def test_floor_lookup_matches_tiles():
 
 def test_ground_sensors_read_the_tiles_under_them():
     cfg = build({"black": 0.44, "robots": 60, "seed": 4})
-    w = World(cfg, 4)
+    w = World.of_run(cfg, 4)
     g = w.true_ground()
     assert g.shape == (60, 4)
     for k, (x, y, th) in enumerate(w.poses()):
@@ -166,7 +166,7 @@ def test_crowd_pushing_into_walls_and_each_other_stays_contained():
     """Adversarial: 200 robots drive at full speed, mostly straight, for 150 s,
     so they pile up against walls, in corners and on each other."""
     cfg = build({"robots": 200, "seed": 3})
-    w = World(cfg, 3)
+    w = World.of_run(cfg, 3)
     n = cfg.robots
     worst_excess, worst_overlap = -1.0, 0.0
     for tick in range(1500):
@@ -249,7 +249,7 @@ def test_down_robot_is_immovable():
 @pytest.mark.parametrize("noise", [0.0, 0.1, 0.3])
 def test_perception_noise_flips_the_set_share(noise):
     cfg = build({"robots": 100, "seed": 8, "black": 0.44, "noise": {"ground": noise}})
-    w = World(cfg, 8)
+    w = World.of_run(cfg, 8)
     rng = random.Random(0)
     flipped = total = 0
     for t in range(100):
@@ -272,10 +272,10 @@ def test_perception_noise_is_seeded_by_the_world():
     cfg = build({"robots": 50, "seed": 8, "noise": {"ground": 0.25}})
     random.seed(1)
     np.random.seed(1)
-    a = [s.ground for t in range(20) for s in World(cfg, 8).sense(t)]
+    a = [s.ground for t in range(20) for s in World.of_run(cfg, 8).sense(t)]
     random.seed(2)
     np.random.seed(2)
-    b = [s.ground for t in range(20) for s in World(cfg, 8).sense(t)]
+    b = [s.ground for t in range(20) for s in World.of_run(cfg, 8).sense(t)]
     assert a == b
 
 
@@ -342,7 +342,7 @@ def test_proximity_matches_brute_force_ray_marching():
 
 def test_world_sense_proximity_and_ground_shapes():
     cfg = build({"robots": 30, "seed": 2})
-    w = World(cfg, 2)
+    w = World.of_run(cfg, 2)
     senses = w.sense(5)
     assert len(senses) == 30
     for s in senses:

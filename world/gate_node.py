@@ -15,16 +15,16 @@ import time
 
 import numpy as np
 
-from agent import protocol as P
-from agent.seeding import derive_seed
-from agent.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_config, open_session
+from core import protocol as P
+from core.seeding import derive_seed
+from core.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_config, open_session
 from world.node import Counters, Membership, schedule_of
 from world.rangegate import route
 
 
 class GateNode:
     def __init__(self, session, run: str, config_msg: dict):
-        from orchestrator.config import from_dict
+        from core.config import from_dict
         self.session, self.run = session, run
         self.cfg = cfg = from_dict(config_msg["config"])
         self.n = cfg.robots

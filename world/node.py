@@ -15,10 +15,11 @@ import sys
 import threading
 import time
 
-from agent import protocol as P
-from agent.params import ROLE_DOWN
-from agent.plan import initial_opinions, is_down
-from agent.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_config, open_session
+from core import protocol as P
+from core.params import ROLE_DOWN
+from core.faults import is_down
+from core.initial import initial_opinions
+from core.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_config, open_session
 
 
 class Counters:
@@ -87,11 +88,11 @@ def schedule_of(config_msg):
 
 class WorldNode:
     def __init__(self, session, run: str, config_msg: dict):
-        from orchestrator.config import from_dict   # config dataclasses only
-        from world.engine import World
+        from core.config import from_dict   # config dataclasses only
+        from world.world import World
         self.session, self.run = session, run
         self.cfg = cfg = from_dict(config_msg["config"])
-        self.world = World(cfg, cfg.seed)
+        self.world = World.of_run(cfg)
         self.n = cfg.robots
         self.schedule = schedule_of(config_msg)
         self.counters = Counters()

@@ -14,7 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from world.params import CommParams
+from core.params import CommParams
 from world.spatial import pairs_within
 
 _TWO_PI = 2.0 * math.pi
@@ -125,3 +125,40 @@ def route_with_pairs(send_tick: int, ids, poses: np.ndarray, outboxes: dict, com
     for r, first, last in zip(receivers, [0] + cuts, cuts + [len(items)]):
         inboxes[r] = items[first:last]
     return inboxes
+
+
+class RangeGate:
+    """The radio medium between ticks: what was sent at tick t is delivered at
+    t + 1. Both engines drive one of these with the same calls in the same
+    order (the in-process engine directly, the range-gate process behind
+    Zenoh), so the radio's random stream is drawn identically.
+
+    ``send(t, ...)`` takes tick t's broadcasts, the poses they were sent from
+    and the robots that could neither send nor listen at t (muted: down or
+    absent); ``deliver(t + 1)`` routes them. Deliveries never skip a tick: a
+    ``deliver`` for any other tick gets nothing.
+    """
+
+    def __init__(self, ids, comm: CommParams, rng: np.random.Generator):
+        self.ids, self.comm, self.rng = list(ids), comm, rng
+        self._sent = None
+
+    def send(self, tick: int, poses: np.ndarray, outboxes: dict, muted=frozenset(),
+             pairs=None, pairs_range: float = 0.0) -> None:
+        """``pairs``/``pairs_range``: the neighbour pairs of ``poses`` if known
+        (as ``route_with_pairs`` takes them); the result is the same without."""
+        self._sent = (tick, poses, outboxes, muted, pairs, pairs_range)
+
+    @property
+    def pending(self) -> dict:
+        """The broadcasts sent at the last tick, not delivered yet: id -> payload."""
+        return dict(self._sent[2]) if self._sent else {}
+
+    def deliver(self, tick: int) -> dict:
+        """Receiver id -> inbox (list of Received-shaped tuples) for ``tick``."""
+        sent, self._sent = self._sent, None
+        if sent is None or sent[0] != tick - 1:
+            return {}
+        t, poses, outboxes, muted, pairs, pairs_range = sent
+        return route_with_pairs(t, self.ids, poses, outboxes, self.comm, self.rng, muted,
+                                pairs, pairs_range)

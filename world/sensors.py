@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.params import GROUND_OFFSETS, PROXIMITY_ANGLES
+from core.params import GROUND_OFFSETS, PROXIMITY_ANGLES
 from world.spatial import pairs_within
 
 _GROUND = np.array(GROUND_OFFSETS)          # (4, 2) body frame

@@ -4,9 +4,9 @@ from __future__ import annotations
 from agent.controllers.distributed import DistributedController
 from agent.controllers.leader import LeaderController
 from agent.controllers.swarm import SwarmController
-from agent.seeding import stream
+from core.params import STRATEGIES  # noqa: F401  (the names make_controller takes)
+from core.seeding import stream
 
-STRATEGIES = ("swarm", "leader", "distributed")
 
 
 def make_controller(strategy: str, robot_id: int, params, root_seed: int,

@@ -10,8 +10,8 @@ from functools import partial
 
 from agent.controllers.dmvd import Dmvd, ground_colour
 from agent.controllers.walk import RandomWalk
-from agent.messages import Output, Telemetry
-from agent.params import ControllerParams
+from core.messages import Output, Telemetry
+from core.params import ControllerParams
 
 # Output and Telemetry built straight from a tuple of all their fields. A
 # NamedTuple's generated __new__ is a Python-level call; every robot makes two
@@ -45,5 +45,5 @@ class Controller:
 
 def disseminated(inbox):
     """(id, opinion) of every disseminating robot heard directly. Inbox items
-    are (sender, range, bearing, payload) tuples (``agent.messages.Received``)."""
+    are (sender, range, bearing, payload) tuples (``core.messages.Received``)."""
     return [(m[0], m[3]["o"]) for m in inbox if "d" in m[3]]

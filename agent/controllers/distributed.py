@@ -9,8 +9,8 @@ from __future__ import annotations
 from agent.controllers.base import Controller, make_output, make_telemetry
 from agent.controllers.dmvd import DISSEMINATE, ground_colour
 from agent.controllers.walk import exp_ticks
-from agent.messages import Output
-from agent.params import ROLE_DM, ROLE_RELAY
+from core.messages import Output
+from core.params import ROLE_DM, ROLE_RELAY
 
 
 class Confidence:

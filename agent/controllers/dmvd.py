@@ -6,7 +6,7 @@ owns it. Opinion 0 is black, 1 is white.
 from __future__ import annotations
 
 from agent.controllers.walk import exp_ticks
-from agent.params import DmvdParams
+from core.params import DmvdParams
 
 EXPLORE, DISSEMINATE = 0, 1
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from agent.controllers.base import Controller, disseminated
 from agent.controllers.walk import exp_ticks
-from agent.messages import Output, Telemetry
-from agent.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
+from core.messages import Output, Telemetry
+from core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
 
 
 class LeaderEvaluation:

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 from agent.controllers.base import Controller, disseminated, make_output, make_telemetry
 from agent.controllers.dmvd import DISSEMINATE, ground_colour
-from agent.messages import Output
-from agent.params import ROLE_DM
+from core.messages import Output
+from core.params import ROLE_DM
 
 
 class SwarmController(Controller):

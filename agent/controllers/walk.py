@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from itertools import compress
 
-from agent.params import PROXIMITY_ANGLES, WalkParams
+from core.params import PROXIMITY_ANGLES, WalkParams
 
 _COS = tuple(math.cos(a) for a in PROXIMITY_ANGLES)
 _SIN = tuple(math.sin(a) for a in PROXIMITY_ANGLES)

@@ -12,7 +12,7 @@ Environment (for containers and remote hosts; flags win):
   SUBCDM_USER           the user of a process that has no fixed role (orchestrator)
   SUBCDM_CONFIG_TIMEOUT_S  how long a process waits for the run's config (30 s)
 User names are fixed by role: ``orchestrator``, ``world``, ``gate``,
-``robot-<id>`` and ``claim`` (see deploy/README.md and orchestrator/acl.py).
+``robot-<id>`` and ``claim`` (see deploy/README.md and orchestrator/deployment/acl.py).
 Give credentials only for a router that asks for them: a Zenoh 1.10 client
 that presents a user/password to a router without authentication is refused.
 """

@@ -14,16 +14,17 @@ import uuid
 
 import numpy as np
 
-from agent import protocol as P
-from agent.messages import Telemetry
-from agent.zenoh_session import AGENT_ZENOH_RUNTIME, blocking_publisher, open_session
-from orchestrator.config import to_dict
-from orchestrator.engine import leader_of
-from orchestrator.faults import FaultInjector, fault_schedule, is_down, longest_down_s
-from orchestrator.monitor import RunMonitor
-from orchestrator.procs import ProcessGroup
-from orchestrator.results import build_result
-from orchestrator.trace import TraceRecorder
+from core import protocol as P
+from core.messages import Telemetry
+from core.zenoh_session import AGENT_ZENOH_RUNTIME, blocking_publisher, open_session
+from core.config import to_dict
+from orchestrator.running.inprocess import leader_of
+from core.faults import fault_schedule, is_down, longest_down_s
+from orchestrator.running.fault_injection import FaultInjector
+from orchestrator.observing.detectors import RunMonitor
+from orchestrator.running.processes import ProcessGroup
+from orchestrator.observing.results import build_result
+from orchestrator.observing.trace import TraceLog
 
 
 class EmulatorError(RuntimeError):
@@ -52,7 +53,7 @@ class Emulator:
         self.cfg = cfg
         self.connect = connect
         self.run_id = run_id or new_run_id(cfg)
-        self.trace = TraceRecorder(trace_path)
+        self.trace = TraceLog(trace_path)
         self.monitor = RunMonitor(cfg)
         self.progress = progress
         self.observers = list(observers)

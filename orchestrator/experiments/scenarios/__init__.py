@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import tomllib
 
-from orchestrator.config import ConfigError, build
+from core.config import ConfigError, build
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 

@@ -30,9 +30,9 @@ from typing import Optional
 
 import numpy as np
 
-from orchestrator.coverage import MORAN_WEIGHTS
-from orchestrator.moran import moran_i
-from orchestrator.sweep import black_white_ratio, fixed_s_of, read_rows
+from orchestrator.observing.coverage import MORAN_WEIGHTS
+from orchestrator.observing.moran import moran_i
+from orchestrator.experiments.sweep import black_white_ratio, fixed_s_of, read_rows
 
 STRATEGY_ORDER = ("leader", "distributed", "swarm")
 STRATEGY_LABEL = {"leader": "leader-based", "distributed": "distributed", "swarm": "whole swarm"}

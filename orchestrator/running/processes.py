@@ -9,7 +9,7 @@ import sys
 import threading
 import time
 
-from agent.zenoh_session import die_with_parent
+from core.zenoh_session import die_with_parent
 
 
 

@@ -55,9 +55,9 @@ import time
 
 import numpy as np
 
-from agent.params import (DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_NAMES,
+from core.params import (DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_NAMES,
                           ROLE_RELAY)
-from agent.seeding import derive_seed
+from core.seeding import derive_seed
 from world.floor import Floor
 
 APP_ID = "subcdm"
@@ -82,14 +82,14 @@ FLOOR_GREY = (35, 215)          # black / white tiles: dimmed a little for the d
 def recording_id(cfg, engine: str) -> str:
     """A stable id from the whole config and the engine: the same run gives
     the same recording id (and so recordings that compare equal)."""
-    from orchestrator.config import to_dict
+    from core.config import to_dict
     text = json.dumps({"config": to_dict(cfg), "engine": engine}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
 def floor_of(cfg) -> Floor:
     """The run's floor, derived from the config as the world derives it
-    (``world.engine.World``: the "tiles" stream of the root seed)."""
+    (``world.world.World``: the "tiles" stream of the root seed)."""
     a = cfg.arena
     return Floor(a.size, a.tile, cfg.black, np.random.default_rng(derive_seed(cfg.seed, "tiles")))
 

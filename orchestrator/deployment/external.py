@@ -3,7 +3,7 @@
 ``subcdm run --connect tcp/ROUTER:7447 --run-id RUN --external-agents
 [--external-world]`` starts no robot processes (and, with
 ``--external-world``, no world or range gate): it serves the run's config and
-a claim queryable for robot ids (orchestrator/claims.py) and waits for the
+a claim queryable for robot ids (orchestrator/deployment/claims.py) and waits for the
 processes started elsewhere to join (``python -m agent`` / ``agent.launcher``
 / ``world`` / ``world.gate_node`` with the same router and run id).
 
@@ -18,9 +18,9 @@ from __future__ import annotations
 import os
 import time
 
-from agent import protocol as P
-from orchestrator.claims import IdClaims, read_passwords
-from orchestrator.emulator import Emulator
+from core import protocol as P
+from orchestrator.deployment.claims import IdClaims, read_passwords
+from orchestrator.running.emulator import Emulator
 
 
 class ExternalEmulator(Emulator):
@@ -97,7 +97,7 @@ def add_flags(p):
 def emulator_for(args, cfg, **kw):
     """The Emulator for ``subcdm run``'s flags (plain, or one that waits for
     processes started elsewhere)."""
-    from orchestrator.config import build
+    from core.config import build
     if getattr(args, "connect", None):
         os.environ.setdefault("SUBCDM_USER", "orchestrator")   # its Zenoh user (deploy/README.md)
     else:

@@ -9,14 +9,14 @@ gets the same answer, so a retried query does not take a second id.
 
 With credentials for the robots (a ``user:password`` file), the reply also
 carries ``robot-<id>``'s password, so a claimer needs only the ``claim``
-credential, which may do nothing else (see orchestrator/acl.py).
+credential, which may do nothing else (see orchestrator/deployment/acl.py).
 """
 from __future__ import annotations
 
 import threading
 import time
 
-from agent import protocol as P
+from core import protocol as P
 
 
 def read_passwords(path) -> dict:

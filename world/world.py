@@ -11,8 +11,9 @@ from itertools import repeat
 
 import numpy as np
 
-from agent.messages import Sense
-from agent.seeding import derive_seed
+from core.messages import Sense
+from core.params import ArenaParams, BodyParams, NoiseParams
+from core.seeding import derive_seed
 from world import sensors
 from world.floor import Floor
 from world.physics import Physics
@@ -57,25 +58,33 @@ def place_robots(n: int, size: float, radius: float, rng: np.random.Generator,
 
 
 class World:
-    def __init__(self, cfg, root_seed: int):
-        """``cfg`` is an orchestrator Config (arena, body, noise, black, robots)."""
-        self.cfg = cfg
-        self.dt = 1.0 / cfg.controller.tick_rate
-        a, body = cfg.arena, cfg.body
-        self.floor = Floor(a.size, a.tile, cfg.black, _rng(root_seed, "tiles"))
+    """The arena, the floor, the bodies and their sensors of one run."""
+
+    def __init__(self, arena: ArenaParams, body: BodyParams, noise: NoiseParams, robots: int,
+                 black: float, tick_rate: int, radio_range: float, root_seed: int):
+        self.arena, self.body = arena, body
+        self.dt = 1.0 / tick_rate
+        a = arena
+        self.floor = Floor(a.size, a.tile, black, _rng(root_seed, "tiles"))
         self.radius = body.diameter / 2
-        self.physics = Physics(a.size, self.radius, body.mass,
-                               cfg.controller.walk.wheel_base, cfg.controller.walk.max_speed)
-        for x, y, th in place_robots(cfg.robots, a.size, self.radius, _rng(root_seed, "placement")):
+        self.physics = Physics(a.size, self.radius, body.mass, body.wheel_base,
+                               body.max_wheel_speed)
+        for x, y, th in place_robots(robots, a.size, self.radius, _rng(root_seed, "placement")):
             self.physics.add_robot(x, y, th)
         self.noise_rng = _rng(root_seed, "noise")
-        self.ids = list(range(cfg.robots))
-        self.noise = cfg.noise.ground
+        self.ids = list(range(robots))
+        self.noise = noise.ground
         self._poses = self.physics.poses()
         # one neighbour search per tick serves the proximity sensors and the radio
-        self.neighbour_range = max(cfg.comm.range, 2 * self.radius + body.proximity_range)
+        self.neighbour_range = max(radio_range, 2 * self.radius + body.proximity_range)
         self._neighbours = NeighbourList(self.neighbour_range, NEIGHBOUR_SKIN)
         self._pairs_of = self._pairs = None
+
+    @classmethod
+    def of_run(cls, cfg, root_seed=None) -> "World":
+        """The World of a run's config (core.config.Config); its seed by default."""
+        return cls(cfg.arena, cfg.body, cfg.noise, cfg.robots, cfg.black, cfg.tick_rate,
+                   cfg.comm.range, cfg.seed if root_seed is None else root_seed)
 
     def poses(self) -> np.ndarray:
         """(N, 3) x, y, theta at the start of the current tick."""
@@ -104,8 +113,8 @@ class World:
         """Senses of every robot at ``tick`` (perception noise drawn here)."""
         poses = self._poses
         g = sensors.apply_noise(sensors.ground(poses, self.floor), self.noise, self.noise_rng)
-        prox, candidates = sensors.proximity_rows(poses, self.radius, self.cfg.body.proximity_range,
-                                                  self.cfg.arena.size, self.neighbours())
+        prox, candidates = sensors.proximity_rows(poses, self.radius, self.body.proximity_range,
+                                                  self.arena.size, self.neighbours())
         # Most robots see nothing: converting only the rows that may see
         # something (and a fresh list of zeros for the others) beats
         # ``prox.tolist()``.

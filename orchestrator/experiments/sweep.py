@@ -29,7 +29,7 @@ The sweep TOML's own options live in a ``[sweep]`` table::
     [sweep]
     reps = 20         # repetitions per point
     seed0 = 1         # root seed
-    coverage = false  # record DM-robot coverage (orchestrator/coverage.py)
+    coverage = false  # record DM-robot coverage (orchestrator/observing/coverage.py)
 """
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ import tomllib
 import traceback
 from typing import Optional
 
-from orchestrator.config import SECTIONS, TOP_LEVEL, Config, ConfigError, build
+from core.config import SECTIONS, TOP_LEVEL, Config, ConfigError, build
 
 SPECIAL = ("scenario", "fixed_s")
 SWEEP_OPTIONS = {"reps": 1, "seed0": 1, "seeds": None, "coverage": False,
@@ -197,7 +197,7 @@ class SweepSpec:
 
 
 def rep_seed(root: int, rep: int) -> int:
-    from agent.seeding import derive_seed
+    from core.seeding import derive_seed
     return derive_seed(root, f"sweep/rep/{rep}") % (2 ** 31)
 
 
@@ -292,7 +292,7 @@ def config_for(task: dict):
     profile = point.pop("profile", None)
     cfg = build({"profile": profile}, "sweep") if profile else Config()
     if scenario:
-        from orchestrator.scenarios import apply_scenario
+        from orchestrator.experiments.scenarios import apply_scenario
         cfg = apply_scenario(cfg, scenario)
     data = unflatten(point)
     data["seed"] = int(task["seed"])
@@ -337,16 +337,16 @@ def run_task(task: dict) -> dict:
         observers = []
         acc = None
         if task.get("coverage"):
-            from orchestrator.coverage import CoverageAccumulator
+            from orchestrator.observing.coverage import CoverageAccumulator
             acc = CoverageAccumulator(cfg, cells=task["coverage"]["cells"],
                                       window_s=task["coverage"]["window_s"])
             observers.append(acc)
         cpu0 = time.process_time()
         if task["engine"] == "emulator":
-            from orchestrator.emulator import Emulator
+            from orchestrator.running.emulator import Emulator
             result = Emulator(cfg, observers=observers).run()
         else:
-            from orchestrator.engine import InProcessEngine
+            from orchestrator.running.inprocess import InProcessEngine
             result = InProcessEngine(cfg, observers=observers).run()
         row = dict(head)
         row.update(result)

@@ -11,10 +11,9 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Optional
 
-from agent.controllers import STRATEGIES
-from agent.params import (REFERENCE_CODE, ControllerParams, DistributedParams, DmvdParams,
-                          LeaderParams, WalkParams)
-from world.params import ArenaParams, BodyParams, CommParams, NoiseParams
+from core.params import (REFERENCE_CODE, STRATEGIES, ArenaParams, BodyParams, CommParams,
+                         ControllerParams, DistributedParams, DmvdParams, NoiseParams,
+                         LeaderParams, WalkParams)
 
 PROFILES = ("paper", "reference-code")
 
@@ -109,6 +108,8 @@ PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold", "le
                  "distributed.p_step", "distributed.gamma", "distributed.alpha_step"}
 NON_NEGATIVE_INT = {"leader.leader_hop", "faults.crash_robots", "leader.fixed_s",
                     "distributed.fixed_s"}
+# keys that changed section: a file with the old name gets told the new one
+MOVED = {"walk.wheel_base": "body.wheel_base"}
 SIGNED = {"faults.respawn_after_s", "faults.leader_down_at_s"}   # negative = off
 
 
@@ -171,6 +172,9 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
             changes = {}
             for k, v in value.items():
                 if k not in known:
+                    moved = MOVED.get(f"{key}.{k}")
+                    if moved:
+                        raise ConfigError(f"key '{key}.{k}' in {source} is now '{moved}'")
                     raise ConfigError(f"unknown key '{key}.{k}' in {source}; "
                                       f"known keys of [{key}]: {', '.join(sorted(known))}")
                 changes[k] = _check_value(f"{key}.{k}", v, getattr(current, k), source)

@@ -1,4 +1,7 @@
-"""Controller parameters and the foot-bot's sensor layout (stdlib only).
+"""Parameters of a run's parts and the foot-bot's sensor layout (stdlib only).
+
+Controller sections (walk, dmvd, leader, distributed) and world sections
+(arena, body, comm, noise); the run's whole schema is core.config.Config.
 
 Times are in seconds, as in the paper; controllers convert them to ticks with
 ``tick_rate``. Defaults are the paper's values; ``REFERENCE_CODE`` holds the
@@ -10,6 +13,9 @@ import math
 from dataclasses import dataclass, field
 
 TICK_RATE = 10  # ticks per second, paper and ARGoS experiment files
+
+# swarm: the whole swarm runs DMVD; leader, distributed: SubCDM's two strategies
+STRATEGIES = ("swarm", "leader", "distributed")
 
 # Foot-bot hardware as ARGoS models it: 24 proximity sensors every 15 deg,
 # starting at 7.5 deg; 4 motor-ground sensors near the centre (body frame, m).
@@ -25,8 +31,7 @@ DM_ROLES = (ROLE_DM, ROLE_LEADER)
 
 @dataclass(frozen=True)
 class WalkParams:
-    max_speed: float = 0.32          # m/s, foot-bot wheel speed cap
-    wheel_base: float = 0.14         # m, foot-bot inter-wheel distance
+    max_speed: float = 0.32          # m/s, wheel speed the walk commands
     straight_mean_s: float = 40.0    # go straight for Exp(mean)
     rotate_max_s: float = 4.5        # rotate in place for U(0, max)
     hard_turn_deg: float = 90.0      # ARGoS wheel-control thresholds
@@ -116,3 +121,31 @@ def controller_params_from_dict(d: dict) -> ControllerParams:
         leader=_section(LeaderParams, d.get("leader")),
         distributed=_section(DistributedParams, d.get("distributed")),
     )
+
+
+
+@dataclass(frozen=True)
+class ArenaParams:
+    size: float = 8.0          # m, square arena with walls
+    tile: float = 0.2          # m, floor tile edge
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    diameter: float = 0.17     # m, foot-bot
+    mass: float = 1.6          # kg
+    proximity_range: float = 0.1  # m, from the body's rim
+    wheel_base: float = 0.14   # m, foot-bot inter-wheel distance
+    max_wheel_speed: float = 0.32  # m/s, the motors' cap (physics clamps commands to it)
+
+
+@dataclass(frozen=True)
+class CommParams:
+    range: float = 1.0         # m, range-and-bearing radio; inclusive boundary
+    drop: float = 0.0          # probability that one delivery is lost
+    period: int = 1            # only broadcasts sent at ticks t % period == 0 go out
+
+
+@dataclass(frozen=True)
+class NoiseParams:
+    ground: float = 0.0        # probability that a robot's ground reading is inverted

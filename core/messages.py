@@ -25,7 +25,7 @@ class Received(NamedTuple):
 
 class Telemetry(NamedTuple):
     opinion: int                 # 0 black, 1 white
-    role: int                    # agent.params.ROLE_*
+    role: int                    # core.params.ROLE_*
     s: int                       # subset parameter (s or s_i), 0 if none
     alpha: Optional[float]       # convergence confidence (distributed)
     final: Optional[int] = None  # leader's final decision, if any

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import Counter
 from statistics import median
 
-from agent.params import DM_ROLES, ROLE_DOWN
+from core.params import DM_ROLES, ROLE_DOWN
 
 PRIMARY = {"swarm": "swarm", "distributed": "subset", "leader": "leader"}
 

@@ -6,7 +6,7 @@ import os
 import platform
 import socket
 
-from orchestrator.config import to_dict
+from core.config import to_dict
 
 REQUIRED_KEYS = ("strategy", "black", "robots", "seed", "decision", "correct",
                  "decision_time_s", "dm_robots_steady", "sim_time_s", "wall_time_s",

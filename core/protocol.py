@@ -10,7 +10,7 @@ Key expressions (prefix ``subcdm/<run>``):
 | key                       | publisher    | subscribers            | type      |
 |---------------------------|--------------|------------------------|-----------|
 | config (queryable)        | orchestrator | world, gate, agents    | config    |
-| claim (queryable)         | orchestrator | agents started with no id (orchestrator/claims.py) | claim |
+| claim (queryable)         | orchestrator | agents started with no id (orchestrator/deployment/claims.py) | claim |
 | robot/<id>/sense          | world        | agent <id>             | sense     |
 | robot/<id>/inbox          | gate         | agent <id>             | inbox     |
 | robot/<id>/cmd            | agent <id>   | world                  | cmd       |
@@ -113,7 +113,7 @@ def decode(data, mtype: str, run: str) -> dict:
 
 
 CTL_OPS = ("start", "stop")
-ROLES = range(5)      # agent.params.ROLE_IDLE .. ROLE_DOWN
+ROLES = range(5)      # core.params.ROLE_IDLE .. ROLE_DOWN
 S_MAX = 32767         # the trace stores s as int16
 
 

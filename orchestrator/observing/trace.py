@@ -1,6 +1,6 @@
 """Per-tick trace: a SHA-256 over every tick's state, and an optional JSONL file.
 
-Both engines feed the same ``TraceRecorder`` with the poses at the start of
+Both engines feed the same ``TraceLog`` with the poses at the start of
 the tick and each robot's telemetry of that tick, so equal hashes mean equal
 runs, tick by tick.
 """
@@ -14,7 +14,9 @@ from array import array
 import numpy as np
 
 
-class TraceRecorder:
+class TraceLog:
+    """The trace of one run: its SHA-256 and, with a path, its JSONL file."""
+
     def __init__(self, path=None):
         self.sha = hashlib.sha256()
         self.fh = open(path, "w") if path else None

@@ -1,0 +1,62 @@
+"""The world's side of one tick, shared by both engines.
+
+The in-process engine calls it directly; the world process calls it behind
+Zenoh. Tick t:
+  ``begin(t)``: the fault schedule applied to the bodies (a robot down is
+  frozen: kinematic, silent), then poses(t) and senses(t) of every robot
+  (perception noise is drawn for all, down or not, so the noise stream never
+  depends on who is down);
+  ``finish(wheels, reported)``: the robots that did not report this tick
+  (down, late or gone) get the down telemetry with their last known opinion;
+  physics advances to t + 1.
+"""
+from __future__ import annotations
+
+from core.faults import is_down
+from core.initial import initial_opinions
+from core.messages import Telemetry
+from core.params import ROLE_DOWN
+from world.world import World
+
+
+class WorldStepper:
+    def __init__(self, world: World, down_schedule: dict, opinions: list):
+        """``down_schedule``: robot id -> [(from_tick, to_tick)] (core.faults);
+        ``opinions``: every robot's initial opinion (its telemetry until it reports)."""
+        self.world = world
+        self.down_schedule = down_schedule
+        self._faulty = sorted(down_schedule)
+        self.down = frozenset()
+        self.last_opinion = list(opinions)
+
+    @classmethod
+    def of_run(cls, cfg, down_schedule: dict) -> "WorldStepper":
+        return cls(World.of_run(cfg), down_schedule, initial_opinions(cfg.seed, cfg.robots))
+
+    def begin(self, tick: int):
+        """(poses, senses, down) at the start of ``tick``."""
+        if self._faulty:
+            down = frozenset(r for r in self._faulty if is_down(self.down_schedule, r, tick))
+            for rid in down ^ self.down:
+                self.world.set_down(rid, rid in down)
+            self.down = down
+        return self.world.poses(), self.world.sense(tick), self.down
+
+    def neighbours(self):
+        """The neighbour pairs of this tick's poses (see World.neighbours)."""
+        return self.world.neighbours()
+
+    def finish(self, wheels: list, reported: list) -> list:
+        """Step physics with ``wheels[k]`` ((left, right) or None: stand
+        still) and return every robot's telemetry of the tick: ``reported[k]``
+        (a Telemetry), or for None the down telemetry of robot k."""
+        last = self.last_opinion
+        telemetry = reported
+        if None in reported:
+            telemetry = [Telemetry(last[k], ROLE_DOWN, 0, None) if t is None else t
+                         for k, t in enumerate(reported)]
+        for k, t in enumerate(reported):
+            if t is not None:
+                last[k] = t[0]
+        self.world.step(wheels)
+        return telemetry
