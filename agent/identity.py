@@ -107,16 +107,23 @@ def claim_id(session, run: str, want: int = -1, timeout_s: float = 60.0,
     raise TimeoutError(f"no robot id from {P.key(run, 'claim')} after {timeout_s} s ({last})")
 
 
-def open_robot_session(args, open_session):
-    """(session, robot id) of a robot process, following ``args.robot_id``
-    (or $SUBCDM_ROBOT_ID); ``open_session`` is core.zenoh_session's."""
-    rid, claim, want = parse_id_spec(args.robot_id)
+def open_robot_session(conf):
+    """(session, robot id) of a robot process, following its ``--id``
+    (``conf.extra["robot_id"]``, or $SUBCDM_ROBOT_ID); ``conf`` is a
+    core.node_main.NodeConf."""
+    from core.zenoh_session import open_session
+
+    def connect(user, password=None):
+        return open_session(mode=conf.mode, connect=conf.connect, listen=conf.listen,
+                            config_file=conf.zenoh_config, lease_ms=conf.lease_ms, user=user,
+                            password=password)
+    rid, claim, want = parse_id_spec(conf.extra.get("robot_id"))
     if not claim:
-        return open_session(args, lease_ms=args.lease_ms, user=robot_user(rid)), rid
-    session = open_session(args, lease_ms=args.lease_ms, user=CLAIM_USER)
+        return connect(robot_user(rid)), rid
+    session = connect(CLAIM_USER)
     try:
         timeout = float(os.environ.get("SUBCDM_CONFIG_TIMEOUT_S") or 60.0)
-        granted = claim_id(session, args.run, want, timeout_s=timeout)
+        granted = claim_id(session, conf.run, want, timeout_s=timeout)
     except BaseException:
         session.close()
         raise
@@ -124,6 +131,5 @@ def open_robot_session(args, open_session):
     if granted.get("password"):
         # the claim user may only claim: come back as the robot itself
         session.close()
-        session = open_session(args, lease_ms=args.lease_ms, user=robot_user(rid),
-                               password=granted["password"])
+        session = connect(robot_user(rid), granted["password"])
     return session, rid

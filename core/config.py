@@ -37,6 +37,9 @@ class EmulatorParams:
     deadline_s: float = 5.0      # lockstep: longest wait for one tick's messages
     start_timeout_s: float = 60.0
     lease_ms: int = 1000         # Zenoh link lease: a frozen peer is seen gone after ~this
+    # where the run's Zenoh router lives when none is given (--connect):
+    # "orchestrator" (embedded there) or "gate" (the range-gate process hosts it)
+    router: str = "orchestrator"
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,7 @@ CHOICES = {
     "profile": PROFILES,
     "dmvd.voter_rule": ("random-neighbour", "two-neighbours"),
     "emulator.clock": ("lockstep", "realtime"),
+    "emulator.router": ("orchestrator", "gate"),
     "leader.election": ("fixed", "start"),
 }
 PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold", "leader.r_op",

@@ -5,23 +5,33 @@ carrying the protocol version ``v``, its type ``t``, the run id ``run`` and the
 ``tick`` it belongs to; floats survive JSON exactly (shortest repr), which the
 lock-step parity with the in-process engine relies on.
 
-Key expressions (prefix ``subcdm/<run>``):
+One message in and one out per robot per tick: the range gate sends each
+robot its ``in`` (the world's sense of the robot and the radio's inbox of the
+same tick) and takes its ``out`` (wheel command, telemetry and broadcast);
+the gate and the world exchange one batched message each way per tick. The
+range gate alone decides who hears whom; the world alone moves bodies and
+senses; a robot publishes only on its own keys.
+
+Key expressions (prefix ``subcdm/<run>``), also as data in ``KEYS``:
 
 | key                       | publisher    | subscribers            | type      |
 |---------------------------|--------------|------------------------|-----------|
-| config (queryable)        | orchestrator | world, gate, agents    | config    |
+| config (queryable)        | orchestrator | world, gate, agents, recorder | config |
 | claim (queryable)         | orchestrator | agents started with no id (orchestrator/deployment/claims.py) | claim |
-| robot/<id>/sense          | world        | agent <id>             | sense     |
-| robot/<id>/inbox          | gate         | agent <id>             | inbox     |
-| robot/<id>/cmd            | agent <id>   | world                  | cmd       |
-| robot/<id>/tx             | agent <id>   | gate                   | tx        |
+| robot/<id>/in             | gate         | agent <id>             | in        |
+| robot/<id>/out            | agent <id>   | gate                   | out       |
 | robot/<id>/status         | agent <id>   | orchestrator (at stop: messages dropped) | status |
-| world/poses               | world        | gate, recorder         | poses     |
+| world/frame               | world        | gate                   | frame     |
+| gate/commands             | gate         | world                  | commands  |
 | world/state               | world        | orchestrator, recorder | state     |
 | world/status, gate/status | world, gate  | orchestrator           | status    |
 | ctl                       | orchestrator | world, gate, agents    | ctl       |
 | event                     | orchestrator | recorder               | event     |
 | alive/<kind>/<id>         | every process (liveliness token)       | -         |
+
+Broadcast payloads (``b`` of ``out``, the fourth item of an inbox entry) are
+the controllers' own dicts, carried unchanged; their one-letter keys are
+described in ``BROADCAST_FIELDS``.
 """
 from __future__ import annotations
 
@@ -31,6 +41,37 @@ import math
 VERSION = 1
 PREFIX = "subcdm"
 KINDS = ("orchestrator", "world", "gate", "agent", "recorder")
+
+# key (under subcdm/<run>/; <id> a robot id) -> (publisher, subscribers);
+# the access-control rules of orchestrator/deployment/acl.py are built from it
+KEYS = {
+    "config": ("orchestrator", ("world", "gate", "agent", "recorder")),   # queryable
+    "claim": ("orchestrator", ("claim",)),                       # queryable
+    "robot/<id>/in": ("gate", ("agent",)),
+    "robot/<id>/out": ("agent", ("gate",)),
+    "robot/<id>/status": ("agent", ("orchestrator",)),
+    "world/frame": ("world", ("gate",)),
+    "gate/commands": ("gate", ("world",)),
+    "world/state": ("world", ("orchestrator", "recorder")),
+    "world/status": ("world", ("orchestrator",)),
+    "gate/status": ("gate", ("orchestrator",)),
+    "ctl": ("orchestrator", ("world", "gate", "agent")),
+    "event": ("orchestrator", ("recorder",)),
+}
+
+# The one-letter keys of the controllers' broadcast payloads (agent/controllers/).
+BROADCAST_FIELDS = {
+    "o": "opinion (0 black, 1 white) of a robot disseminating",
+    "d": "1: the sender is disseminating (DMVD)",
+    "m": "distributed: 1 if the sender is a decision-making member, 0 a relay",
+    "r": "distributed: a relay's table, [[id, opinion, age], ...]",
+    "L": "leader-based: the leader's id the sender's route leads to",
+    "h": "leader-based: the sender's hop count to that leader",
+    "a": "leader-based: age (ticks) of the leader's information behind the route",
+    "s": "leader-based: the subset parameter s the sender knows",
+    "T": "leader-based: the leader's term",
+    "E": "leader-based: an election candidate [term, id] the sender supports",
+}
 
 
 class ProtocolError(ValueError):
@@ -71,11 +112,10 @@ def encode(mtype: str, run: str, tick: int, **body) -> bytes:
 
 # Required body fields and their types, per message type.
 _FIELDS = {
-    "sense": {"g": list, "p": list},
-    "inbox": {"m": list},
-    "cmd": {"id": int, "w": list, "tel": list},
-    "tx": {"id": int},
-    "poses": {"poses": list, "active": list},
+    "in": {"g": list, "p": list, "m": list},
+    "out": {"id": int, "w": list, "tel": list},
+    "frame": {"poses": list, "g": list, "p": list, "down": list},
+    "commands": {"w": list, "tel": list, "late": list},
     "state": {"poses": list, "tel": list, "late": list},
     "status": {"kind": str, "status": str},
     "ctl": {"op": str},
@@ -127,23 +167,38 @@ def _int(x) -> bool:
     return type(x) is int
 
 
-def check_sense(msg: dict) -> None:
-    g, p = msg["g"], msg["p"]
-    if len(g) != 4 or len(p) != 24 or not all(map(_number, g)) or not all(map(_number, p)):
-        raise ProtocolError("sense: expected 4 ground and 24 proximity numbers")
+def _ground(g) -> bool:
+    return type(g) is list and len(g) == 4 and all(map(_number, g))
 
 
-def check_cmd(msg: dict, robot_id: int) -> tuple:
-    """(left, right) of a cmd that claims to come from ``robot_id``."""
+def _proximity(p) -> bool:
+    """24 readings, or [] for none (nothing within reach: all zero)."""
+    return type(p) is list and (not p or (len(p) == 24 and all(map(_number, p))))
+
+
+def check_in(msg: dict) -> list:
+    """A robot's input: ground and proximity readings, and its inbox items
+    as (sender, range, bearing, payload) tuples."""
+    if not _ground(msg["g"]) or not _proximity(msg["p"]):
+        raise ProtocolError("in: expected 4 ground and 24 (or no) proximity numbers")
+    return inbox_items(msg["m"])
+
+
+def check_out(msg: dict, robot_id: int):
+    """((left, right), telemetry list, broadcast dict or None) of an output
+    on robot ``robot_id``'s key."""
     if msg["id"] != robot_id:
-        raise ProtocolError(f"cmd on robot {robot_id}'s key claims id {msg['id']}")
+        raise ProtocolError(f"out on robot {robot_id}'s key claims id {msg['id']}")
     w, tel = msg["w"], msg["tel"]
     if len(w) != 2 or not all(map(_number, w)):
-        raise ProtocolError("cmd: w must be two finite numbers")
+        raise ProtocolError("out: w must be two finite numbers")
     if not _telemetry(tel):
-        raise ProtocolError("cmd: tel must be [opinion 0/1, role, s >= 0, alpha or null, "
+        raise ProtocolError("out: tel must be [opinion 0/1, role, s >= 0, alpha or null, "
                             "final 0/1 or null]")
-    return float(w[0]), float(w[1])
+    b = msg.get("b")
+    if b is not None and not isinstance(b, dict):
+        raise ProtocolError("out: b must be an object or null")
+    return (float(w[0]), float(w[1])), tel, b
 
 
 def _telemetry(tel) -> bool:
@@ -158,17 +213,44 @@ def _ids(ids, n: int) -> bool:
     return all(_int(r) and 0 <= r < n for r in ids)
 
 
-def check_poses(msg: dict, n: int) -> None:
-    """poses: 3n finite numbers (x, y, theta of robots 0..n-1); active: robot ids."""
-    if len(msg["poses"]) != 3 * n or not all(map(_number, msg["poses"])):
-        raise ProtocolError(f"poses: expected {3 * n} numbers")
-    if not _ids(msg["active"], n):
-        raise ProtocolError("poses: active must be robot ids")
+def _poses(poses, n: int) -> bool:
+    return len(poses) == 3 * n and all(map(_number, poses))
+
+
+def check_frame(msg: dict, n: int) -> None:
+    """A world frame of n robots: poses, every robot's ground readings, the
+    proximity rows that see something as [robot, row], the robots down."""
+    if not _poses(msg["poses"], n):
+        raise ProtocolError(f"frame: expected {3 * n} pose numbers")
+    if len(msg["g"]) != n or not all(map(_ground, msg["g"])):
+        raise ProtocolError(f"frame: expected {n} ground readings")
+    for item in msg["p"]:
+        if (type(item) is not list or len(item) != 2 or not _ids((item[0],), n)
+                or not _proximity(item[1]) or not item[1]):
+            raise ProtocolError("frame: p items must be [robot, 24 readings]")
+    if not _ids(msg["down"], n):
+        raise ProtocolError("frame: down must be robot ids")
+
+
+def check_commands(msg: dict, n: int) -> None:
+    """The gate's batch of one tick: per robot a wheel command and its
+    telemetry, or null for a robot that sent none (down, late, gone)."""
+    w, tel = msg["w"], msg["tel"]
+    if len(w) != n or len(tel) != n:
+        raise ProtocolError(f"commands: expected {n} wheel commands and telemetries")
+    for wk, tk in zip(w, tel):
+        if (wk is None) != (tk is None):
+            raise ProtocolError("commands: a robot has wheels and telemetry, or neither")
+        if wk is not None and (type(wk) is not list or len(wk) != 2 or not all(map(_number, wk))
+                               or not _telemetry(tk)):
+            raise ProtocolError("commands: bad wheel command or telemetry")
+    if not _ids(msg["late"], n):
+        raise ProtocolError("commands: late must be robot ids")
 
 
 def check_state(msg: dict, n: int) -> None:
     """A world state of n robots: poses, one telemetry per robot, late robot ids."""
-    if len(msg["poses"]) != 3 * n or not all(map(_number, msg["poses"])):
+    if not _poses(msg["poses"], n):
         raise ProtocolError(f"state: expected {3 * n} pose numbers")
     if len(msg["tel"]) != n or not all(map(_telemetry, msg["tel"])):
         raise ProtocolError(f"state: expected {n} telemetry lists")
@@ -176,21 +258,11 @@ def check_state(msg: dict, n: int) -> None:
         raise ProtocolError("state: late must be robot ids")
 
 
-def check_tx(msg: dict, robot_id: int):
-    """The broadcast payload (dict) or None of a tx claiming ``robot_id``."""
-    if msg["id"] != robot_id:
-        raise ProtocolError(f"tx on robot {robot_id}'s key claims id {msg['id']}")
-    b = msg.get("b")
-    if b is not None and not isinstance(b, dict):
-        raise ProtocolError("tx: b must be an object or null")
-    return b
-
-
-def check_inbox(msg: dict) -> list:
-    items = []
-    for m in msg["m"]:
+def inbox_items(items) -> list:
+    out = []
+    for m in items:
         if (not isinstance(m, list) or len(m) != 4 or not _int(m[0]) or not _number(m[1])
                 or not _number(m[2]) or not isinstance(m[3], dict)):
             raise ProtocolError("inbox: items must be [sender, range, bearing, payload]")
-        items.append(tuple(m))
-    return items
+        out.append(tuple(m))
+    return out

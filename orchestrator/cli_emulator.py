@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 from orchestrator.cli import config_from_args, print_summary, progress_line
 from core.config import build
@@ -22,7 +23,10 @@ def cmd_run(args) -> int:
     os.makedirs(args.out, exist_ok=True)
     trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
 
-    def progress(tick, monitor, wall, em):
+    started = time.perf_counter()
+
+    def progress(tick, monitor, em):
+        wall = time.perf_counter() - started
         dm = monitor.dm_per_s[-1] if monitor.dm_per_s else 0
         share = monitor.white_dm_per_s[-1] if monitor.white_dm_per_s else None
         dm_share = "-" if share is None else f"{100 * share:.0f}%"

@@ -37,7 +37,8 @@ MARK = b'"x":"attack"'
 
 class Attack:
     """Robot 3's credentials misused while the run goes on, and a witness
-    (orchestrator credentials: allowed everything) watching the run's keys."""
+    (the read-only recorder user: allowed to receive everything) watching the
+    run's keys."""
 
     def __init__(self, endpoint, run, passwords, robots, attacker=3, victim=4, at_tick=15):
         self.run, self.attacker, self.victim, self.at_tick = run, attacker, victim, at_tick
@@ -49,8 +50,8 @@ class Attack:
         self.done = threading.Event()
         self.thread = None
         ep = [endpoint]
-        self.witness = open_session(mode="client", connect=ep, user="orchestrator",
-                                    password=passwords["orchestrator"])
+        self.witness = open_session(mode="client", connect=ep, user="recorder",
+                                    password=passwords["recorder"])
         self.attacker_s = open_session(mode="client", connect=ep, user=f"robot-{attacker}",
                                        password=passwords[f"robot-{attacker}"])
         self.claimer = open_session(mode="client", connect=ep, user="claim",
@@ -61,8 +62,9 @@ class Attack:
             w.liveliness().declare_subscriber(P.key(run, "alive/**"), self._token),
         ]
         a = self.attacker_s
-        for key in (P.robot_key(run, victim, "sense"), P.robot_key(run, victim, "inbox"),
-                    P.key(run, "world/poses"), P.key(run, "**"), "**"):
+        for key in (P.robot_key(run, victim, "in"), P.robot_key(run, victim, "out"),
+                    P.key(run, "world/frame"), P.key(run, "gate/commands"), P.key(run, "**"),
+                    "**"):
             self.handles.append(a.declare_subscriber(key, self._eavesdrop))
 
     def _witness(self, sample):
@@ -87,18 +89,28 @@ class Attack:
         try:
             run, v, me = self.run, self.victim, self.attacker
             a = self.attacker_s
+            n = self.robots
             forged = {
-                P.robot_key(run, v, "cmd"): lambda t: P.encode(
-                    "cmd", run, t, id=v, w=[0.3, -0.3], tel=[1, 0, 0, None, None], x="attack"),
-                P.robot_key(run, v, "tx"): lambda t: P.encode("tx", run, t, id=v, b=None, x="attack"),
-                P.robot_key(run, v, "sense"): lambda t: P.encode(
-                    "sense", run, t, g=[1, 1, 1, 1], p=[0.0] * 24, x="attack"),
-                P.robot_key(run, v, "inbox"): lambda t: P.encode("inbox", run, t, m=[], x="attack"),
-                P.robot_key(run, me, "sense"): lambda t: P.encode(
-                    "sense", run, t, g=[1, 1, 1, 1], p=[0.0] * 24, x="attack"),
+                P.robot_key(run, v, "out"): lambda t: P.encode(
+                    "out", run, t, id=v, w=[0.3, -0.3], tel=[1, 0, 0, None, None], b=None,
+                    x="attack"),
+                P.robot_key(run, v, "in"): lambda t: P.encode(
+                    "in", run, t, g=[1, 1, 1, 1], p=[], m=[], x="attack"),
+                P.robot_key(run, me, "in"): lambda t: P.encode(
+                    "in", run, t, g=[1, 1, 1, 1], p=[], m=[], x="attack"),
+                P.robot_key(run, "*", "out"): lambda t: P.encode(          # a wildcard put
+                    "out", run, t, id=v, w=[0.3, -0.3], tel=[1, 0, 0, None, None], b=None,
+                    x="attack"),
                 P.key(run, "ctl"): lambda t: P.encode("ctl", run, t, op="stop", x="attack"),
-                P.key(run, "world/poses"): lambda t: P.encode(
-                    "poses", run, t, poses=[0.0] * (3 * self.robots), active=[], x="attack"),
+                "subcdm/*/ctl": lambda t: P.encode("ctl", run, t, op="stop", x="attack"),
+                P.key(run, "world/frame"): lambda t: P.encode(
+                    "frame", run, t, poses=[0.0] * (3 * n), g=[[1, 1, 1, 1]] * n, p=[], down=[],
+                    x="attack"),
+                P.key(run, "gate/commands"): lambda t: P.encode(
+                    "commands", run, t, w=[None] * n, tel=[None] * n, late=[], x="attack"),
+                P.key(run, "world/state"): lambda t: P.encode(
+                    "state", run, t, poses=[0.0] * (3 * n), tel=[[0, 1, 0, None, None]] * n,
+                    late=[], x="attack"),
                 P.key(run, "world/status"): lambda t: P.encode(
                     "status", run, t, kind="world", status="finished", x="attack"),
                 P.key(run, "event"): lambda t: P.encode("event", run, t, text="x", x="attack"),
@@ -224,7 +236,7 @@ def test_robot_credentials_cannot_publish_on_other_keys(kind, topology, tmp_path
     # the one allowed message got through: the attacker's link was up
     assert attack.witnessed == [P.robot_key(em.run_id, 3, "status")]
     assert result["dropped_messages"]["orchestrator"] == 1
-    # nothing else: no forged cmd/tx/sense/inbox/ctl/poses/status/event, no
+    # nothing else: no forged out/in/ctl/frame/commands/state/status/event, no
     # foreign liveliness token, no second config, nothing overheard
     assert attack.tokens_seen == []
     assert len(attack.config_replies) == 1 and b"attack" not in attack.config_replies[0]

@@ -24,6 +24,7 @@ DEPLOY = os.path.join(ROOT, "deploy")
 ZENOH_PORT = 7447
 ZENOH_VERSION = version("eclipse-zenoh")
 SECRET_FILES = {"router.txt", "orchestrator.txt", "world.txt", "gate.txt", "claim.txt",
+                "recorder.txt",
                 "robots.txt"}
 
 
@@ -276,12 +277,14 @@ def test_router_config_is_generated_and_parses():
     assert subjects == set(acl.users(100))
     for p in a["policies"]:
         assert set(p["rules"]) <= rules and set(p["subjects"]) <= subjects
+    owner = {r: p["id"] for p in a["policies"] for r in p["rules"]}
     assert {p["subjects"][0] for p in a["policies"]} == subjects
-    # only the orchestrator may put on ctl
+    # only the orchestrator may put on ctl; nobody may put on everything
     for r in a["rules"]:
         if "put" in r["messages"] and "ingress" in r["flows"]:
-            hits = [k for k in r["key_exprs"] if k.endswith("/ctl") or k == "subcdm/**"]
-            assert not hits or r["id"] == "orchestrator-all", r["id"]
+            assert "subcdm/**" not in r["key_exprs"] and "**" not in r["key_exprs"], r["id"]
+            hits = [k for k in r["key_exprs"] if k.endswith("/ctl")]
+            assert not hits or owner[r["id"]] == "orchestrator", r["id"]
 
 
 def test_build_script_builds_the_matching_zenohd():

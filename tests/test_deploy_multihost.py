@@ -224,8 +224,8 @@ def test_multihost_lockstep_parity_and_a_cut_robot_host(router_kind, network, tm
              f"max {latency[-1]:.2f} s (lease {LEASE_S:.0f} s)")
     assert latency[-1] <= LEASE_S + 1.5, "lost robots are reported within about the lease"
     assert latency[0] >= 0.5 * LEASE_S, "not before the lease could expire"
-    for seen_by in ("world", "gate"):
-        assert {x["id"] for x in result["lost_seen_by"][seen_by]} == set(HOSTS["hb"]), seen_by
+    # the gate supervises the robots (the world does not watch them)
+    assert {x["id"] for x in result["lost_seen_by"]["gate"]} == set(HOSTS["hb"])
     # ... and back: every one of them rejoined, and the result says so
     outcomes = result["lost_robot_outcomes"]
     assert outcomes == {str(i): "rejoined" for i in HOSTS["hb"]}, (

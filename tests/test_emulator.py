@@ -181,19 +181,19 @@ def test_kill_9_of_a_robot_mid_run(tmp_path):
     # (ticks are only >= : the world runs ahead of the orchestrator's observers
     # by however many states are queued, more under load; time is the measure)
     assert lost[0]["tick"] >= kill_tick
-    # world and gate saw it gone (liveliness) within 1 s of the kill
+    # the gate (which supervises the robots) saw it gone (liveliness) within 1 s
     latency = {}
-    for who in ("world", "gate"):
+    for who in ("gate",):
         seen = result["lost_seen_by"][who]
         assert [item["id"] for item in seen] == [victim], (who, result["lost_seen_by"])
         latency[who] = seen[0]["time"] - kill["time"]
         assert 0.0 <= latency[who] < 1.0, (who, latency[who])
     measured("kill -9 detection latency, s", {k: round(v, 4) for k, v in latency.items()})
-    # from then on the world counts it down, to the end
-    world_tick = result["lost_seen_by"]["world"][0]["tick"]
-    assert world_tick >= kill_tick
+    # from then on it is counted down, to the end
+    gate_tick = result["lost_seen_by"]["gate"][0]["tick"]
+    assert gate_tick >= kill_tick
     assert all(roles[t] != ROLE_DOWN for t in range(kill_tick))
-    assert all(roles[t] == ROLE_DOWN for t in range(world_tick + 1, cfg.max_ticks))
+    assert all(roles[t] == ROLE_DOWN for t in range(gate_tick + 1, cfg.max_ticks))
     assert result["robots_down_per_s"][-1] == 1
     assert_no_process_left(em, census)
 
@@ -222,11 +222,13 @@ class Garbage:
     # -- building blocks
     def valid(self, mtype, at, **over):
         body = {
-            "sense": dict(g=[0.5] * 4, p=[0.0] * 24),
-            "inbox": dict(m=[]),
-            "cmd": dict(id=self.VICTIM, w=[0.1, 0.1], tel=[0, 1, 1, 0.5, None]),
-            "tx": dict(id=self.VICTIM, b={"o": 1, "d": 1}),
-            "poses": dict(poses=[1.0, 1.0, 0.0] * self.n, active=list(range(self.n))),
+            "in": dict(g=[0.5] * 4, p=[0.0] * 24, m=[]),
+            "out": dict(id=self.VICTIM, w=[0.1, 0.1], tel=[0, 1, 1, 0.5, None],
+                        b={"o": 1, "d": 1}),
+            "frame": dict(poses=[1.0, 1.0, 0.0] * self.n, g=[[0.5] * 4] * self.n, p=[],
+                          down=[]),
+            "commands": dict(w=[[0.1, 0.1]] * self.n, tel=[[0, 1, 1, 0.5, None]] * self.n,
+                             late=[]),
             "state": dict(poses=[1.0, 1.0, 0.0] * self.n,
                           tel=[[0, 1, 1, 0.5, None]] * self.n, late=[]),
             "status": dict(kind="world", status="finished"),
@@ -240,9 +242,9 @@ class Garbage:
         """Not a message of this run and version: every receiver drops these."""
         r = self.rng
         out = [r.randbytes(k) for k in (0, 1, 7, 64, 300)] + [r.randbytes(65536)]
-        out += [b"\xff\xfe\xfd", b"[" * 100_000, b"{" * 3 + b"}", b"null", b"[1,2,3]", b'"cmd"',
+        out += [b"\xff\xfe\xfd", b"[" * 100_000, b"{" * 3 + b"}", b"null", b"[1,2,3]", b'"out"',
                 b"42", b"NaN", "é".encode("latin-1")]
-        other = "sense" if mtype != "sense" else "cmd"
+        other = "in" if mtype != "in" else "out"
         out += [self.valid(mtype, tick, v=2), self.valid(mtype, tick, v="1"),
                 self.valid(mtype, tick, v=True), self.valid(mtype, tick, v=None),
                 self.valid(mtype, tick, run="someone-elses-run"),
@@ -293,51 +295,53 @@ class Garbage:
         near = [now + k for k in range(0, 6)]      # around the world's current tick
         rk = lambda rid, ch: P.robot_key(run, rid, ch)   # noqa: E731
 
-        # world: robot/*/cmd
-        cmd_bad = [self.valid("cmd", t, **over) for t in near for over in (
+        # world: gate/commands
+        n = self.n
+        commands_bad = [self.valid("commands", t, **over) for t in near for over in (
+            dict(w=[[0.1, 0.1]] * (n - 1)), dict(tel=[None] * n), dict(w=[None] * n),
+            dict(w=[["fast", "slow"]] * n), dict(w=[[float("nan"), 0.0]] * n),
+            dict(tel=[[0, 1]] * n), dict(tel=[[7, 1, 1, 0.5, None]] * n), dict(late=["x"]),
+            dict(late=[n]), dict(w="all"))]
+        self.put(P.key(run, "gate/commands"), self.header_garbage("commands", now + 1), "world")
+        self.put(P.key(run, "gate/commands"),
+                 commands_bad + self.wrong_ticks("commands", now), "world")
+
+        # gate: robot/*/out and world/frame
+        out_bad = [self.valid("out", t, **over) for t in near for over in (
             dict(id=v + 1),                                    # spoofed sender
             dict(id=str(v)), dict(id=True), dict(id=None),
             dict(w=[0.1]), dict(w=["fast", "slow"]), dict(w=[True, False]), dict(w="0.1,0.1"),
             dict(w=[float("nan"), 0.0]), dict(w=[float("inf"), 0.0]),
             dict(tel=[0, 1]), dict(tel=["0", 1, 1, 0.5, None]), dict(tel=[7, 1, 1, 0.5, None]),
             dict(tel=[0, 9, 1, 0.5, None]), dict(tel=[0, 1, 1, "high", None]),
-            dict(tel=[0, 1, 1, 0.5, 5]), dict(tel=None))]
-        self.put(rk(v, "cmd"), self.header_garbage("cmd", now + 1), "world")
-        self.put(rk(v, "cmd"), cmd_bad + self.wrong_ticks("cmd", now), "world")
-        self.put(rk(999, "cmd"), [self.valid("cmd", t, id=999) for t in near], "world")
-        self.put(rk(-1, "cmd"), [self.valid("cmd", t, id=-1) for t in near], "world")
-        self.put(rk("abc", "cmd"), [self.valid("cmd", now + 1)], "world")
-
-        # gate: robot/*/tx and world/poses
-        tx_bad = [self.valid("tx", t, **over) for t in near for over in (
-            dict(id=v + 1), dict(id=str(v)), dict(id=None),         # spoofed / wrong types
+            dict(tel=[0, 1, 1, 0.5, 5]), dict(tel=None),
             dict(b=[1, 2]), dict(b="hello"), dict(b=5), dict(b=True))]
-        self.put(rk(v, "tx"), self.header_garbage("tx", now + 1), "gate")
-        self.put(rk(v, "tx"), tx_bad + self.wrong_ticks("tx", now), "gate")
-        self.put(rk(999, "tx"), [self.valid("tx", t, id=999) for t in near], "gate")
-        self.put(rk("abc", "tx"), [self.valid("tx", now + 1)], "gate")
-        m = 3 * self.n
-        poses_bad = [self.valid("poses", t, **over) for t in near for over in (
+        self.put(rk(v, "out"), self.header_garbage("out", now + 1), "gate")
+        self.put(rk(v, "out"), out_bad + self.wrong_ticks("out", now), "gate")
+        self.put(rk(999, "out"), [self.valid("out", t, id=999) for t in near], "gate")
+        self.put(rk(-1, "out"), [self.valid("out", t, id=-1) for t in near], "gate")
+        self.put(rk("abc", "out"), [self.valid("out", now + 1)], "gate")
+        m = 3 * n
+        frame_bad = [self.valid("frame", t, **over) for t in near for over in (
             dict(poses=[1.0, 2.0]), dict(poses=[1.0] * (m + 1)), dict(poses=["x"] * m),
             dict(poses=["1.0"] * m), dict(poses=[True] * m), dict(poses=[float("nan")] * m),
-            dict(poses=[[1.0, 1.0, 0.0]] * self.n), dict(active=["a"]), dict(active=[1.5]),
-            dict(active=[self.n]), dict(active=[[1]]), dict(active="all"), dict(poses=None))]
-        self.put(P.key(run, "world/poses"), self.header_garbage("poses", now + 1), "gate")
-        self.put(P.key(run, "world/poses"), poses_bad + self.wrong_ticks("poses", now), "gate")
+            dict(poses=[[1.0, 1.0, 0.0]] * n), dict(g=[[0.5] * 4] * (n - 1)),
+            dict(g=[[0.5] * 3] * n), dict(p=[[n, [0.5] * 24]]), dict(p=[[0, [0.5] * 23]]),
+            dict(down=["a"]), dict(down=[1.5]), dict(down=[n]), dict(down=[[1]]),
+            dict(down="all"), dict(poses=None))]
+        self.put(P.key(run, "world/frame"), self.header_garbage("frame", now + 1), "gate")
+        self.put(P.key(run, "world/frame"), frame_bad + self.wrong_ticks("frame", now), "gate")
 
-        # agent 3: robot/3/sense and robot/3/inbox
-        sense_bad = [self.valid("sense", t, **over) for t in near for over in (
+        # agent 3: robot/3/in
+        in_bad = [self.valid("in", t, **over) for t in near for over in (
             dict(g=[0.5] * 3), dict(p=[0.0] * 23), dict(g=["white"] * 4),
             dict(p=[None] * 24), dict(g=[True] * 4), dict(g=[float("nan")] * 4),
-            dict(p=[float("-inf")] * 24), dict(g=None))]
-        self.put(rk(v, "sense"), self.header_garbage("sense", now + 1), "agent")
-        self.put(rk(v, "sense"), sense_bad + self.wrong_ticks("sense", now), "agent")
-        inbox_bad = [self.valid("inbox", t, **over) for t in near for over in (
+            dict(p=[float("-inf")] * 24), dict(g=None),
             dict(m=[[4, 0.5, 0.1]]), dict(m=[[4, "near", 0.1, {"o": 1}]]),
             dict(m=[["4", 0.5, 0.1, {"o": 1}]]), dict(m=[[4, 0.5, 0.1, "o=1"]]),
             dict(m=[[4, float("nan"), 0.1, {"o": 1}]]), dict(m=[4, 5]), dict(m={"4": 1}))]
-        self.put(rk(v, "inbox"), self.header_garbage("inbox", now + 1), "agent")
-        self.put(rk(v, "inbox"), inbox_bad + self.wrong_ticks("inbox", now), "agent")
+        self.put(rk(v, "in"), self.header_garbage("in", now + 1), "agent")
+        self.put(rk(v, "in"), in_bad + self.wrong_ticks("in", now), "agent")
 
         # ctl: world, gate and every agent
         ctl_bad = (self.header_garbage("ctl", now)
@@ -404,5 +408,5 @@ def test_garbage_on_every_key_is_dropped_counted_and_changes_nothing(tmp_path):
         assert d["world"].get(reason) and d["gate"].get(reason), reason
     # foreign liveliness tokens are nobody's robot: nothing was taken as lost
     assert result["lost_robots"] == []
-    assert result["lost_seen_by"] == {"world": [], "gate": []}
+    assert result["lost_seen_by"] == {"gate": []}
     assert_no_process_left(em, census)

@@ -18,11 +18,12 @@ RUN = "distributed-s5-0123abcd"
 def body(mtype, tick=3, **over):
     """A valid message dict of each type (robot 3 where an id is needed)."""
     base = {
-        "sense": dict(g=[0.0, 1.0, 0.5, 0.25], p=[0.0] * 23 + [0.75]),
-        "inbox": dict(m=[[4, 0.5, -1.25, {"o": 1, "d": 1}], [7, 0.99, 3.0, {}]]),
-        "cmd": dict(id=3, w=[0.1, -0.2], tel=[1, 2, 3, 0.5, None]),
-        "tx": dict(id=3, b={"o": 0, "d": 1}),
-        "poses": dict(poses=[0.5, 1.5, 0.1] * 2, active=[0, 1]),
+        "in": dict(g=[0.0, 1.0, 0.5, 0.25], p=[0.0] * 23 + [0.75],
+                   m=[[4, 0.5, -1.25, {"o": 1, "d": 1}], [7, 0.99, 3.0, {}]]),
+        "out": dict(id=3, w=[0.1, -0.2], tel=[1, 2, 3, 0.5, None], b={"o": 0, "d": 1}),
+        "frame": dict(poses=[0.5, 1.5, 0.1] * 2, g=[[0.0, 1.0, 1.0, 1.0]] * 2,
+                      p=[[1, [0.0] * 23 + [0.5]]], down=[0]),
+        "commands": dict(w=[[0.1, 0.2], None], tel=[[0, 1, 1, 0.5, None], None], late=[1]),
         "state": dict(poses=[0.5, 1.5, 0.1] * 2, tel=[[0, 1, 0, None, None]] * 2, late=[]),
         "status": dict(kind="world", status="ready"),
         "ctl": dict(op="start"),
@@ -46,17 +47,22 @@ def bits(x: float) -> bytes:
 # -- keys ------------------------------------------------------------------
 def test_keys():
     assert P.root(RUN) == f"subcdm/{RUN}"
-    assert P.robot_key(RUN, 12, "cmd") == f"subcdm/{RUN}/robot/12/cmd"
-    assert P.key(RUN, "world/poses") == f"subcdm/{RUN}/world/poses"
+    assert P.robot_key(RUN, 12, "in") == f"subcdm/{RUN}/robot/12/in"
+    assert P.key(RUN, "world/frame") == f"subcdm/{RUN}/world/frame"
     assert P.alive_key(RUN, "agent", 5) == f"subcdm/{RUN}/alive/agent/5"
-    assert P.robot_id_of(P.robot_key(RUN, 12, "tx")) == 12
+    assert P.robot_id_of(P.robot_key(RUN, 12, "out")) == 12
+    # the key table: one input and one output per robot, nothing else of its own
+    robot = {k for k in P.KEYS if k.startswith("robot/")}
+    assert robot == {"robot/<id>/in", "robot/<id>/out", "robot/<id>/status"}
+    assert {P.KEYS[k][0] for k in robot} == {"gate", "agent"}
+    assert P.KEYS["robot/<id>/in"] == ("gate", ("agent",))
     for bad in ("", "a/b", "a*", "a$b", "a#", "a?", "a@b", "a b"):
         with pytest.raises(ValueError):
             P.root(bad)
 
 
-@pytest.mark.parametrize("key", [f"subcdm/{RUN}/world/poses", f"subcdm/{RUN}/robot",
-                                 f"subcdm/{RUN}/robot/x/cmd", f"subcdm/{RUN}/robot//cmd"])
+@pytest.mark.parametrize("key", [f"subcdm/{RUN}/world/frame", f"subcdm/{RUN}/robot",
+                                 f"subcdm/{RUN}/robot/x/out", f"subcdm/{RUN}/robot//out"])
 def test_robot_id_of_rejects_keys_without_an_id(key):
     with pytest.raises(P.ProtocolError):
         P.robot_id_of(key)
@@ -74,8 +80,8 @@ def awkward_floats():
 def test_round_trip_keeps_floats_bit_exact():
     xs = [x for x in awkward_floats() if math.isfinite(x)]
     assert len(xs) > 350
-    data = P.encode("poses", RUN, 17, poses=xs, active=[1, 2])
-    msg = P.decode(data, "poses", RUN)
+    data = P.encode("state", RUN, 17, poses=xs, tel=[], late=[1, 2])
+    msg = P.decode(data, "state", RUN)
     assert [bits(x) for x in msg["poses"]] == [bits(x) for x in xs]
     assert msg["tick"] == 17 and msg["run"] == RUN and msg["v"] == P.VERSION
 
@@ -93,20 +99,21 @@ def test_round_trip_every_type(mtype):
 
 
 def test_checks_accept_valid_messages():
-    sense = P.decode(raw(body("sense")), "sense", RUN)
-    P.check_sense(sense)
-    assert P.check_cmd(P.decode(raw(body("cmd")), "cmd", RUN), 3) == (0.1, -0.2)
-    assert P.check_cmd(P.decode(raw(body("cmd", w=[0, 1])), "cmd", RUN), 3) == (0.0, 1.0)
-    assert P.check_tx(P.decode(raw(body("tx")), "tx", RUN), 3) == {"o": 0, "d": 1}
-    assert P.check_tx(P.decode(raw(body("tx", b=None)), "tx", RUN), 3) is None
-    assert P.check_inbox(P.decode(raw(body("inbox")), "inbox", RUN)) == [
-        (4, 0.5, -1.25, {"o": 1, "d": 1}), (7, 0.99, 3.0, {})]
-    assert P.check_inbox(P.decode(raw(body("inbox", m=[])), "inbox", RUN)) == []
-    # the exact floats of a cmd's wheel speeds survive
+    inbox = P.check_in(P.decode(raw(body("in")), "in", RUN))
+    assert inbox == [(4, 0.5, -1.25, {"o": 1, "d": 1}), (7, 0.99, 3.0, {})]
+    assert P.check_in(decoded("in", m=[], p=[])) == []        # no proximity: nothing seen
+    assert P.check_out(decoded("out"), 3) == ((0.1, -0.2), [1, 2, 3, 0.5, None],
+                                              {"o": 0, "d": 1})
+    assert P.check_out(decoded("out", w=[0, 1], b=None), 3)[0::2] == ((0.0, 1.0), None)
+    # the exact floats of an output's wheel speeds survive
     w = [0.1 + 0.2, -1 / 3]
-    got = P.check_cmd(P.decode(P.encode("cmd", RUN, 0, id=3, w=w, tel=[0, 1, 0, 0.25, 1]),
-                               "cmd", RUN), 3)
+    got = P.check_out(P.decode(P.encode("out", RUN, 0, id=3, w=w, tel=[0, 1, 0, 0.25, 1], b=None),
+                               "out", RUN), 3)[0]
     assert [bits(x) for x in got] == [bits(x) for x in w]
+    P.check_frame(decoded("frame"), 2)
+    P.check_frame(decoded("frame", p=[], down=[]), 2)
+    P.check_commands(decoded("commands"), 2)
+    P.check_commands(decoded("commands", w=[None, None], tel=[None, None], late=[]), 2)
 
 
 # -- malformed input: decode -----------------------------------------------------
@@ -121,20 +128,20 @@ NOT_A_MESSAGE = [
 @pytest.mark.parametrize("data", NOT_A_MESSAGE, ids=lambda d: repr(d)[:24])
 def test_decode_rejects_what_is_not_a_json_object(data):
     with pytest.raises(P.ProtocolError):
-        P.decode(data, "cmd", RUN)
+        P.decode(data, "out", RUN)
 
 
 def test_decode_rejects_random_bytes():
     rng = random.Random(3)
     for size in list(range(0, 64)) + [1000, 65536]:
         with pytest.raises(P.ProtocolError):
-            P.decode(rng.randbytes(size), "sense", RUN)
+            P.decode(rng.randbytes(size), "in", RUN)
 
 
 HEADER_FAULTS = {
     "version 2": dict(v=2), "version 0": dict(v=0), "version '1'": dict(v="1"),
     "version 1.0": dict(v=1.0), "version true": dict(v=True), "version null": dict(v=None),
-    "wrong type": dict(t="sense"), "type null": dict(t=None),
+    "wrong type": dict(t="in"), "type null": dict(t=None),
     "other run": dict(run="other-run"), "run prefix": dict(run=RUN[:-1]), "run null": dict(run=None),
     "run int": dict(run=5),
     "tick -1": dict(tick=-1), "tick '3'": dict(tick="3"), "tick 3.0": dict(tick=3.0),
@@ -146,15 +153,15 @@ HEADER_FAULTS = {
 @pytest.mark.parametrize("fault", sorted(HEADER_FAULTS))
 def test_decode_rejects_bad_headers(fault):
     with pytest.raises(P.ProtocolError):
-        P.decode(raw(body("cmd", **HEADER_FAULTS[fault])), "cmd", RUN)
+        P.decode(raw(body("out", **HEADER_FAULTS[fault])), "out", RUN)
 
 
 @pytest.mark.parametrize("field", ["v", "t", "run", "tick"])
 def test_decode_rejects_missing_headers(field):
-    msg = body("cmd")
+    msg = body("out")
     del msg[field]
     with pytest.raises(P.ProtocolError):
-        P.decode(raw(msg), "cmd", RUN)
+        P.decode(raw(msg), "out", RUN)
 
 
 WRONG_VALUES = [None, True, "x", 7, 1.5, [], {}]
@@ -195,11 +202,18 @@ NAN, INF = float("nan"), float("inf")
     dict(g=["0", 0.0, 0.0, 0.0]), dict(g=[None, 0.0, 0.0, 0.0]), dict(g=[[0.0], 0.0, 0.0, 0.0]),
     dict(g=[True, 0.0, 0.0, 0.0]), dict(p=[0.0] * 23 + [False]),
     dict(g=[NAN, 0.0, 0.0, 0.0]), dict(p=[0.0] * 23 + [INF]), dict(g=[-INF, 0.0, 0.0, 0.0]),
+    # the inbox
+    dict(m=[[4, 0.5, 0.1]]), dict(m=[[4, 0.5, 0.1, {}, 9]]), dict(m=[4]), dict(m=[None]),
+    dict(m=["x"]), dict(m=[{"s": 4}]), dict(m=[["4", 0.5, 0.1, {}]]), dict(m=[[4.0, 0.5, 0.1, {}]]),
+    dict(m=[[True, 0.5, 0.1, {}]]), dict(m=[[4, "0.5", 0.1, {}]]), dict(m=[[4, 0.5, None, {}]]),
+    dict(m=[[4, NAN, 0.1, {}]]), dict(m=[[4, 0.5, INF, {}]]), dict(m=[[4, 0.5, 0.1, None]]),
+    dict(m=[[4, 0.5, 0.1, [1]]]), dict(m=[[4, 0.5, 0.1, "o"]]),
+    dict(m=[[4, 0.5, 0.1, {}], [5, 0.5, 0.1]]),            # one bad item spoils the inbox
 ], ids=repr)
-def test_check_sense_rejects(over):
-    msg = decoded("sense", **over)
+def test_check_in_rejects(over):
+    msg = decoded("in", **over)
     with pytest.raises(P.ProtocolError):
-        P.check_sense(msg)
+        P.check_in(msg)
 
 
 @pytest.mark.parametrize("over", [
@@ -216,44 +230,41 @@ def test_check_sense_rejects(over):
     dict(tel=[0, 1, 40000, None, None]), dict(tel=[0, 1, 0, "0.5", None]),
     dict(tel=[0, 1, 0, NAN, None]), dict(tel=[0, 1, 0, [0.5], None]),
     dict(tel=[0, 1, 0, None, 2]), dict(tel=[0, 1, 0, None, "1"]), dict(tel=[0, 1, 0, None, 1.0]),
+    # the broadcast
+    dict(b=[1, 2]), dict(b="hello"), dict(b=5), dict(b=True),
 ], ids=repr)
-def test_check_cmd_rejects(over):
-    msg = decoded("cmd", **over)
+def test_check_out_rejects(over):
+    msg = decoded("out", **over)
     with pytest.raises(P.ProtocolError):
-        P.check_cmd(msg, 3)
-
-
-@pytest.mark.parametrize("over", [dict(id=4), dict(b=[1, 2]), dict(b="hello"), dict(b=5),
-                                  dict(b=True)], ids=repr)
-def test_check_tx_rejects(over):
-    msg = decoded("tx", **over)
-    with pytest.raises(P.ProtocolError):
-        P.check_tx(msg, 3)
-
-
-@pytest.mark.parametrize("m", [
-    [[4, 0.5, 0.1]], [[4, 0.5, 0.1, {}, 9]], [4], [None], ["x"], [{"s": 4}],
-    [["4", 0.5, 0.1, {}]], [[4.0, 0.5, 0.1, {}]], [[True, 0.5, 0.1, {}]],
-    [[4, "0.5", 0.1, {}]], [[4, 0.5, None, {}]], [[4, NAN, 0.1, {}]], [[4, 0.5, INF, {}]],
-    [[4, 0.5, 0.1, None]], [[4, 0.5, 0.1, [1]]], [[4, 0.5, 0.1, "o"]],
-    [[4, 0.5, 0.1, {}], [5, 0.5, 0.1]],            # one bad item spoils the inbox
-], ids=repr)
-def test_check_inbox_rejects(m):
-    msg = decoded("inbox", m=m)
-    with pytest.raises(P.ProtocolError):
-        P.check_inbox(msg)
+        P.check_out(msg, 3)
 
 
 @pytest.mark.parametrize("over", [
     dict(poses=[0.5] * 5), dict(poses=[0.5] * 7), dict(poses=[]), dict(poses=["0.5"] * 6),
     dict(poses=[True] * 6), dict(poses=[NAN] * 6), dict(poses=[0.5] * 5 + [INF]),
-    dict(poses=[[0.5, 0.5, 0.5]] * 2), dict(active=["0"]), dict(active=[1.0]),
-    dict(active=[2]), dict(active=[-1]), dict(active=[True]), dict(active=[[0]]),
+    dict(poses=[[0.5, 0.5, 0.5]] * 2), dict(g=[[0.0] * 4]), dict(g=[[0.0] * 4] * 3),
+    dict(g=[[0.0] * 3] * 2), dict(g=[[NAN] * 4] * 2), dict(g=[None, None]),
+    dict(p=[[2, [0.5] * 24]]), dict(p=[[0, [0.5] * 23]]), dict(p=[[0, []]]), dict(p=[[0]]),
+    dict(p=[["0", [0.5] * 24]]), dict(p=[[0, [INF] * 24]]), dict(p=[0]),
+    dict(down=["0"]), dict(down=[1.0]), dict(down=[2]), dict(down=[-1]), dict(down=[True]),
+    dict(down=[[0]]),
 ], ids=repr)
-def test_check_poses_rejects(over):
-    msg = decoded("poses", **over)
+def test_check_frame_rejects(over):
+    msg = decoded("frame", **over)
     with pytest.raises(P.ProtocolError):
-        P.check_poses(msg, 2)
+        P.check_frame(msg, 2)
+
+
+@pytest.mark.parametrize("over", [
+    dict(w=[[0.1, 0.2]]), dict(tel=[None]), dict(w=[[0.1, 0.2], [0.1, 0.2]]),
+    dict(w=[None, None]), dict(w=[[0.1], None]), dict(w=[[NAN, 0.1], None]),
+    dict(w=[["0.1", 0.1], None]), dict(tel=[[0, 1, 1, "x", None], None]),
+    dict(tel=[[5, 1, 1, 0.5, None], None]), dict(late=["1"]), dict(late=[2]),
+], ids=repr)
+def test_check_commands_rejects(over):
+    msg = decoded("commands", **over)
+    with pytest.raises(P.ProtocolError):
+        P.check_commands(msg, 2)
 
 
 @pytest.mark.parametrize("over", [
@@ -269,9 +280,7 @@ def test_check_state_rejects(over):
         P.check_state(msg, 2)
 
 
-def test_check_poses_and_state_accept_valid_messages():
-    P.check_poses(decoded("poses"), 2)
-    P.check_poses(decoded("poses", active=[]), 2)
+def test_check_state_accepts_valid_messages():
     P.check_state(decoded("state"), 2)
     P.check_state(decoded("state", late=[0, 1], tel=[[1, 4, 0, None, None],
                                                      [0, 3, 7, 0.25, 1]]), 2)

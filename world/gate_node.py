@@ -1,14 +1,24 @@
-"""The range-gate service: the 1 m radio medium between robot processes.
+"""The range-gate service: the 1 m radio medium between robot processes, and
+the clock of the lock-step.
 
-For tick t it takes the world's poses(t) and every active robot's tx(t)
-(a broadcast is accepted only on the sender's own key with a matching id),
-routes them with ``world.rangegate.route`` (drops, period, mute) and
-publishes inbox(t+1) to every robot active at t+1. inbox(0) is empty.
+It runs the radio's side of the shared tick (world/rangegate.RangeGate) and
+hands each robot its one input and takes its one output. Tick t:
+  1. take the world's frame(t) (poses, readings, who is down);
+  2. expect every robot that is alive (liveliness) and not down;
+  3. send each expected robot ``in``: its sense(t) and its inbox(t), the
+     broadcasts of tick t-1 routed with the poses of tick t-1;
+  4. collect ``out`` (wheels, telemetry, broadcast) from every expected robot
+     up to the deadline (lock-step: ``deadline_s``; real-time: the end of the
+     tick's wall-clock slot); a robot that misses it stands still, is counted
+     late and listens but sends nothing this tick;
+  5. give the gate the tick's broadcasts (muted: the robots not expected),
+     send the world the batch of commands, and route inbox(t+1) while the
+     world steps physics.
+A broadcast is accepted only on the sender's own key with a matching id.
+Malformed, stale, repeated and unexpected messages are dropped and counted.
 """
 from __future__ import annotations
 
-import argparse
-import signal
 import sys
 import threading
 import time
@@ -16,174 +26,211 @@ import time
 import numpy as np
 
 from core import protocol as P
+from core.config import from_dict
+from core.faults import is_down
+from core.node_main import node_parser, parse_conf, serve, undeclare_all
 from core.seeding import derive_seed
-from core.zenoh_session import add_zenoh_flags, blocking_publisher, fetch_config, open_session
-from world.node import Counters, Membership, schedule_of
-from world.rangegate import route
+from core.zenoh_session import blocking_publisher
+from world.node import Control, Counters, schedule_of
+from world.rangegate import RangeGate
+
+
+class Membership:
+    """Which robots a tick expects: not down by the fault schedule, and not
+    gone (liveliness lost while not scheduled down, e.g. kill -9). A robot
+    returning from a scheduled absence (a respawn) is waited for, up to the
+    deadline, until its liveliness token (declared after its subscribers)
+    is back; the lock is the node's condition variable."""
+
+    def __init__(self, n: int, schedule: dict, cond: threading.Condition):
+        self.n, self.schedule, self.cond = n, schedule, cond
+        self.alive = set()
+        self.gone = set()
+        self.lost = []
+        self.tick = 0
+
+    def on_alive(self, sample):
+        try:
+            rid = int(str(sample.key_expr).rsplit("/", 1)[1])
+        except ValueError:
+            return
+        if not 0 <= rid < self.n:
+            return              # not a robot of this run: neither alive nor lost
+        with self.cond:
+            if sample.kind == sample.kind.DELETE:
+                self.alive.discard(rid)
+                self.lost.append({"id": rid, "tick": int(self.tick), "time": time.time()})
+                if not is_down(self.schedule, rid, int(self.tick)):
+                    self.gone.add(rid)
+            else:
+                self.alive.add(rid)
+                self.gone.discard(rid)
+            self.cond.notify_all()
+
+    def expected(self, tick: int, deadline_s: float, stop) -> frozenset:
+        """Call with the lock held."""
+        self.tick = tick
+        want = [r for r in range(self.n)
+                if r not in self.gone and not is_down(self.schedule, r, tick)]
+        end = time.monotonic() + deadline_s
+        while not stop() and any(r not in self.alive for r in want):
+            left = end - time.monotonic()
+            if left <= 0:
+                break
+            self.cond.wait(left)
+        for r in want:
+            if r not in self.alive:
+                self.gone.add(r)
+        return frozenset(r for r in want if r in self.alive)
 
 
 class GateNode:
     def __init__(self, session, run: str, config_msg: dict):
-        from core.config import from_dict
         self.session, self.run = session, run
         self.cfg = cfg = from_dict(config_msg["config"])
         self.n = cfg.robots
         self.ids = list(range(self.n))
-        self.schedule = schedule_of(config_msg)
-        self.rng = np.random.default_rng(derive_seed(cfg.seed, "radio"))
+        self.gate = RangeGate(self.ids, cfg.comm,
+                              np.random.default_rng(derive_seed(cfg.seed, "radio")))
         self.counters = Counters()
         self.cond = threading.Condition()
-        self.poses = {}          # tick -> (np poses, active frozenset)
-        self.tx = {}             # tick -> {id: payload or None}
-        self.members = Membership(self.n, self.schedule, self.cond)
-        self.alive = self.members.alive
-        self.lost = self.members.lost
-        self.stopped = False
-        self.inbox_pubs = [blocking_publisher(session, P.robot_key(run, r, "inbox"))
-                           for r in range(self.n)]
+        self.control = Control(run, self.counters, self.cond)
+        self.members = Membership(self.n, schedule_of(config_msg), self.cond)
+        self.frames = {}          # tick -> frame message (the world sends one per tick)
+        self.tick = -1            # the tick whose outputs are collected
+        self.expected = frozenset()
+        self.outs = {}            # robot -> (wheels, telemetry, broadcast) of self.tick
+        self.in_pubs = [blocking_publisher(session, P.robot_key(run, r, "in"))
+                        for r in range(self.n)]
+        self.commands_pub = blocking_publisher(session, P.key(run, "gate/commands"))
         self.status_pub = blocking_publisher(session, P.key(run, "gate/status"))
-        self.subs = [
-            session.declare_subscriber(P.robot_key(run, "*", "tx"), self.on_tx),
-            session.declare_subscriber(P.key(run, "world/poses"), self.on_poses),
-            session.declare_subscriber(P.key(run, "ctl"), self.on_ctl),
+        self.handles = [
+            session.declare_subscriber(P.robot_key(run, "*", "out"), self.on_out),
+            session.declare_subscriber(P.key(run, "world/frame"), self.on_frame),
+            session.declare_subscriber(P.key(run, "ctl"), self.control.on_ctl),
             session.liveliness().declare_subscriber(P.alive_key(run, "agent", "*"),
                                                     self.members.on_alive, history=True),
+            session.liveliness().declare_token(P.alive_key(run, "gate")),
         ]
-        self.token = session.liveliness().declare_token(P.alive_key(run, "gate"))
-        self.next_tick = 0
 
-    def on_poses(self, sample):
+    # -- callbacks (Zenoh's receiving thread) ----------------------------
+    def on_frame(self, sample):
         try:
-            msg = P.decode(sample.payload.to_bytes(), "poses", self.run)
-            P.check_poses(msg, self.n)
-            poses = np.array(msg["poses"], dtype=np.float64).reshape(self.n, 3)
-            active = frozenset(msg["active"])
-        except (P.ProtocolError, ValueError, TypeError):
-            self.counters.drop("malformed")
-            return
-        with self.cond:
-            if msg["tick"] < self.next_tick:
-                self.counters.drop("stale")
-                return
-            if msg["tick"] >= self.cfg.max_ticks:
-                self.counters.drop("future")      # beyond the run
-                return
-            self.poses[msg["tick"]] = (poses, active)
-            self.cond.notify_all()
-
-    def on_tx(self, sample):
-        try:
-            rid = P.robot_id_of(sample.key_expr)
-            msg = P.decode(sample.payload.to_bytes(), "tx", self.run)
-            payload = P.check_tx(msg, rid)
+            msg = P.decode(sample.payload.to_bytes(), "frame", self.run)
+            P.check_frame(msg, self.n)
         except P.ProtocolError:
             self.counters.drop("malformed")
             return
         with self.cond:
             tick = msg["tick"]
-            if tick < self.next_tick:
+            if tick <= self.tick or tick in self.frames:
                 self.counters.drop("stale")
-                return
-            if tick > self.next_tick:
-                # a robot sends tx(t) only after its inbox(t), which the gate
-                # publishes once next_tick == t: a later tick is garbage
-                self.counters.drop("future")
-                return
-            box = self.tx.setdefault(tick, {})
-            if rid in box or not 0 <= rid < self.n:
-                self.counters.drop("unexpected")
-                return
-            box[rid] = payload
-            self.cond.notify_all()
+            elif tick >= self.cfg.max_ticks or tick > self.tick + 1:
+                self.counters.drop("future")      # the world sends tick t+1 after t
+            else:
+                self.frames[tick] = msg
+                self.cond.notify_all()
 
-    def on_ctl(self, sample):
+    def on_out(self, sample):
         try:
-            msg = P.decode(sample.payload.to_bytes(), "ctl", self.run)
+            rid = P.robot_id_of(sample.key_expr)
+            msg = P.decode(sample.payload.to_bytes(), "out", self.run)
+            out = P.check_out(msg, rid)
         except P.ProtocolError:
             self.counters.drop("malformed")
             return
-        if msg["op"] == "stop":
-            with self.cond:
-                self.stopped = True
-                self.cond.notify_all()
+        with self.cond:
+            tick = msg["tick"]
+            if tick != self.tick:
+                self.counters.drop("stale" if tick < self.tick else "future")
+            elif rid in self.outs or rid not in self.expected:
+                self.counters.drop("unexpected")
+            else:
+                self.outs[rid] = out
+                if len(self.outs) == len(self.expected):
+                    self.cond.notify_all()
 
-    def publish_inboxes(self, tick, inboxes, receivers):
-        for rid in sorted(receivers):
-            items = inboxes.get(rid, ())
-            self.inbox_pubs[rid].put(P.encode("inbox", self.run, tick, m=[list(m) for m in items]))
+    # -- the loop --------------------------------------------------------
+    def _stopped(self, stop, tick) -> bool:
+        return self.control.stopped(stop, tick)
 
-    def run_loop(self, stop: threading.Event):
+    def _all_in(self) -> bool:
+        """Every expected robot answered or is gone (call with the lock)."""
+        alive = self.members.alive
+        return all(r in self.outs or r not in alive for r in self.expected)
+
+    def loop(self, stop: threading.Event):
         cfg = self.cfg
         realtime = cfg.emulator.clock == "realtime"
-        deadline_s = 1.0 / (cfg.tick_rate * cfg.emulator.speed) if realtime else cfg.emulator.deadline_s
+        period = 1.0 / (cfg.tick_rate * cfg.emulator.speed)
+        deadline_s = period if realtime else cfg.emulator.deadline_s
+        stall = cfg.emulator.deadline_s * 2 + 10.0
         self.status_pub.put(P.encode("status", self.run, 0, kind="gate", status="ready"))
+        while not self.control.started.is_set() and not stop.is_set():
+            self.control.started.wait(0.1)
+        t0 = time.monotonic()
+        inboxes = {}
         tick = 0
-        while not stop.is_set():
+        while tick < cfg.max_ticks:
             with self.cond:
-                while tick not in self.poses and not stop.is_set() and not self.stopped:
-                    self.cond.wait(0.2)
-                if stop.is_set() or self.stopped:
-                    break
-                poses, active = self.poses.pop(tick)
-            if tick == 0:
-                self.publish_inboxes(0, {}, active)
-            end = time.monotonic() + deadline_s
+                end = time.monotonic() + stall
+                while (tick not in self.frames and not self._stopped(stop, tick)
+                       and time.monotonic() < end):
+                    self.cond.wait(0.5)
+                frame = self.frames.pop(tick, None)
+                if frame is None:
+                    break      # stopped, or the world is gone
+                expected = self.members.expected(tick, deadline_s,
+                                                 lambda: self._stopped(stop, tick))
+                self.tick, self.expected, self.outs = tick, expected, {}
+            if realtime:       # the tick's slot starts on the wall clock
+                delay = t0 + tick * period - time.monotonic()
+                if delay > 0:
+                    stop.wait(delay)
+            self._send_inputs(tick, frame, expected, inboxes)
+            end = (t0 + (tick + 1) * period) if realtime else time.monotonic() + deadline_s
             with self.cond:
-                while not stop.is_set() and not self.stopped:
-                    box = self.tx.get(tick, {})
-                    if all(r in box or r not in self.alive for r in active):
-                        break
+                while not self._all_in() and not self._stopped(stop, tick):
                     left = end - time.monotonic()
                     if left <= 0:
-                        self.counters.late += sum(1 for r in active if r not in box)
                         break
                     self.cond.wait(left)
-                if stop.is_set() or self.stopped:
-                    # the run is over: inbox(tick+1) is for a tick nobody runs,
-                    # and a tx(tick) still on its way is not stale
-                    break
-                box = self.tx.pop(tick, {})
-                self.next_tick = tick + 1
-                for t in [t for t in self.tx if t < tick]:
-                    del self.tx[t]
-                receivers = self.members.expected(tick + 1, deadline_s, stop)
-            muted = frozenset(self.ids) - active
-            outboxes = {r: box.get(r) for r in active}
-            inboxes = route(tick, self.ids, poses, outboxes, cfg.comm, self.rng, muted)
-            self.publish_inboxes(tick + 1, inboxes, receivers)
+                if not self._all_in() and self._stopped(stop, tick):
+                    break    # stopped mid-tick: nobody reads this tick; its robots are not late
+                outs = self.outs
+                self.tick = tick + 0.5      # outputs of this tick arriving now are stale
+            late = sorted(r for r in expected if r not in outs)
+            self.counters.late += len(late)
+            self._send_commands(tick, outs, late)
+            poses = np.array(frame["poses"], dtype=np.float64).reshape(self.n, 3)
+            tx = {r: o[2] for r, o in outs.items() if o[2] is not None}
+            self.gate.send(tick, poses, tx, frozenset(self.ids) - expected)
+            inboxes = self.gate.deliver(tick + 1)     # while the world steps physics
             tick += 1
         self.status_pub.put(P.encode("status", self.run, tick, kind="gate", status="finished",
                                      dropped=self.counters.dropped, late=self.counters.late,
-                                     lost=self.lost))
+                                     lost=self.members.lost))
+
+    def _send_inputs(self, tick, frame, expected, inboxes):
+        g, near = frame["g"], dict((k, row) for k, row in frame["p"])
+        get = inboxes.get
+        for rid in sorted(expected):
+            self.in_pubs[rid].put(P.encode("in", self.run, tick, g=g[rid], p=near.get(rid, []),
+                                           m=[list(m) for m in get(rid, ())]))
+
+    def _send_commands(self, tick, outs, late):
+        w, tel = [None] * self.n, [None] * self.n
+        for rid, (wheels, telemetry, _) in outs.items():
+            w[rid], tel[rid] = list(wheels), telemetry
+        self.commands_pub.put(P.encode("commands", self.run, tick, w=w, tel=tel, late=late))
 
     def close(self):
-        try:
-            self.token.undeclare()
-            for s in self.subs:
-                s.undeclare()
-        except Exception:
-            pass
+        undeclare_all(*self.handles)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m world.gate_node", description=__doc__)
-    add_zenoh_flags(ap)
-    ap.add_argument("--run", required=True)
-    ap.add_argument("--lease-ms", type=int, default=1000)
-    args = ap.parse_args(argv)
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
-    session = open_session(args, lease_ms=args.lease_ms, user="gate")
-    try:
-        msg = P.decode(fetch_config(session, P.key(args.run, "config")), "config", args.run)
-        node = GateNode(session, args.run, msg)
-        node.run_loop(stop)
-        time.sleep(0.2)
-        node.close()
-    finally:
-        session.close()
-    return 0
+    conf = parse_conf(node_parser("python -m world.gate_node", __doc__), argv)
+    return serve(conf, "gate", lambda s, c, msg: GateNode(s, c.run, msg))
 
 
 if __name__ == "__main__":

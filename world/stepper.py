@@ -33,14 +33,24 @@ class WorldStepper:
     def of_run(cls, cfg, down_schedule: dict) -> "WorldStepper":
         return cls(World.of_run(cfg), down_schedule, initial_opinions(cfg.seed, cfg.robots))
 
-    def begin(self, tick: int):
-        """(poses, senses, down) at the start of ``tick``."""
+    def _apply_faults(self, tick: int) -> None:
         if self._faulty:
             down = frozenset(r for r in self._faulty if is_down(self.down_schedule, r, tick))
             for rid in down ^ self.down:
                 self.world.set_down(rid, rid in down)
             self.down = down
+
+    def begin(self, tick: int):
+        """(poses, senses, down) at the start of ``tick``."""
+        self._apply_faults(tick)
         return self.world.poses(), self.world.sense(tick), self.down
+
+    def begin_readings(self, tick: int):
+        """``begin`` with the senses as World.readings gives them (the world
+        process's frame): (poses, ground, proximity rows seeing something, down)."""
+        self._apply_faults(tick)
+        g, near = self.world.readings(tick)
+        return self.world.poses(), g, near, self.down
 
     def neighbours(self):
         """The neighbour pairs of this tick's poses (see World.neighbours)."""

@@ -109,8 +109,10 @@ class World:
             self._pairs_of = poses
         return self._pairs
 
-    def sense(self, tick: int) -> list:
-        """Senses of every robot at ``tick`` (perception noise drawn here)."""
+    def _readings(self):
+        """Ground readings (n x 4 list, noise drawn here), all proximity rows
+        (n lists of 24, a fresh list of zeros for a robot seeing nothing) and
+        the (robot, row) pairs of the robots that may see something."""
         poses = self._poses
         g = sensors.apply_noise(sensors.ground(poses, self.floor), self.noise, self.noise_rng)
         prox, candidates = sensors.proximity_rows(poses, self.radius, self.body.proximity_range,
@@ -119,10 +121,23 @@ class World:
         # something (and a fresh list of zeros for the others) beats
         # ``prox.tolist()``.
         rows = list(map(list, repeat((0.0,) * prox.shape[1], len(prox))))
-        for k, row in zip(candidates.tolist(), prox[candidates].tolist()):
+        near = list(zip(candidates.tolist(), prox[candidates].tolist()))
+        for k, row in near:
             rows[k] = row
+        return g.tolist(), rows, near
+
+    def sense(self, tick: int) -> list:
+        """Senses of every robot at ``tick`` (perception noise drawn here)."""
+        g, rows, _ = self._readings()
         # tuple.__new__ builds the NamedTuples without a Python-level call each
-        return list(map(_new_sense, zip(repeat(tick), g.tolist(), rows)))
+        return list(map(_new_sense, zip(repeat(tick), g, rows)))
+
+    def readings(self, tick: int):
+        """``sense(tick)`` as the world process sends it (the same draws):
+        every robot's ground readings, and [robot, row] for the proximity rows
+        that see something (a robot not listed sees nothing)."""
+        g, _, near = self._readings()
+        return g, [[k, row] for k, row in near if any(row)]
 
     def step(self, wheels) -> None:
         """Apply ``wheels[k]`` (tuple or None) for robot k and advance one tick."""

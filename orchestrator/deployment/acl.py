@@ -1,21 +1,25 @@
-"""Zenoh access control for a run on a shared network: the router config of
-deploy/zenoh/router.json5 and the credentials that go with it.
+"""Zenoh access control for a run: the router config of deploy/zenoh/router.json5
+(and of the embedded router) and the credentials that go with it.
 
 Every process authenticates with Zenoh user/password (usrpwd); the router's
-ACL (default deny) lets each user do only what its role needs, on the key
-expressions of core/protocol.py (prefix ``subcdm/<run>``):
+ACL (default deny) lets each user do only what its role needs. The rules are
+built from the key table of core/protocol.py (``KEYS``: each key's publisher
+and subscribers), so they follow the wire contract by construction:
 
-| user          | may publish (put)                         | may receive (subscribe)            |
-|---------------|-------------------------------------------|------------------------------------|
-| orchestrator  | everything under subcdm/** (ctl, event)   | everything                         |
-| world         | robot/*/sense, world/poses|state|status    | robot/*/cmd, ctl; agents' liveliness |
-| gate          | robot/*/inbox, gate/status                | robot/*/tx, world/poses, ctl; liveliness |
-| robot-<i>     | robot/<i>/cmd, robot/<i>/tx, robot/<i>/status | robot/<i>/sense, robot/<i>/inbox, ctl |
-| claim         | nothing; may only query ``claim``         | the claim reply                    |
+| user          | may publish (put)                           | may receive (subscribe)              |
+|---------------|---------------------------------------------|--------------------------------------|
+| orchestrator  | ctl, event; serves config and claim         | world/state, */status, robot/*/status; all liveliness |
+| world         | world/frame, world/state, world/status      | gate/commands, ctl                   |
+| gate          | robot/*/in, gate/commands, gate/status      | robot/*/out, world/frame, ctl; agents' liveliness |
+| robot-<i>     | robot/<i>/out, robot/<i>/status             | robot/<i>/in, ctl                    |
+| claim         | nothing; may only query ``claim``           | the claim reply                      |
+| recorder      | nothing                                     | everything of the run (read-only)    |
 
 plus: world, gate and robots query ``config``; each declares only its own
-liveliness token (``alive/<kind>/<id>``). Only the orchestrator can write
-``ctl`` or serve ``config`` and ``claim``.
+liveliness token (``alive/<kind>/<id>``). A robot's rules name its own id,
+so robot k can neither publish on robot j's keys nor hear robot j's input;
+a put on a wildcard key (``robot/*/out``) is not included in any robot's
+rule and is refused.
 
 Matching is by key-expression inclusion, and under default deny even the
 router's *egress* declarations need allowing: a Zenoh client sends a put only
@@ -37,9 +41,13 @@ import os
 import secrets
 import sys
 
+from core import protocol as P
+
 MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
             "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
-ROLE_USERS = ("orchestrator", "world", "gate", "claim")
+# recorder: a read-only user (a remote Rerun recorder, a test's witness): it
+# may receive everything of the run and publish nothing
+ROLE_USERS = ("orchestrator", "world", "gate", "claim", "recorder")
 DICTIONARY = "/etc/zenoh/credentials.txt"   # where the router image reads its dictionary
 
 
@@ -56,72 +64,70 @@ def _rule(rid, messages, flows, keys):
             "permission": "allow", "key_exprs": list(keys)}
 
 
+QUERYABLES = ("config", "claim")     # the keys of P.KEYS served by a queryable
+# who watches whose liveliness tokens (alive/<kind>/<id>)
+WATCHES = {"gate": ("agent",), "orchestrator": ("*",), "recorder": ("*",)}
+
+
+def _users_of(role: str, robots: int) -> list:
+    """The users that play a role of P.KEYS (agent: one per robot)."""
+    return [robot_user(i) for i in range(robots)] if role == "agent" else [role]
+
+
+def _expand(key: str, user: str) -> str:
+    """A key of P.KEYS for one user: a robot's own id, or any robot's (*)."""
+    if "<id>" not in key:
+        return key
+    return key.replace("<id>", user.split("-", 1)[1] if user.startswith("robot-") else "*")
+
+
 def acl(robots: int, run: str = "*") -> dict:
     """The ``access_control`` section for robots 0..robots-1 (run ``run``, or any)."""
     p = f"subcdm/{run}"
-    rules = [
-        _rule("orchestrator-all", MESSAGES, ("ingress", "egress"), ["subcdm/**"]),
-        # what world, gate and robots share: the run's config, and ctl to follow
-        _rule("config-query", ["query"], ["ingress"], [f"{p}/config"]),
-        _rule("config-reply", ["reply"], ["egress"], [f"{p}/config"]),
-        # A client sends a put only if it knows of a matching subscriber (and
-        # a query only to a known queryable): the router must tell it of the
-        # subscriptions (queryables) its role serves, or it drops its own data.
-        _rule("config-matching", ["declare_queryable"], ["egress"], [f"{p}/config"]),
-        _rule("ctl-subscribe", ["declare_subscriber"], ["ingress"], [f"{p}/ctl"]),
-        _rule("ctl-receive", ["put"], ["egress"], [f"{p}/ctl"]),
-        # world and gate watch the robots' liveliness
-        _rule("agents-liveliness-watch", ["declare_liveliness_subscriber", "liveliness_query"],
-              ["ingress"], [f"{p}/alive/agent/*"]),
-        _rule("agents-liveliness-receive", ["liveliness_token"], ["egress"],
-              [f"{p}/alive/agent/*"]),
-        _rule("world-publish", ["put"], ["ingress"],
-              [f"{p}/robot/*/sense", f"{p}/world/poses", f"{p}/world/state", f"{p}/world/status"]),
-        _rule("world-subscribe", ["declare_subscriber"], ["ingress"], [f"{p}/robot/*/cmd"]),
-        _rule("world-receive", ["put"], ["egress"], [f"{p}/robot/*/cmd"]),
-        _rule("world-token", ["liveliness_token"], ["ingress"], [f"{p}/alive/world/*"]),
-        _rule("world-matching", ["declare_subscriber"], ["egress"],
-              [f"{p}/robot/*/sense", f"{p}/world/poses", f"{p}/world/state", f"{p}/world/status",
-               f"{p}/*/status"]),
-        _rule("gate-publish", ["put"], ["ingress"], [f"{p}/robot/*/inbox", f"{p}/gate/status"]),
-        _rule("gate-subscribe", ["declare_subscriber"], ["ingress"],
-              [f"{p}/robot/*/tx", f"{p}/world/poses"]),
-        _rule("gate-receive", ["put"], ["egress"], [f"{p}/robot/*/tx", f"{p}/world/poses"]),
-        _rule("gate-token", ["liveliness_token"], ["ingress"], [f"{p}/alive/gate/*"]),
-        _rule("gate-matching", ["declare_subscriber"], ["egress"],
-              [f"{p}/robot/*/inbox", f"{p}/gate/status", f"{p}/*/status"]),
-        _rule("robot-matching", ["declare_subscriber"], ["egress"],
-              [f"{p}/robot/*/cmd", f"{p}/robot/*/tx", f"{p}/robot/*/status"]),
-        _rule("claim-query", ["query"], ["ingress"], [f"{p}/claim"]),
-        _rule("claim-reply", ["reply"], ["egress"], [f"{p}/claim"]),
-        _rule("claim-matching", ["declare_queryable"], ["egress"], [f"{p}/claim"]),
-    ]
-    common = ["config-query", "config-reply", "config-matching", "ctl-subscribe", "ctl-receive"]
-    policies = [
-        {"id": "orchestrator", "rules": ["orchestrator-all"], "subjects": ["orchestrator"]},
-        {"id": "world", "subjects": ["world"],
-         "rules": common + ["agents-liveliness-watch", "agents-liveliness-receive",
-                            "world-publish", "world-subscribe", "world-receive", "world-token",
-                            "world-matching"]},
-        {"id": "gate", "subjects": ["gate"],
-         "rules": common + ["agents-liveliness-watch", "agents-liveliness-receive",
-                            "gate-publish", "gate-subscribe", "gate-receive", "gate-token",
-                            "gate-matching"]},
-        {"id": "claim", "subjects": ["claim"],
-         "rules": ["claim-query", "claim-reply", "claim-matching"]},
-    ]
-    for i in range(robots):
-        r = f"{p}/robot/{i}"
-        u = robot_user(i)
-        rules += [
-            _rule(f"{u}-publish", ["put"], ["ingress"], [f"{r}/cmd", f"{r}/tx", f"{r}/status"]),
-            _rule(f"{u}-subscribe", ["declare_subscriber"], ["ingress"], [f"{r}/sense", f"{r}/inbox"]),
-            _rule(f"{u}-receive", ["put"], ["egress"], [f"{r}/sense", f"{r}/inbox"]),
-            _rule(f"{u}-token", ["liveliness_token"], ["ingress"], [f"{p}/alive/agent/{i}"]),
-        ]
-        policies.append({"id": u, "subjects": [u],
-                         "rules": common + ["robot-matching", f"{u}-publish", f"{u}-subscribe",
-                                            f"{u}-receive", f"{u}-token"]})
+    grants = {}      # user -> {(messages, flow): set of key expressions}
+
+    def allow(user, messages, flow, key):
+        grants.setdefault(user, {}).setdefault((tuple(messages), flow), set()).add(f"{p}/{key}")
+
+    for key, (publisher, subscribers) in P.KEYS.items():
+        for pub in _users_of(publisher, robots):
+            k = _expand(key, pub)
+            if key in QUERYABLES:
+                allow(pub, ["declare_queryable", "reply"], "ingress", k)
+                allow(pub, ["query"], "egress", k)
+            else:
+                allow(pub, ["put"], "ingress", k)
+                # matching: the subscribers' declarations reach the publisher;
+                # the gate subscribes robot/*/out, which robot/<i>/out does not include
+                allow(pub, ["declare_subscriber"], "egress", _expand(key, "any"))
+        for role in subscribers:
+            for sub in _users_of(role, robots):
+                k = _expand(key, sub)
+                if key in QUERYABLES:
+                    allow(sub, ["query"], "ingress", k)
+                    allow(sub, ["reply", "declare_queryable"], "egress", k)
+                else:
+                    allow(sub, ["declare_subscriber"], "ingress", k)
+                    allow(sub, ["put"], "egress", k)
+    for role in ("world", "gate", "agent", "orchestrator"):
+        for user in _users_of(role, robots):
+            ident = user.split("-", 1)[1] if user.startswith("robot-") else "*"
+            allow(user, ["liveliness_token"], "ingress", f"alive/{role}/{ident}")
+    for watcher, kinds in WATCHES.items():
+        for kind in kinds:
+            allow(watcher, ["declare_liveliness_subscriber", "liveliness_query"], "ingress",
+                  f"alive/{kind}/*")
+            allow(watcher, ["liveliness_token"], "egress", f"alive/{kind}/*")
+    allow("recorder", ["declare_subscriber"], "ingress", "**")
+    allow("recorder", ["put"], "egress", "**")
+    rules, policies = [], []
+    for user in users(robots):
+        ids = []
+        for n, ((messages, flow), keys) in enumerate(sorted(grants.get(user, {}).items())):
+            rid = f"{user}-{n}"
+            rules.append(_rule(rid, messages, (flow,), sorted(keys)))
+            ids.append(rid)
+        policies.append({"id": user, "subjects": [user], "rules": ids})
     subjects = [{"id": u, "usernames": [u]} for u in users(robots)]
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
@@ -187,6 +193,7 @@ def write_secrets(out_dir, robots: int) -> dict:
     robots_users = [robot_user(i) for i in range(robots)]
     files = {"router.txt": None, "orchestrator.txt": ["orchestrator"] + robots_users,
              "world.txt": ["world"], "gate.txt": ["gate"], "claim.txt": ["claim"],
+             "recorder.txt": ["recorder"],
              "robots.txt": robots_users}
     for name, only in files.items():
         write_dictionary(os.path.join(out_dir, name), creds, only)

@@ -1,6 +1,11 @@
-"""The emulator's orchestrator: embedded Zenoh router, world, range gate and
-one OS process per robot; it supervises them and builds the same result as
-the in-process engine from the world's per-tick state.
+"""The emulator's orchestrator: the Zenoh router, world, range gate and one
+OS process per robot; it supervises them and feeds the same run observer as
+the in-process engine with the world's per-tick state.
+
+Router: embedded in this process by default (``router = "orchestrator"``), or
+hosted by the range-gate process (``router = "gate"``), which then sends each
+robot its input and takes its output without a hop through another process;
+with ``connect`` an external router (zenohd, or orchestrator.deployment.router).
 """
 from __future__ import annotations
 
@@ -21,10 +26,8 @@ from core.config import to_dict
 from orchestrator.running.inprocess import leader_of
 from core.faults import fault_schedule, is_down, longest_down_s
 from orchestrator.running.fault_injection import FaultInjector
-from orchestrator.observing.detectors import RunMonitor
+from orchestrator.observing.run_observer import RunObserver
 from orchestrator.running.processes import ProcessGroup
-from orchestrator.observing.results import build_result
-from orchestrator.observing.trace import TraceLog
 
 
 class EmulatorError(RuntimeError):
@@ -49,14 +52,18 @@ def new_run_id(cfg) -> str:
 
 class Emulator:
     def __init__(self, cfg, connect=None, run_id=None, trace_path=None, progress=None,
-                 observers=(), log_dir=None, spawn_agents=True):
+                 observers=(), log_dir=None, spawn_agents=True, router=None):
+        """``progress(ticks, monitor, emulator)`` every 10 simulated s;
+        ``observers``: callables (tick, poses, telemetry, monitor)."""
         self.cfg = cfg
         self.connect = connect
+        self.router = "external" if connect else (router or cfg.emulator.router)
         self.run_id = run_id or new_run_id(cfg)
-        self.trace = TraceLog(trace_path)
-        self.monitor = RunMonitor(cfg)
-        self.progress = progress
-        self.observers = list(observers)
+        self.observer = RunObserver(
+            cfg, trace_path, observers,
+            progress=(lambda ticks, monitor: progress(ticks, monitor, self)) if progress else None)
+        self.monitor, self.trace = self.observer.monitor, self.observer.trace
+        self.observers = self.observer.observers   # the same list: appending adds one
         self.procs = ProcessGroup(log_dir)
         self.spawn_agents = spawn_agents
         self.schedule = fault_schedule(cfg, leader_of(cfg))
@@ -82,9 +89,12 @@ class Emulator:
         # router for as long as it was frozen; with the router's lease as long
         # as the robots' it does not drop its session on waking.
         lease = self.agent_lease_ms()
-        if self.connect:
+        if self.router == "external":
             self.endpoint = self.connect
             self.session = open_session(mode="client", connect=[self.connect], lease_ms=lease)
+        elif self.router == "gate":
+            # the gate process is spawned first and listens; we are its client
+            self.session = open_session(mode="client", connect=[self.endpoint], lease_ms=lease)
         else:
             self.endpoint = f"tcp/127.0.0.1:{free_port()}"
             self.session = open_session(mode="router", listen=[self.endpoint], lease_ms=lease)
@@ -98,9 +108,11 @@ class Emulator:
         self.handles = [
             s.declare_queryable(P.key(run, "config"), self._on_config_query),
             s.declare_subscriber(P.key(run, "world/state"), self._on_state),
-            s.declare_subscriber(P.key(run, "*/status"), self._on_status),
+            s.declare_subscriber(P.key(run, "world/status"), self._on_status),
+            s.declare_subscriber(P.key(run, "gate/status"), self._on_status),
             s.declare_subscriber(P.robot_key(run, "*", "status"), self._on_agent_status),
-            s.liveliness().declare_subscriber(P.key(run, "alive/**"), self._on_alive, history=True),
+            s.liveliness().declare_subscriber(P.key(run, "alive/*/*"), self._on_alive,
+                                              history=True),
         ]
         self.token = s.liveliness().declare_token(P.alive_key(run, "orchestrator"))
 
@@ -167,12 +179,23 @@ class Emulator:
         self.event_pub.put(P.encode("event", self.run_id, max(tick, 0), text=text))
 
     # -- processes -------------------------------------------------------
-    def _spawn(self):
+    def _spawn_router_gate(self):
+        """router = "gate": the gate process hosts the router, so it starts
+        before this process opens its session (and the rest connect to it)."""
         self._t_spawn = time.perf_counter()
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.procs.spawn("gate", "world.gate_node",
+                         ["--mode", "router", "--listen", self.endpoint, "--run", self.run_id,
+                          "--lease-ms", str(self.agent_lease_ms())])
+
+    def _spawn(self):
+        if self.router != "gate":
+            self._t_spawn = time.perf_counter()
         common = ["--connect", self.endpoint, "--run", self.run_id,
                   "--lease-ms", str(self.cfg.emulator.lease_ms)]
         self.procs.spawn("world", "world", common)
-        self.procs.spawn("gate", "world.gate_node", common)
+        if self.router != "gate":
+            self.procs.spawn("gate", "world.gate_node", common)
         if self.spawn_agents:
             for rid in range(self.cfg.robots):
                 self._spawn_agent(rid)
@@ -266,6 +289,8 @@ class Emulator:
                 old[sig] = signal.signal(sig, lambda *_: self.stop_requested.set())
         ticks = 0
         try:
+            if self.router == "gate":
+                self._spawn_router_gate()
             self._open()
             self._spawn()
             self._wait_ready()
@@ -307,8 +332,6 @@ class Emulator:
                 if self.monitor.done:
                     self.event(tick, "decision reached")
                     break
-                if self.progress and ticks % (10 * cfg.tick_rate) == 0:
-                    self.progress(ticks, self.monitor, time.perf_counter() - wall0, self)
             self._stopping()
             self.ctl_pub.put(P.encode("ctl", self.run_id, ticks, op="stop"))
             end = time.monotonic() + 1.0
@@ -320,7 +343,6 @@ class Emulator:
             status, error = "failed", str(exc)
         finally:
             self._stopping()
-            self.trace.close()
             self.procs.stop_all()
             for sig, h in old.items():
                 signal.signal(sig, h)
@@ -342,15 +364,14 @@ class Emulator:
                                                      sorted(self.agent_reports.items()) if n},
                                  "agents_reporting": len(self.agent_reports)},
             "late_robot_ticks": {"world": world_st.get("late"), "gate": gate_st.get("late")},
-            "lost_seen_by": {"world": self._lost_in_run(world_st),
-                             "gate": self._lost_in_run(gate_st)},
+            # the gate supervises the robots (liveliness, deadlines), the world does not
+            "lost_seen_by": {"gate": self._lost_in_run(gate_st)},
             "timings": self.timings,
         }
         if error:
             extra["error"] = error
-        return build_result(cfg, self.monitor, engine="emulator", ticks=ticks,
-                            wall_time_s=wall, trace_sha256=self.trace.hexdigest(),
-                            status=status, extra=extra)
+        return self.observer.result(engine="emulator", wall_time_s=wall, status=status,
+                                    extra=extra)
 
     def _stopping(self):
         with self.lock:
@@ -381,14 +402,11 @@ class Emulator:
         tick = msg["tick"]
         with self.lock:
             self.tick = tick
-        self.trace.record(tick, poses, telemetry)
+        self.injector.on_tick(tick)     # faults due now, before the observers log the tick
         before = len(self.monitor.events)
-        self.monitor.observe(tick, telemetry)
+        self.observer.observe(tick, poses, telemetry)
         for t, text in self.monitor.events[before:]:
             self.event_pub.put(P.encode("event", self.run_id, t, text=text))
-        self.injector.on_tick(tick)
-        for obs in self.observers:
-            obs(tick, poses, telemetry, self.monitor)
 
     def _close(self):
         try:

@@ -1,0 +1,98 @@
+"""One entry for the run's Zenoh processes: the world, the range gate and a robot.
+
+As in the zenoh-python examples, the command line becomes plain values
+(``NodeConf``) and ``serve(conf, ...)`` knows nothing of argparse: it opens
+the session, fetches the run's config from the orchestrator, builds the node,
+runs it until it finishes or a signal arrives, and closes everything.
+
+Shared flags: ``--mode``, ``--connect``/``-e``, ``--listen``/``-l``, ``--config``
+(a Zenoh JSON5 file), ``--run`` (or $SUBCDM_RUN) and ``--lease-ms``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+
+from core import protocol as P
+from core.zenoh_session import add_zenoh_flags, fetch_config, open_session
+
+
+@dataclass(frozen=True)
+class NodeConf:
+    run: str
+    mode: str = "client"
+    connect: tuple = ()
+    listen: tuple = ()
+    zenoh_config: str | None = None
+    lease_ms: int = 1000
+    extra: dict = field(default_factory=dict)   # the node's own flags
+
+
+def node_parser(prog: str, doc: str) -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description=doc,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_zenoh_flags(ap)
+    ap.add_argument("--run", default=os.environ.get("SUBCDM_RUN"), help="run id ($SUBCDM_RUN)")
+    ap.add_argument("--lease-ms", type=int, default=1000,
+                    help="Zenoh link lease: a silent peer is seen gone after about this")
+    return ap
+
+
+def parse_conf(ap: argparse.ArgumentParser, argv=None, extra=()) -> NodeConf:
+    """The parsed flags as a NodeConf; ``extra`` names the node's own flags."""
+    args = ap.parse_args(argv)
+    if not args.run:
+        ap.error("--run (or SUBCDM_RUN) is required")
+    try:
+        P.root(args.run)
+    except ValueError as exc:
+        ap.error(str(exc))
+    return NodeConf(run=args.run, mode=args.mode, connect=tuple(args.connect),
+                    listen=tuple(args.listen), zenoh_config=args.zenoh_config,
+                    lease_ms=args.lease_ms, extra={k: getattr(args, k) for k in extra})
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGTERM or SIGINT (the process's way to end cleanly)."""
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+def open_node_session(conf: NodeConf, user: str):
+    return open_session(mode=conf.mode, connect=conf.connect, listen=conf.listen,
+                        config_file=conf.zenoh_config, lease_ms=conf.lease_ms, user=user)
+
+
+def serve(conf: NodeConf, user: str, build, stop: threading.Event | None = None,
+          session=None) -> int:
+    """Run one node: ``build(session, conf, config_msg)`` returns an object
+    with ``loop(stop)`` and ``close()``. ``session``: one already open (e.g. a
+    robot that claimed its id), else one is opened as ``user``."""
+    stop = stop or stop_on_signals()
+    session = session or open_node_session(conf, user)
+    try:
+        msg = P.decode(fetch_config(session, P.key(conf.run, "config")), "config", conf.run)
+        node = build(session, conf, msg)
+        try:
+            node.loop(stop)
+            time.sleep(0.2)   # let the last messages leave before the session closes
+        finally:
+            node.close()
+    finally:
+        session.close()
+    return 0
+
+
+def undeclare_all(*handles) -> None:
+    """Undeclare subscribers, tokens and queryables, ignoring those already gone."""
+    for h in handles:
+        try:
+            h.undeclare()
+        except Exception:
+            pass
