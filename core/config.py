@@ -26,7 +26,10 @@ class ConfigError(ValueError):
 class DecisionParams:
     threshold: float = 0.8       # share of robots holding one opinion
     hold_s: float = 30.0         # ... for at least this long
-    min_subset: int = 1          # smallest S_DM the subset detector judges
+    # smallest S_DM the subset detector judges: as many robots as the leader's
+    # own evaluation needs opinions (n_op), so the leader and its first few
+    # members, still on their random initial opinions, cannot "decide" at 30 s
+    min_subset: int = 10
     steady_window_s: float = 30.0  # DM robots at steady state: median over the run's last window
 
 
@@ -49,6 +52,12 @@ class FaultParams:
     malfunction_min_s: float = 5.0   # ... for U(min, max) seconds
     malfunction_max_s: float = 20.0
     malfunction_window_s: float = 300.0  # ... starting at U(0, window) s
+    # Intermittent malfunctions (on when the down mean is > 0): every robot,
+    # the leader included, alternates up for Exp(up mean) and down for
+    # Exp(down mean) over the whole run, from the stationary state, so a
+    # share down / (up + down) of robot-time is down.
+    malfunction_up_mean_s: float = 0.0
+    malfunction_down_mean_s: float = 0.0
     crash_robots: int = 0            # robots killed (SIGKILL in the emulator) at crash_at_s
     crash_at_s: float = 60.0
     respawn_after_s: float = -1.0    # >= 0: a crashed robot restarts with a fresh controller
@@ -105,7 +114,8 @@ CHOICES = {
     "dmvd.voter_rule": ("random-neighbour", "two-neighbours"),
     "emulator.clock": ("lockstep", "realtime"),
     "emulator.router": ("orchestrator", "gate"),
-    "leader.election": ("fixed", "start"),
+    "leader.election": ("off", "fixed", "start"),
+    "distributed.alpha_update": ("per-observation", "per-tick"),
 }
 PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold", "leader.r_op",
                  "faults.malfunction_prob",
@@ -194,6 +204,10 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
             raise ConfigError(f"unknown key {key!r} in {source}; known: "
                               f"{', '.join(TOP_LEVEL + tuple(SECTIONS))}")
     cfg = dataclasses.replace(cfg, **top)
+    f = cfg.faults
+    if f.malfunction_down_mean_s > 0 and f.malfunction_up_mean_s <= 0:
+        raise ConfigError(f"'faults.malfunction_up_mean_s' in {source}: must be > 0 when "
+                          f"'faults.malfunction_down_mean_s' is set (intermittent faults)")
     if cfg.leader_id is not None and cfg.leader_id >= cfg.robots:
         raise ConfigError(f"'leader_id' in {source}: {cfg.leader_id} is not a robot id "
                           f"(0..{cfg.robots - 1})")

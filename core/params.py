@@ -56,7 +56,13 @@ class DmvdParams:
 class LeaderParams:
     role_mean_s: float = 20.0        # tau_role
     hop_timeout_s: float = 5.0       # route cleared after this long unsupported
-    leader_hop: int = 0              # paper counts the leader as hop 0, code as 1
+    # the leader's own hop count: 0 in the paper, 1 in the authors' code; its
+    # direct neighbours are at hop 1 either way (the code stores hop 1 in the
+    # leader and in them), so S_DM = {h <= s} is the same set
+    leader_hop: int = 0
+    # authors' code: the leader takes opinions into its evaluation only while
+    # it disseminates itself (the paper: from disseminating neighbours)
+    collect_while_disseminating: bool = False
     max_hops: int = 30
     n_op: int = 10
     r_op: float = 0.8
@@ -66,11 +72,12 @@ class LeaderParams:
     max_opinions: int = 20           # distinct opinions the leader keeps
     s_max: int = 30
     fixed_s: int = 0                 # > 0: hold s at this value (no evaluation steps)
-    # Leader election (extrema-finding on (term, id), after Vasudevan et al. 2004):
-    # "fixed": a random initial leader, elections only once it falls silent;
-    # "start": no leader at start, the swarm elects one.
-    election: str = "fixed"
-    election_timeout_s: float = 20.0  # no route to a leader for this long -> election
+    # Leader election (after Vasudevan, Kurose and Towsley 2004; value = id):
+    # "off": a random initial leader and no election (the paper's baseline);
+    # "fixed": the same initial leader, and an election in a component that
+    # lost it (the robustness scenarios); "start": no leader at first, elected.
+    election: str = "off"
+    election_timeout_s: float = 20.0  # no heartbeat of the leader for this long -> election
     election_settle_s: float = 5.0    # a candidate unopposed this long leads
 
 
@@ -82,6 +89,11 @@ class DistributedParams:
     relay_max_age_s: float = 5.0     # entries older than this are dropped
     gamma: float = 0.01
     alpha_step: float = 0.05
+    # "per-observation" (paper): alpha_i moves once per opinion observed, i.e.
+    # per neighbour's dissemination bout heard (or its opinion changed);
+    # "per-tick": once per tick per disseminating member heard, as the authors'
+    # code does (a bout reaches a neighbour as ~20 identical ticks).
+    alpha_update: str = "per-observation"
     alpha_hold_s: float = 0.0        # paper: s_i rises at once; code: after 50 s
     s_max: int = 10
     virtual_opinion: bool = False    # code: non-members compare with a virtual opinion
@@ -101,9 +113,10 @@ class ControllerParams:
 # values read from the authors' ARGoS code.
 REFERENCE_CODE = {
     "dmvd": {"voter_rule": "two-neighbours", "quality_floor": True},
-    "leader": {"role_mean_s": 5.0, "leader_hop": 1, "r_op": 0.75, "n_op": 11},
-    "distributed": {"role_mean_s": 10.0, "relay_slots": 5, "alpha_hold_s": 50.0,
-                    "virtual_opinion": True, "s_max": 10},
+    "leader": {"role_mean_s": 5.0, "leader_hop": 1, "r_op": 0.75, "n_op": 11,
+               "collect_while_disseminating": True},
+    "distributed": {"role_mean_s": 10.0, "relay_slots": 5, "alpha_update": "per-tick",
+                    "alpha_hold_s": 50.0, "virtual_opinion": True, "s_max": 10},
 }
 
 

@@ -38,9 +38,11 @@ def test_defaults_are_the_papers_values():
     lp = c.controller.leader
     assert (lp.role_mean_s, lp.hop_timeout_s, lp.leader_hop) == (20.0, 5.0, 0)
     assert (lp.n_op, lp.r_op, lp.tau_op_s, lp.k, lp.s_time_limit_s) == (10, 0.8, 10.0, 2, 150.0)
+    assert lp.election == "off"          # the paper's baseline: a random, fixed leader
     dp = c.controller.distributed
     assert (dp.role_mean_s, dp.p_step, dp.relay_slots) == (20.0, 0.1, 3)
     assert (dp.gamma, dp.alpha_step, dp.alpha_hold_s) == (0.01, 0.05, 0.0)
+    assert dp.alpha_update == "per-observation"
     assert (c.decision.threshold, c.decision.hold_s) == (0.8, 30.0)
     assert load() == Config()
 
@@ -54,12 +56,14 @@ def test_reference_code_profile_changes_the_documented_values(tmp_path):
         # shared/design/reference-notes.md
         assert d.voter_rule == "two-neighbours" and d.quality_floor is True
         assert lp.leader_hop == 1            # the code counts the leader as hop 1
+        assert lp.collect_while_disseminating is True
         assert lp.r_op == 0.75               # share above 0.75
         assert lp.n_op == 11                 # "more than 10" opinions
         assert lp.role_mean_s == 5.0         # Exp(mean 50 ticks)
         assert dp.role_mean_s == 10.0        # Exp(mean 100 ticks)
         assert dp.relay_slots == 5
         assert dp.alpha_hold_s == 50.0       # 500 consecutive ticks below the threshold
+        assert dp.alpha_update == "per-tick"  # once per received packet, every tick
         assert dp.virtual_opinion is True
         # what both agree on stays
         assert lp.hop_timeout_s == 5.0 and lp.tau_op_s == 10.0 and lp.k == 2

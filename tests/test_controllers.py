@@ -258,8 +258,9 @@ def test_swarm_controller_adopts_heard_opinion():
 # --------------------------------------------------------------------------- leader: hop counts
 
 
-def hop_msg(sender, h, leader=0, a=0, s=1, **extra):
-    payload = {"L": leader, "h": h, "a": a, "s": s}
+def hop_msg(sender, h, leader=0, a=0, s=1, b=None, **extra):
+    """A route message; its heartbeat is at most as old as its route (b <= a)."""
+    payload = {"L": leader, "h": h, "a": a, "s": s, "b": a if b is None else b}
     payload.update(extra)
     return (sender, 0.5, 0.0, payload)
 
@@ -357,6 +358,29 @@ def test_higher_leader_id_wins_and_s_propagates():
     assert f.s == 4 and out.broadcast["s"] == 4
 
 
+def test_s_comes_with_the_route_so_a_restarted_leader_resets_it():
+    """A leader that restarts its evaluation (a crashed leader respawned with
+    a fresh controller) is at s = 1 again: its followers take the s of the
+    route they hold, not the largest s they ever heard."""
+    f = follower()
+    f.step(sense(0), [hop_msg(0, 0, s=4)])
+    assert f.s == 4
+    for t in range(1, 60):                        # the route ages out (5 s)
+        f.step(sense(t), [])
+    assert f.hop is None
+    f.step(sense(60), [hop_msg(0, 0, s=1)])
+    assert f.hop == 1 and f.s == 1
+    f.step(sense(61), [hop_msg(0, 0, s=2), hop_msg(3, 1, s=1)])   # the best route's s
+    assert f.s == 2
+
+
+def test_a_switch_of_leader_drops_the_old_leaders_routes_of_the_same_tick():
+    f = follower()
+    f.step(sense(0), [hop_msg(2, 0, leader=3)])
+    f.step(sense(1), [hop_msg(2, 0, leader=3), hop_msg(4, 3, leader=9)])
+    assert f.leader_id == 9 and f.hop == 4        # not the old leader's hop 1
+
+
 def test_subset_membership_is_hop_at_most_s():
     near = follower(5)
     out = near.step(sense(0), [hop_msg(0, 0)])
@@ -396,10 +420,151 @@ def test_role_period_mean_is_tau_role():
     assert within(total / n, 20.0 * TR, 20.0 * TR / math.sqrt(n))
 
 
-def test_reference_profile_counts_the_leader_as_hop_one():
+def test_reference_profile_counts_the_leader_as_hop_one_and_its_neighbours_too():
+    """Authors' code: the leader stores hop 1 and so do its direct neighbours
+    (they store what the leader sends); at s = 1 S_DM is the leader and its
+    neighbours, as in the paper."""
     params = ControllerParams(leader=LeaderParams(leader_hop=1))
     ld = LeaderController(0, params, random.Random(1), 1, True)
-    assert ld.step(sense(), []).broadcast["h"] == 1
+    out = ld.step(sense(), [])
+    assert ld.hop == 1 and out.telemetry.role == ROLE_LEADER
+    near = LeaderController(5, params, random.Random(5), 0, False)
+    out_near = near.step(sense(0), [(0, 0.5, 0.0, out.broadcast)])
+    assert near.hop == 1 and out_near.telemetry.role == ROLE_DM      # s = 1
+    far = LeaderController(6, params, random.Random(6), 0, False)
+    out_far = far.step(sense(0), [(5, 0.5, 0.0, out_near.broadcast)])
+    assert far.hop == 2 and out_far.telemetry.role == ROLE_IDLE
+
+
+def test_reference_profile_leader_collects_only_while_it_disseminates():
+    def collected(while_disseminating, state):
+        params = ControllerParams(leader=LeaderParams(
+            collect_while_disseminating=while_disseminating))
+        ld = LeaderController(0, params, random.Random(1), 1, True)
+        ld.role_remaining = 10**6
+        ld.dmvd.state, ld.dmvd.remaining = state, 10**6
+        ld.step(sense(), [(100 + i, 0.5, 0.0, {"o": 1, "d": 1}) for i in range(3)])
+        return len(ld.evaluation.opinions)
+    assert collected(False, EXPLORE) == collected(False, DISSEMINATE) == 3   # paper
+    assert collected(True, EXPLORE) == 0 and collected(True, DISSEMINATE) == 3
+
+
+# --------------------------------------------------------------------------- leader election
+
+
+class Radio:
+    """Leader controllers on a scripted radio: what a robot broadcast at tick
+    t-1 reaches, at tick t, the robots ``links(t, i, j)`` connects it to; a
+    frozen robot neither steps nor sends (as a malfunction in the engines)."""
+
+    def __init__(self, ids, leader, **params):
+        p = ControllerParams(leader=LeaderParams(election="fixed", **params))
+        self.c = {i: LeaderController(i, p, random.Random(i), i % 2, i == leader) for i in ids}
+        self.out, self.t = {}, 0
+
+    def run(self, seconds, links, frozen=()):
+        for _ in range(int(seconds * TR)):
+            inbox = {i: [] for i in self.c}
+            for i, b in self.out.items():
+                for j in self.c:
+                    if j != i and links(self.t, i, j):
+                        inbox[j].append((i, 0.5, 0.0, b))
+            self.out = {}
+            for i, c in self.c.items():
+                if i not in frozen:
+                    b = c.step(sense(self.t), inbox[i]).broadcast
+                    if b:
+                        self.out[i] = b
+            self.t += 1
+
+    def leaders(self):
+        return sorted(i for i, c in self.c.items() if c.is_leader)
+
+    def following(self):
+        return {i: c.leader_id for i, c in self.c.items()}
+
+
+def line(cut=None):
+    """Robots in a line, neighbours linked, without the link ``cut``."""
+    return lambda t, i, j: abs(i - j) == 1 and {i, j} != cut
+
+
+def everyone(t, i, j):
+    return True
+
+
+@pytest.mark.parametrize("cut, side, elected, merged", [
+    ({2, 3}, {3, 4, 5}, 5, 5),   # the cut-off side elects 5; on merging 5 > 2 takes over
+    ({1, 2}, {0, 1}, 1, 2),      # the cut-off side elects 1; on merging the sitting 2 stays
+])
+def test_election_in_a_partition_and_the_higher_leader_wins_the_merge(cut, side, elected,
+                                                                      merged):
+    net = Radio(range(6), leader=2)
+    net.run(30, line())
+    assert net.leaders() == [2] and set(net.following().values()) == {2}
+    net.run(19, line(cut))                        # the cut side has not given up yet
+    assert net.leaders() == [2]
+    net.run(41, line(cut))                        # 20 s without heartbeat + 5 s settle
+    assert net.leaders() == sorted({2, elected})
+    assert all(net.c[i].leader_id == elected for i in side)
+    assert all(net.c[i].leader_id == 2 for i in set(range(6)) - side)
+    net.run(30, line())                           # the components meet
+    assert net.leaders() == [merged] and set(net.following().values()) == {merged}
+
+
+@pytest.mark.parametrize("old, interim", [(2, 5), (5, 4)])
+def test_leader_frozen_and_returning(old, interim):
+    """The others elect the highest of themselves; the returning leader and
+    the interim one meet as two components: the higher-valued one leads."""
+    net = Radio(range(6), leader=old)
+    net.run(20, everyone)
+    net.run(19, everyone, frozen={old})           # silent, but not yet given up
+    assert net.leaders() == [old]                 # (it does not know it is frozen)
+    net.run(21, everyone, frozen={old})
+    assert net.leaders() == sorted({old, interim})
+    assert all(net.c[i].leader_id == interim for i in range(6) if i != old)
+    net.run(30, everyone)                         # back
+    winner = max(old, interim)
+    assert net.leaders() == [winner] and set(net.following().values()) == {winner}
+
+
+def test_a_robot_that_only_lost_its_route_displaces_nobody():
+    """Robot 5 hears robot 4 (and so the leader's heartbeat) only one tick in
+    150: its route (5 s) dies between, the heartbeat (20 s) does not; it
+    never stands as a candidate. One tick in 240 (> 20 s, < 25 s): it
+    stands, and on hearing the heartbeat again it rejoins the leader, which
+    stays the only one."""
+    for period, stands in ((150, False), (240, True)):
+        net = Radio(range(6), leader=0)
+        links = lambda t, i, j: abs(i - j) == 1 and ({i, j} != {4, 5} or t % period == 0)
+        routeless, candidate = 0, False
+        for _ in range(300):                      # 120 s in steps of 0.4 s
+            net.run(0.4, links)
+            routeless += net.c[5].hop is None
+            candidate |= "E" in (net.out.get(5) or {})
+            assert net.leaders() == [0]
+        assert routeless > 150                    # it was without a route most of the time
+        assert candidate is stands
+        assert net.c[5].leader_id == 0 or stands and net.c[5].lost
+
+
+def test_candidates_that_find_a_leader_stop_standing():
+    """In an election the highest candidate's news reaches everyone; news of
+    a candidate that went quiet ages out and the next one stands."""
+    net = Radio(range(4), leader=None)            # no leader ever existed
+    net.run(24, everyone)                         # 20 s silence, then candidates
+    assert net.leaders() == [] and all(c.candidate == 3 for c in net.c.values())
+    net.run(5, everyone, frozen={3})              # 3 goes quiet before it settles
+    net.run(6, everyone, frozen={3})
+    assert net.leaders() == [2]
+
+
+def test_election_off_keeps_the_silent_leader():
+    p = ControllerParams(leader=LeaderParams(election="off"))
+    f = LeaderController(5, p, random.Random(1), 0, False)
+    for t in range(2000):                         # 200 s without a word
+        out = f.step(sense(t), [])
+    assert not f.is_leader and f.candidate is None and out.broadcast is None
 
 
 # --------------------------------------------------------------------------- leader evaluation
@@ -727,15 +892,91 @@ def test_member_votes_with_relayed_opinions_but_not_its_own():
 
 
 def test_virtual_opinion_of_reference_code():
+    """Authors' code: a non-member compares each member's opinion with its
+    virtual opinion, then takes it as the new virtual opinion."""
     params = ControllerParams(distributed=DistributedParams(virtual_opinion=True))
     c = dist_ctrl(rid=3, opinion=0, params=params)
     c.member, c.role_remaining = False, 10**6
     out = c.step(sense(), [(8, 0.4, 0.0, {"m": 1, "o": 1, "d": 1})])
-    assert c.virtual == 1 and out.telemetry.alpha == 1.0   # follows what it hears
+    assert c.virtual == 1 and out.telemetry.alpha == pytest.approx(0.99)   # 1 != virtual 0
+    out = c.step(sense(), [(9, 0.4, 0.0, {"m": 1, "o": 1, "d": 1})])
+    assert out.telemetry.alpha == pytest.approx(0.99 + 0.01 * 0.01)       # 1 == virtual 1
+    out = c.step(sense(), [(8, 0.4, 0.0, {"m": 1, "o": 0, "d": 2}),
+                           (9, 0.4, 0.0, {"m": 1, "o": 1, "d": 2})])
+    assert c.virtual == 1                                                  # 0 then 1
+    a = (0.99 + 0.0001) * 0.99
+    assert out.telemetry.alpha == pytest.approx(a * 0.99)                 # both disagreed
+    # a member compares with its own opinion
     plain = dist_ctrl(rid=3, opinion=0)
     plain.member, plain.role_remaining = False, 10**6
     out = plain.step(sense(), [(8, 0.4, 0.0, {"m": 1, "o": 1, "d": 1})])
     assert out.telemetry.alpha == pytest.approx(0.99)
+
+
+def bout_inbox(bouts):
+    """Inbox of members disseminating: {member id: (bout, opinion)}."""
+    return [(rid, 0.5, 0.0, {"m": 1, "o": op, "d": bout}) for rid, (bout, op) in bouts.items()]
+
+
+def listener(update, opinion=1, seed=1):
+    c = dist_ctrl(rid=3, opinion=opinion, seed=seed,
+                  params=ControllerParams(distributed=DistributedParams(alpha_update=update)))
+    c.member, c.role_remaining = False, 10**6     # a relay: alpha only, no DMVD
+    return c
+
+
+def test_alpha_moves_once_per_observed_bout_not_per_tick():
+    c = listener("per-observation")
+    for t in range(20):                            # one bout heard for 20 ticks
+        out = c.step(sense(t), bout_inbox({8: (1, 0)}))
+    assert out.telemetry.alpha == pytest.approx(0.99)
+    for t in range(20, 40):                        # the same member's next bout
+        out = c.step(sense(t), bout_inbox({8: (2, 0)}))
+    assert out.telemetry.alpha == pytest.approx(0.99 ** 2)
+    out = c.step(sense(40), bout_inbox({8: (2, 0), 9: (1, 1)}))   # a second member
+    assert out.telemetry.alpha == pytest.approx(0.99 ** 2 + 0.01 * (1 - 0.99 ** 2))
+    # the literal reading: one update per message, i.e. per tick
+    c = listener("per-tick")
+    for t in range(20):
+        out = c.step(sense(t), bout_inbox({8: (1, 0)}))
+    assert out.telemetry.alpha == pytest.approx(0.99 ** 20)
+
+
+def test_alpha_counts_a_changed_opinion_within_a_bout_key():
+    c = listener("per-observation")
+    c.step(sense(0), bout_inbox({8: (1, 0)}))
+    c.step(sense(1), bout_inbox({8: (1, 1)}))      # same bout number, other opinion
+    assert c.confidence.alpha == pytest.approx(0.99 + 0.01 * 0.01)
+
+
+def disagreement(update, seconds, bout_s=2.0, members=4):
+    """s_i of a listener (opinion white) next to ``members`` disseminating
+    robots, half of them black, each bout ``bout_s`` long, for ``seconds``."""
+    c = listener(update)
+    n = int(bout_s * TR)
+    for t in range(int(seconds * TR)):
+        bout = 1 + t // n
+        c.step(sense(t), bout_inbox({10 + k: (bout, k % 2) for k in range(members)}))
+    return c.confidence.s, c.confidence.alpha
+
+
+def test_s_i_does_not_saturate_before_disagreement_is_sustained():
+    p = DistributedParams()
+    # one 2 s bout of four neighbours, two of them disagreeing: per tick that
+    # is 80 updates, alpha heads for 0.5 at once (0.73 after 2 s: s_i = 6) ...
+    s_tick, a_tick = disagreement("per-tick", 2.0)
+    assert a_tick < 0.75 and s_tick >= 6
+    # ... per observation, 2 disagreements and 2 agreements: s_i stays 1
+    s_obs, a_obs = disagreement("per-observation", 2.0)
+    assert a_obs > 0.97 and s_obs == 1
+    # sustained 50:50 disagreement for a minute (120 observations): alpha
+    # tends to 0.5 at ~gamma per observation, s_i grows but is short of s_max
+    s_min, a_min = disagreement("per-observation", 60.0)
+    assert 2 <= s_min < p.s_max and 0.6 < a_min < 0.9
+    # ... and reaches it only when it goes on (alpha below 0.55 takes
+    # hundreds of observations)
+    s_long, a_long = disagreement("per-observation", 600.0)
+    assert s_long == p.s_max and a_long < 0.55
 
 
 # --------------------------------------------------------------------------- random walk

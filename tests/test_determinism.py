@@ -77,7 +77,10 @@ def test_any_config_change_changes_the_trace():
     base = run(cfg_for("distributed", 5))["trace_sha256"]
     assert run(cfg_for("distributed", 5, black=0.34))["trace_sha256"] != base
     assert run(cfg_for("distributed", 5, comm={"drop": 0.2}))["trace_sha256"] != base
-    assert run(cfg_for("distributed", 5, noise={"ground": 0.1}))["trace_sha256"] != base
+    # perception noise shows where every robot decides (in a 20-robot
+    # distributed minute only ~2 members perceive, and may not change opinion)
+    swarm = run(cfg_for("swarm", 5))["trace_sha256"]
+    assert run(cfg_for("swarm", 5, noise={"ground": 0.1}))["trace_sha256"] != swarm
 
 
 def test_trace_hash_covers_every_tick(tmp_path):

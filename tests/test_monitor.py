@@ -50,7 +50,7 @@ def tel(opinion, role, s=0, alpha=None, final=None):
 
 def test_subset_detector_judges_only_decision_makers():
     cfg = build({"strategy": "distributed", "robots": 10, "black": 0.34,
-                 "decision": {"hold_s": 1.0}})
+                 "decision": {"hold_s": 1.0, "min_subset": 1}})
     m = RunMonitor(cfg)
     # 3 members all white, 7 relays all black: the subset decided white
     t = [tel(1, ROLE_DM, 2, 0.9)] * 3 + [tel(0, ROLE_RELAY, 4, 0.7)] * 7
@@ -79,19 +79,66 @@ def test_swarm_detector_and_correctness():
     assert m.decision == 1 and m.summary()["correct"] is None     # no right answer at 50 %
 
 
-def test_leader_strategy_ends_on_the_leaders_final_decision():
-    cfg = build({"strategy": "leader", "robots": 5, "black": 0.34})
+def test_every_strategy_ends_on_the_subset_rule_and_records_the_leaders_decision():
+    """Issue 9: >= 80 % of the DM robots for >= 30 s is the final decision for
+    all three strategies; the leader's own k = 2 decision is recorded."""
+    cfg = build({"strategy": "leader", "robots": 5, "black": 0.34,
+                 "decision": {"hold_s": 1.0, "min_subset": 1}})
     m = RunMonitor(cfg)
-    idle = [tel(0, ROLE_IDLE, 3)] * 4
-    for k in range(50):                           # the subset is unanimous, but that is
-        assert not m.observe(k, [tel(1, ROLE_LEADER, 3)] + idle)   # not the leader's rule
-    assert m.observe(50, [tel(1, ROLE_LEADER, 3, final=1)] + idle)
+    members = [tel(1, ROLE_DM, 3)] * 2 + [tel(0, ROLE_IDLE, 3)] * 2
+    assert not m.observe(0, [tel(1, ROLE_LEADER, 3)] + members)
+    assert not m.observe(1, [tel(1, ROLE_LEADER, 3, final=1)] + members)   # leader: recorded
+    assert m.leader_decision == 1 and not m.done
+    assert (1, "leader decided 1") in m.events
+    done = [m.observe(k, [tel(1, ROLE_LEADER, 3, final=1)] + members) for k in range(2, 10)]
+    assert done == [False] * 7 + [True]          # 10 ticks = hold 1 s of the 3 DM robots
     s = m.summary()
-    assert s["decision"] == 1 and s["correct"] is True and s["decision_time_s"] == 5.1
-    assert s["final_s"] == 3
-    # a down robot's stale telemetry does not count
+    assert s["detectors"]["primary"] == "subset"
+    assert s["decision"] == 1 and s["correct"] is True and s["decision_time_s"] == 1.0
+    assert s["detectors"]["leader"] == {"decision": 1, "time_s": 0.2}
+    assert s["final_s"] == 3 and s["leader_changes"] == 0
+    # a leader's decision without the subset rule does not end the run ...
     m = RunMonitor(cfg)
-    assert not m.observe(0, [tel(1, ROLE_DOWN, 3, final=1)] + idle)
+    split = [tel(1, ROLE_DM, 3), tel(0, ROLE_DM, 3), tel(0, ROLE_IDLE, 3), tel(0, ROLE_IDLE, 3)]
+    assert not any(m.observe(k, [tel(1, ROLE_LEADER, 3, final=1)] + split) for k in range(50))
+    assert m.leader_decision == 1 and m.decision is None
+    # ... and a down robot's stale telemetry is no decision at all
+    m = RunMonitor(cfg)
+    assert not m.observe(0, [tel(1, ROLE_DOWN, 3, final=1)] + split)
+    assert m.leader_decision is None
+    # the whole swarm: S_DM is every robot that is up
+    cfg = build({"strategy": "swarm", "robots": 10, "black": 0.34,
+                 "decision": {"hold_s": 1.0, "min_subset": 1}})
+    m = RunMonitor(cfg)
+    t = [tel(1, ROLE_DM)] * 7 + [tel(0, ROLE_DOWN)] * 3      # 70 % of all, 100 % of S_DM
+    assert [m.observe(k, t) for k in range(10)] == [False] * 9 + [True]
+    assert m.decision == 1 and m.swarm.decision is None
+
+
+def test_subset_rule_judges_ten_robots_or_more_by_default():
+    """A leader and its first members agree by chance on their initial
+    opinions: that is no decision (decision.min_subset = 10)."""
+    cfg = build({"strategy": "leader", "robots": 20, "black": 0.34})
+    assert cfg.decision.min_subset == 10
+    few = [tel(1, ROLE_LEADER, 1)] + [tel(1, ROLE_DM, 1)] * 8 + [tel(0, ROLE_IDLE, 1)] * 11
+    m = RunMonitor(cfg)
+    assert not any(m.observe(k, few) for k in range(600))       # 9 unanimous for 60 s
+    ten = [tel(1, ROLE_LEADER, 2)] + [tel(1, ROLE_DM, 2)] * 8 + [tel(0, ROLE_DM, 2)] \
+        + [tel(0, ROLE_IDLE, 2)] * 10                             # 9 of 10: 90 %
+    m = RunMonitor(cfg)
+    assert [m.observe(k, ten) for k in range(300)] == [False] * 299 + [True]
+    assert m.decision == 1 and m.summary()["decision_time_s"] == 30.0
+
+
+def test_leader_changes_count_robots_taking_the_lead_after_the_start():
+    cfg = build({"strategy": "leader", "robots": 3, "black": 0.34})
+    m = RunMonitor(cfg)
+    seq = [(ROLE_LEADER, ROLE_IDLE, ROLE_IDLE), (ROLE_DOWN, ROLE_IDLE, ROLE_IDLE),   # down: still
+           (ROLE_LEADER, ROLE_IDLE, ROLE_IDLE), (ROLE_IDLE, ROLE_IDLE, ROLE_LEADER),  # 2 takes over
+           (ROLE_LEADER, ROLE_IDLE, ROLE_LEADER), (ROLE_IDLE, ROLE_IDLE, ROLE_LEADER)]
+    for k, roles in enumerate(seq):
+        m.observe(k, [tel(k % 2, r) for r in roles])
+    assert m.summary()["leader_changes"] == 2     # robot 2, then robot 0 again
 
 
 def test_per_second_series_and_steady_state():

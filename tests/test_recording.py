@@ -104,8 +104,15 @@ def test_floor_is_the_worlds_floor():
 @pytest.mark.parametrize("strategy", ["leader", "distributed"])
 def test_cli_simulate_saves_a_recording_next_to_the_result(strategy, tmp_path):
     out = tmp_path / "results"
+    # distributed: alpha per tick, so that s_i rises (and is logged) within
+    # 40 s of 20 robots; per observation it takes minutes
+    extra = {"distributed": {"alpha_update": "per-tick"}} if strategy == "distributed" else {}
+    conf = tmp_path / "c.toml"
+    conf.write_text("".join(f"[{sec}]\n" + "".join(f'{k} = "{v}"\n' for k, v in kv.items())
+                            for sec, kv in extra.items()))
     code = cli_main(["simulate", "--strategy", strategy, "--robots", "20", "--seed", "3",
-                     "--max-time", "40", "--out", str(out), "--quiet", "--name", "r"])
+                     "--max-time", "40", "--out", str(out), "--quiet", "--name", "r",
+                     "--config", str(conf)])
     assert code == 0
     result = json.loads((out / "r.json").read_text())
     rrd = out / "r.rrd"
@@ -117,7 +124,8 @@ def test_cli_simulate_saves_a_recording_next_to_the_result(strategy, tmp_path):
         assert f" - {entity} - " in printed, f"{entity} not in `rerun rrd print`"
     store, chunks = read_chunks(rrd)
     assert store.application_id == "subcdm"
-    assert store.recording_id == recording_id(cfg_for(strategy, seed=3, max_time=40.0), "in-process")
+    assert store.recording_id == recording_id(cfg_for(strategy, seed=3, max_time=40.0, **extra),
+                                              "in-process")
     ticks = result["ticks"]
     assert ticks == 400
     for entity in ("/arena/robots", "/arena/robots/role", "/plots/dm_robots",

@@ -99,8 +99,8 @@ def test_report_only_what_the_rows_hold(tmp_path):
     # --figures: only those
     assert main(["report", src, "--out", str(tmp_path / "one"), "--figures",
                  "accuracy_vs_ratio"]) == 0
-    assert sorted(os.listdir(tmp_path / "one")) == ["accuracy_vs_ratio.png", "report.json",
-                                                    "report.md"]
+    assert sorted(os.listdir(tmp_path / "one")) == ["accuracy_vs_ratio.png", "fidelity.md",
+                                                    "report.json", "report.md"]
     assert main(["report", src, "--out", str(tmp_path / "x"), "--figures", "nosuch"]) == 2
 
 
@@ -123,3 +123,85 @@ def test_report_from_a_real_sweep(tmp_path):
         assert_png(f)
     assert {os.path.basename(f) for f in summary["figures"]} >= set(RATIO_FIGS) | {
         "coverage_heatmaps.png", "moran_i.png"}
+    md = open(summary["fidelity"]).read()
+    assert md.startswith("# Does it reproduce the paper?")
+    assert md.count("\n| ") >= 6                 # header + the five claims
+    assert "| Leader-based, fixed s |" in md and "not measured" in md   # no fixed-s runs here
+
+
+# -- fidelity.md ------------------------------------------------------------------
+def claim_row(i, strategy, black, seed, dm, time_s=100.0, correct=True, fixed_s=0,
+              series=None, robots=100):
+    return {"key": f"f{i}", "status": "complete", "strategy": strategy, "black": black,
+            "seed": seed, "rep": seed, "robots": robots, "scenario": None,
+            "point": {"strategy": strategy, "black": black,
+                      **({"fixed_s": fixed_s} if fixed_s else {})},
+            "decision": None if time_s is None else 1, "correct": correct if time_s else None,
+            "decision_time_s": time_s, "dm_robots_steady": float(dm),
+            "dm_robots_per_s": series if series is not None else [dm] * 200,
+            "config": {"controller": {"leader": {"fixed_s": fixed_s if strategy == "leader" else 0},
+                                      "distributed": {"p_step": 0.1,
+                                                      "fixed_s": fixed_s if strategy == "distributed"
+                                                      else 0}}}}
+
+
+def paper_like_rows(reps=20, grows=True, swarm_faster=True):
+    rng = np.random.default_rng(4)
+    rows, i = [], 0
+    for seed in range(reps):
+        for black in (0.34, 0.40, 0.48):
+            for s in ("leader", "distributed", "swarm"):
+                if s == "swarm":
+                    dm, t = 100, (80 if swarm_faster else 400) + rng.integers(0, 40)
+                else:
+                    dm = (20 + (150 if grows else -100) * (black - 0.34) + rng.integers(0, 10))
+                    t = 200 + rng.integers(0, 100)
+                rows.append(claim_row(i, s, black, seed, dm, float(t))); i += 1
+        for fs in range(1, 11):
+            lead = min(12 * fs * fs, 70) + rng.integers(0, 4)       # grows, plateaus from ~s 3
+            rows.append(claim_row(i, "leader", 0.44, seed, lead, fixed_s=fs,
+                                  series=[1] * 100 + [lead] * 300)); i += 1
+            dist = 10 * fs + rng.normal(0, 2)
+            rows.append(claim_row(i, "distributed", 0.44, seed, dist, fixed_s=fs,
+                                  series=[0] * 100 + [dist] * 300)); i += 1
+    return rows
+
+
+def fidelity_of(rows):
+    from orchestrator.reports.fidelity import fidelity_markdown
+    from orchestrator.reports.figures import ratio_rows
+    md = fidelity_markdown(ratio_rows(rows), rows, ["x.jsonl"])
+    table = [line for line in md.splitlines() if line.startswith("| ") and "|---" not in line]
+    return {line.split(" | ")[0][2:]: line.rsplit(" | ", 1)[1].rstrip(" |") for line in table[1:6]}, md
+
+
+def test_fidelity_verdicts_follow_the_rows():
+    verdicts, md = fidelity_of(paper_like_rows())
+    assert verdicts["Accuracy"].startswith("holds")
+    assert verdicts["DM robots vs difficulty"].startswith("holds")
+    assert verdicts["Leader-based, fixed s"].startswith("holds: grows with s, then plateaus")
+    assert "(the paper's knee is around 9; here 3)" in verdicts["Leader-based, fixed s"]
+    assert verdicts["Distributed, fixed s"].startswith("holds")
+    assert verdicts["Convergence time"].startswith("holds: at every point")
+    assert "indicative" not in md                 # 20 runs per point
+    assert "| 0.48 (0.92) | distributed | 20 |" in md   # the per-point detail
+    # the same claims fail when the data say otherwise
+    verdicts, md = fidelity_of(paper_like_rows(reps=5, grows=False, swarm_faster=False))
+    assert verdicts["DM robots vs difficulty"].startswith("does not hold")
+    assert verdicts["Convergence time"].startswith("does not hold")
+    assert "indicative only: 5 run(s)" in verdicts["Accuracy"]
+    # one run per point (3 per strategy): a rise that a trend test cannot show
+    verdicts, _ = fidelity_of(paper_like_rows(reps=1))
+    assert verdicts["DM robots vs difficulty"].startswith("not shown")
+    rows = paper_like_rows(reps=20)
+    for r in rows:                                 # the subsets decide wrong half the time
+        if r["strategy"] != "swarm" and r["seed"] % 2:
+            r["correct"] = False
+    verdicts, _ = fidelity_of(rows)
+    assert verdicts["Accuracy"].startswith("does not hold")
+
+
+def test_fidelity_says_what_it_could_not_measure():
+    rows = [claim_row(i, "swarm", 0.34, i, 100) for i in range(3)]
+    verdicts, _ = fidelity_of(rows)
+    assert all(v.startswith("not measured") for v in verdicts.values()), verdicts

@@ -10,6 +10,8 @@ from core.config import build, load, to_dict
 from orchestrator.running.emulator import Emulator
 from orchestrator.running.inprocess import InProcessEngine
 from orchestrator.experiments.scenarios import apply_scenario, builtin
+from core.faults import down_fraction, fault_schedule
+from orchestrator.running.fault_injection import RESUME_EARLY_TICKS
 
 
 def flat(d, prefix=""):
@@ -22,14 +24,17 @@ def flat(d, prefix=""):
     return out
 
 
+ELECTION = "controller.leader.election"   # every robustness scenario elects a lost leader
 EXPECTED_CHANGES = {
     "baseline": set(),
-    "noise-5": {"noise.ground"}, "noise-10": {"noise.ground"}, "noise-20": {"noise.ground"},
-    "comm-drop-50": {"comm.drop"}, "comm-period-10": {"comm.period"},
-    "comm-reduced": {"comm.drop", "comm.period"},
-    "faulty-robots": {"faults.malfunction_prob"},   # the rest states the defaults
-    "crash": {"faults.crash_robots", "faults.respawn_after_s"},
-    "leader-loss": {"strategy", "faults.leader_down_at_s"},
+    "noise-5": {"noise.ground", ELECTION}, "noise-10": {"noise.ground", ELECTION},
+    "noise-20": {"noise.ground", ELECTION},
+    "comm-drop-50": {"comm.drop", ELECTION}, "comm-period-10": {"comm.period", ELECTION},
+    "comm-reduced": {"comm.drop", "comm.period", ELECTION},
+    "faulty-robots": {"faults.malfunction_up_mean_s", "faults.malfunction_down_mean_s",
+                      ELECTION},
+    "crash": {"faults.crash_robots", "faults.respawn_after_s", ELECTION},
+    "leader-loss": {"strategy", "faults.leader_down_at_s", ELECTION},
 }
 
 
@@ -83,22 +88,82 @@ def test_frozen_robot_neither_moves_nor_communicates():
     assert 5 <= len(down) <= 25
 
 
-def test_leader_freeze_leads_to_a_new_leader_and_the_old_one_steps_down():
-    cfg = apply_scenario(load(None, {"strategy": "leader", "robots": 100, "seed": 1,
-                                     "black": 0.34, "max_time": 240.0}), "leader-loss")
+def faulty(seed, robots=100, max_time=1500.0, strategy="leader", **extra):
+    return apply_scenario(load(None, {"strategy": strategy, "robots": robots, "seed": seed,
+                                      "max_time": max_time, **extra}), "faulty-robots")
+
+
+def window_fraction(schedule, robots, a0, b0):
+    down = sum(max(0, min(b, b0) - max(a, a0)) for ivs in schedule["down"].values()
+               for a, b in ivs)
+    return down / (robots * (b0 - a0))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_faulty_robots_schedule_is_stationary_ten_percent_in_brief_spells(seed):
+    """Issue 9: ~10 % of robot-time down over 100 robots x 1500 s, within +-2
+    points (the sd over seeds is ~0.3 points), in brief spells, every robot
+    (the leader too) hit, and as much at the end of the run as at its start."""
+    cfg = faulty(seed)
+    ticks = cfg.max_ticks
+    schedule = fault_schedule(cfg, leader_id=17)
+    assert abs(down_fraction(schedule, 100, ticks) - 0.10) <= 0.02
+    spells = [(b - a) / cfg.tick_rate for ivs in schedule["down"].values() for a, b in ivs]
+    assert len(spells) > 1000                      # ~15 spells per robot
+    assert 8.0 <= sum(spells) / len(spells) <= 12.0   # Exp(10 s) on average
+    assert len(schedule["down"]) == 100 and 17 in schedule["down"]
+    # stationary: the first and the last 150 s (sd ~1 point each) as the whole
+    for a0 in (0, ticks - 1500):
+        assert abs(window_fraction(schedule, 100, a0, a0 + 1500) - 0.10) <= 0.04
+    for ivs in schedule["down"].values():          # sorted, apart, inside the run
+        assert all(a < b for a, b in ivs)
+        assert all(b1 < a2 for (_, b1), (a2, _) in zip(ivs, ivs[1:]))
+        assert ivs[0][0] >= 0 and ivs[-1][0] < ticks
+
+
+def test_faulty_robots_result_reports_the_measured_down_share():
+    cfg = faulty(6, robots=30, max_time=300.0, strategy="leader")
+    eng = InProcessEngine(cfg)
+    leader = next(c.id for c in eng.controllers if c.is_leader)
+    assert leader in eng.schedule["down"]          # the leader is not spared
+    result = eng.run()
+    ticks = result["ticks"]
+    expected = down_fraction(eng.schedule, 30, ticks)
+    assert result["robot_time_down_fraction"] == pytest.approx(expected, abs=1e-5)
+    assert result["robots_down_mean"] == pytest.approx(30 * expected, abs=1e-4)
+    assert 0.03 < result["robot_time_down_fraction"] < 0.2
+    assert max(result["robots_down_per_s"]) >= 1
+
+
+def test_intermittent_faults_need_an_up_time():
+    with pytest.raises(ValueError, match="malfunction_up_mean_s"):
+        build({"faults": {"malfunction_down_mean_s": 10.0}})
+
+
+@pytest.mark.parametrize("leader_id", [None, 99])
+def test_leader_freeze_leads_to_a_new_leader_and_the_higher_one_leads_after(leader_id):
+    """leader-loss, 100 robots: the leader is down 100-160 s. The others wait
+    out the election timeout, elect the highest id among them, and when the
+    old leader is back the higher-valued of the two leads: the seed's leader
+    (3) steps down; robot 99, the highest id, takes the lead back."""
+    over = {"strategy": "leader", "robots": 100, "seed": 1, "black": 0.34, "max_time": 240.0,
+            "decision": {"hold_s": 1000.0}}
+    if leader_id is not None:
+        over["leader_id"] = leader_id
+    cfg = apply_scenario(load(None, over), "leader-loss")
     eng = InProcessEngine(cfg)
     old = next(c.id for c in eng.controllers if c.is_leader)
+    assert old == (3 if leader_id is None else 99)
     (a, b), = eng.schedule["down"][old]
     leaders_at = {}
     while eng.tick < cfg.max_ticks and not eng.step():
-        if eng.tick in (a + 10, b - 1, b + 300):
+        if eng.tick in (a + 10, a + 150, b - 1, b + 300):
             leaders_at[eng.tick] = [i for i, t in enumerate(eng.monitor.last)
                                     if t.role == ROLE_LEADER]
-    assert leaders_at[a + 10] == []                      # silent leader, nobody else yet
+    assert leaders_at[a + 10] == leaders_at[a + 150] == []   # silent leader, election timeout
     new = leaders_at[b - 1]
     assert len(new) == 1 and new[0] != old               # elected while the old one was down
-    assert leaders_at[b + 300] == new                    # the returning one stepped down
-    assert eng.controllers[new[0]].term > 0
+    assert leaders_at[b + 300] == [max(old, new[0])]     # then the higher-valued one leads
 
 
 def test_election_from_the_start_gives_one_leader():
@@ -109,6 +174,29 @@ def test_election_from_the_start_gives_one_leader():
     eng.run()
     leaders = [c.id for c in eng.controllers if c.is_leader]
     assert len(leaders) == 1
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_no_leader_change_in_a_connected_swarm_under_comm_reduced(seed):
+    """50 robots in a 4 m arena (one connected component ~98 % of the time)
+    under comm-reduced (half the deliveries lost, broadcasts every 5th tick):
+    routes come and go, but the leader's heartbeat reaches everyone within the
+    election timeout, so nobody stands and the leader never changes."""
+    cfg = apply_scenario(load(None, {"strategy": "leader", "robots": 50, "seed": seed,
+                                     "max_time": 400.0, "arena": {"size": 4.0},
+                                     "decision": {"hold_s": 1000.0}}), "comm-reduced")
+    assert cfg.controller.leader.election == "fixed"
+    eng = InProcessEngine(cfg)
+    leader = next(c.id for c in eng.controllers if c.is_leader)
+    routeless = 0
+    while eng.tick < cfg.max_ticks and not eng.step():
+        assert [i for i, t in enumerate(eng.monitor.last) if t.role == ROLE_LEADER] == [leader]
+        if eng.tick % 10 == 0:
+            assert not any(c.candidate is not None for c in eng.controllers)
+            routeless += sum(1 for c in eng.controllers if c.hop is None)
+    assert eng.tick == cfg.max_ticks
+    assert routeless > 50          # robots did lose their routes on the way
+    assert all(c.leader_id == leader for c in eng.controllers)
 
 
 @pytest.mark.parametrize("strategy", ["leader", "distributed"])
@@ -125,6 +213,9 @@ def test_fixed_s_holds_s_constant(strategy):
 @pytest.mark.parametrize("faults", [
     {"malfunction_prob": 0.3, "malfunction_window_s": 30.0},
     {"crash_robots": 3, "crash_at_s": 5.0, "respawn_after_s": 5.0},
+    # intermittent: every robot, ~12 spells each (many SIGSTOP/SIGCONT pairs,
+    # spells down to one tick, robots down at tick 0)
+    {"malfunction_up_mean_s": 2.5, "malfunction_down_mean_s": 1.0},
 ])
 def test_emulator_matches_in_process_engine_under_faults(faults):
     cfg = build({"faults": faults}, base=load(None, {"strategy": "swarm", "robots": 20, "seed": 3,
@@ -137,4 +228,12 @@ def test_emulator_matches_in_process_engine_under_faults(faults):
     assert b["trace_sha256"] == a["trace_sha256"]
     assert max(b["robots_down_per_s"]) > 0
     texts = " ".join(e["text"] for e in b["events"])
-    assert ("SIGSTOP" in texts) if "malfunction_prob" in faults else ("SIGKILL" in texts)
+    assert ("SIGKILL" in texts) if "crash_robots" in faults else ("SIGSTOP" in texts)
+    if "malfunction_down_mean_s" in faults:
+        ivs = [iv for v in em.schedule["down"].values() for iv in v]
+        # a spell's robot is resumed RESUME_EARLY_TICKS before its end, if the run gets there
+        ended = sum(1 for a, e in ivs if max(a, e - RESUME_EARLY_TICKS) - 1 < b["ticks"])
+        assert len(ivs) > 150 and texts.count("SIGSTOP") == len(ivs)
+        assert texts.count("SIGCONT") == ended > 150
+        assert b["robot_time_down_fraction"] == a["robot_time_down_fraction"] > 0.1
+        assert b["lost_robots"] == [] and b["late_robot_ticks"] == {"world": 0, "gate": 0}

@@ -12,7 +12,6 @@ Zenoh. Tick t:
 """
 from __future__ import annotations
 
-from core.faults import is_down
 from core.initial import initial_opinions
 from core.messages import Telemetry
 from core.params import ROLE_DOWN
@@ -25,7 +24,13 @@ class WorldStepper:
         ``opinions``: every robot's initial opinion (its telemetry until it reports)."""
         self.world = world
         self.down_schedule = down_schedule
-        self._faulty = sorted(down_schedule)
+        # tick -> [(robot, down?)]: who goes down or comes back (the schedule's
+        # intervals do not overlap), so a tick without a change costs nothing
+        self._changes = {}
+        for rid, ivs in down_schedule.items():
+            for a, b in ivs:
+                self._changes.setdefault(a, []).append((rid, True))
+                self._changes.setdefault(b, []).append((rid, False))
         self.down = frozenset()
         self.last_opinion = list(opinions)
 
@@ -34,11 +39,16 @@ class WorldStepper:
         return cls(World.of_run(cfg), down_schedule, initial_opinions(cfg.seed, cfg.robots))
 
     def _apply_faults(self, tick: int) -> None:
-        if self._faulty:
-            down = frozenset(r for r in self._faulty if is_down(self.down_schedule, r, tick))
-            for rid in down ^ self.down:
-                self.world.set_down(rid, rid in down)
-            self.down = down
+        changes = self._changes.get(tick)
+        if changes:
+            down = set(self.down)
+            for rid, going_down in changes:
+                if going_down:
+                    down.add(rid)
+                else:
+                    down.discard(rid)
+                self.world.set_down(rid, going_down)
+            self.down = frozenset(down)
 
     def begin(self, tick: int):
         """(poses, senses, down) at the start of ``tick``."""

@@ -2,7 +2,10 @@
 
 Non-members relay up to ``relay_slots`` (id, opinion, age) entries; each robot
 keeps a convergence confidence alpha_i, and every ``alpha_step`` it loses
-raises its own s_i by one.
+raises its own s_i by one. alpha_i moves once per observation (paper): a
+disseminating member's message carries its bout number, so the ~20 identical
+ticks of one bout are one observation; ``alpha_update = "per-tick"`` moves it
+on every message, as the authors' code does.
 """
 from __future__ import annotations
 
@@ -36,10 +39,15 @@ class Confidence:
         self._gamma, self._s_max, self._step = p.gamma, p.s_max, p.alpha_step
 
     def update(self, reference: int, observed) -> None:
+        """One update per opinion in ``observed``, compared with ``reference``."""
+        self.update_agreements([op == reference for op in observed])
+
+    def update_agreements(self, agreements) -> None:
+        """One update per observation: True if it agreed with the reference."""
         g = self._gamma
         a = self.alpha
-        for op in observed:
-            a = a + g * (1.0 - a) if op == reference else a - g * a
+        for agree in agreements:
+            a = a + g * (1.0 - a) if agree else a - g * a
         self.alpha = a
         self.settled = False
         if self.p.fixed_s:
@@ -98,6 +106,8 @@ class DistributedController(Controller):
         self.confidence = Confidence(p, self.tick_rate)
         self.relay = RelayTable(p.relay_slots, int(round(p.relay_max_age_s * self.tick_rate)))
         self.virtual = opinion
+        self.per_tick = p.alpha_update == "per-tick"
+        self.seen = {}          # member id -> (bout, opinion) last observed
 
     def step(self, sense, inbox) -> Output:
         # One pass over the inbox (this runs for every robot every tick):
@@ -105,23 +115,36 @@ class DistributedController(Controller):
         # and every relayed [id, opinion, age] entry, in inbox order.
         direct = []
         relayed = []
+        observed = []           # opinions that count as observations for alpha
+        per_tick, seen = self.per_tick, self.seen
         for m in inbox:
             pl = m[3]
-            if "d" in pl:
-                direct.append((m[0], pl["o"]))
+            bout = pl.get("d")
+            if bout is not None:
+                op = pl["o"]
+                direct.append((m[0], op))
+                if per_tick:
+                    observed.append(op)
+                elif seen.get(m[0]) != (bout, op):   # a new bout, or a changed opinion
+                    seen[m[0]] = (bout, op)
+                    observed.append(op)
             r = pl.get("r")
             if r:
                 relayed.extend(r)
         # Convergence confidence from disseminating members heard directly.
-        reference = self.dmvd.opinion
-        if self.dp.virtual_opinion and not self.member:
-            for _, op in direct:
-                if op != self.virtual:
-                    self.virtual = op
-            reference = self.virtual
         confidence = self.confidence
-        if direct or not confidence.settled:
-            confidence.update(reference, [op for _, op in direct])
+        if observed or not confidence.settled:
+            if self.dp.virtual_opinion and not self.member:
+                # authors' code: a non-member compares with a virtual opinion,
+                # the last differing opinion it heard (it takes each one after
+                # comparing)
+                agreements = []
+                for op in observed:
+                    agreements.append(op == self.virtual)
+                    self.virtual = op
+                confidence.update_agreements(agreements)
+            else:
+                confidence.update(self.dmvd.opinion, observed)
         self.role_remaining -= 1
         if self.role_remaining <= 0:
             self.role_remaining = exp_ticks(self.rng, self.dp.role_mean_s * self.tick_rate)
@@ -141,7 +164,8 @@ class DistributedController(Controller):
             else:
                 heard = ()
             diss = dmvd.step(colour, heard)
-            broadcast = {"m": 1, "o": self.dmvd.opinion, "d": 1} if diss else {"m": 1}
+            # "d": the bout number, so listeners count a bout once
+            broadcast = {"m": 1, "o": self.dmvd.opinion, "d": dmvd.bouts} if diss else {"m": 1}
             role = ROLE_DM
         else:
             self.relay.update(self.id, direct, relayed)

@@ -27,7 +27,7 @@ def ground_colour(ground, rng) -> int:
 
 class Dmvd:
     __slots__ = ("p", "rng", "tick_rate", "opinion", "state", "remaining",
-                 "t_o", "t_e", "quality", "heard", "last_two", "_two")
+                 "t_o", "t_e", "quality", "heard", "last_two", "_two", "bouts")
 
     def __init__(self, p: DmvdParams, rng, tick_rate: int, opinion: int):
         self.p, self.rng, self.tick_rate = p, rng, tick_rate
@@ -36,6 +36,7 @@ class Dmvd:
         self.quality = 0.0
         self.heard = {}
         self.last_two = []
+        self.bouts = 0          # dissemination bouts begun (a listener tells bouts apart)
         self.start()
 
     def start(self):
@@ -62,6 +63,7 @@ class Dmvd:
                     t_o, t_e = max(1, t_o), max(1, t_e)
                 self.quality = t_o / t_e
                 self.state = DISSEMINATE
+                self.bouts += 1
                 self.remaining = exp_ticks(
                     self.rng, self.quality * self.p.dissemination_g_s * self.tick_rate)
                 self.heard = {}

@@ -4,7 +4,8 @@ Followers keep their shortest hop count to the leader, h = min(h, h_j + 1),
 refreshed by any neighbour whose fresh route supports it and cleared after
 ``hop_timeout_s`` without support. S_DM = {h <= s}, re-evaluated every
 Exp(tau_role). The leader collects opinions of disseminating neighbours and
-raises s until k consecutive step decisions agree.
+raises s until k consecutive step decisions agree. A leader that is lost is
+replaced by an election (``LeaderController``).
 """
 from __future__ import annotations
 
@@ -72,16 +73,33 @@ class LeaderEvaluation:
 
 
 class LeaderController(Controller):
-    """Follower, candidate or leader. Routes and elections are ordered by
-    (term, leader id): a newer term wins, then the higher id, so a leader
-    elected while the old one was silent keeps its place when it returns."""
+    """Follower, candidate or leader.
+
+    Two kinds of leader information travel in every broadcast of a robot that
+    has them: the leader's heartbeat ("L" its id, "b" the age of the freshest
+    heartbeat behind it, "s") and, when the robot has one, its route ("h" hop,
+    "a" age of the information behind that hop). The hop route defines S_DM
+    and is cleared after ``hop_timeout_s``; the heartbeat, which travels by
+    any path, decides who leads.
+
+    Election after Vasudevan, Kurose and Towsley (2004), value = robot id: a
+    robot that has heard no heartbeat of its leader for ``election_timeout_s``
+    has lost it and starts an election in its component: it proposes itself,
+    candidates flood ("E": [id, age]) among the robots that lost their leader,
+    the highest id wins, and a candidate that stays the best it knows for
+    ``election_settle_s`` leads. A robot with a live heartbeat ignores
+    candidates, and a candidate that hears a live heartbeat joins that leader:
+    a robot that merely lost its route (its leader's heartbeat still reaches
+    it) displaces nobody. When components meet, the higher-valued leader
+    wins: a robot (or leader) hearing a live heartbeat of a higher-valued
+    leader follows it.
+    """
 
     def __init__(self, robot_id, params, rng, opinion, is_leader: bool):
         super().__init__(robot_id, params, rng, opinion)
         p = params.leader
         self.lp = p
         self.timeout = p.hop_timeout_s * self.tick_rate
-        self.term = 0
         self.leader_id = None
         self.hop = None
         self.age = 0                      # ticks since the route was last supported
@@ -90,63 +108,75 @@ class LeaderController(Controller):
         self.role_remaining = 0           # evaluate the role on the first tick
         self.is_leader = False
         self.evaluation = None
-        # election state: best candidate (term, id) known, and since when
-        self.candidate = None
-        self.candidate_since = 0
-        self.no_route = 0
+        self.elections = p.election != "off"
         self.election_timeout = p.election_timeout_s * self.tick_rate
-        if p.election == "start":
-            self.candidate = (1, robot_id)   # everyone proposes itself at once
         self.settle = p.election_settle_s * self.tick_rate
+        # ticks since the freshest heartbeat of leader_id. With a designated
+        # leader a robot first assumes it exists (its heartbeat is on its way);
+        # with "start" there is none: everyone has lost it at once.
+        self.beat = self.election_timeout + 1 if p.election == "start" else 0
+        self.candidate = None             # best candidate id known in an election ...
+        self.candidate_age = 0            # ... the age of that information ...
+        self.candidate_since = 0          # ... and since when it is the best
         self.now = 0
         if is_leader:
-            self.lead(0)
+            self.lead()
 
-    def lead(self, term: int):
-        self.is_leader, self.term, self.leader_id = True, term, self.id
-        self.hop, self.age = self.lp.leader_hop, 0
+    @property
+    def lost(self) -> bool:
+        """No live heartbeat: no leader known, or silent for the timeout."""
+        return self.beat > self.election_timeout
+
+    def lead(self):
+        self.is_leader, self.leader_id = True, self.id
+        self.hop, self.age, self.beat = self.lp.leader_hop, 0, 0
         self.evaluation = LeaderEvaluation(self.lp, self.tick_rate)
         self.s = self.evaluation.s
         self.candidate = None
         self.member = True
 
-    def follow(self, term: int, leader: int, s: int):
-        """Switch to a better (term, leader); a leader hearing one abdicates."""
+    def follow(self, leader: int, beat: int, s: int):
+        """Take ``leader`` (a leader hearing a better one abdicates): a new
+        structure, so no route yet, and its s."""
         if self.is_leader:
             self.is_leader, self.evaluation = False, None
-        self.term, self.leader_id, self.hop, self.s = term, leader, None, s
+        self.leader_id, self.beat, self.hop, self.s = leader, beat, None, s
         self.candidate = None
 
-    def update_route(self, inbox):
+    def update_leader(self, inbox):
+        """Heartbeats, merges and the hop route, from this tick's inbox."""
         if self.is_leader:
-            self.hop, self.age = self.lp.leader_hop, 0
+            self.hop, self.age, self.beat = self.lp.leader_hop, 0, 0
             self.s = self.evaluation.s
         else:
+            self.beat += 1
             self.age += 1
+        live = self.election_timeout
         best = None
         for m in inbox:
             pl = m[3]
-            election = pl.get("E")
-            if election is not None:
-                cand = (election[0], election[1])
-                if self.candidate is None or cand > self.candidate:
-                    if (self.leader_id is None or cand > (self.term, self.leader_id)) \
-                            and not self.is_leader:
-                        self.candidate, self.candidate_since = cand, self.now
-            h = pl.get("h")
-            if h is None or pl.get("a", 0) >= self.timeout:
+            leader = pl.get("L")
+            if leader is None:
                 continue
-            mine = (self.term, self.leader_id if self.leader_id is not None else -1)
-            theirs = (pl.get("T", 0), pl["L"])
-            if theirs < mine:
-                continue                  # a stale leader's structure
-            if theirs > mine:
-                self.follow(theirs[0], theirs[1], pl["s"])
+            beat = pl["b"] + 1
+            if leader != self.leader_id:
+                if beat > live:
+                    continue              # dead news
+                if self.is_leader:
+                    if leader < self.id:
+                        continue          # a lower-valued leader: it will follow us
+                elif not (self.leader_id is None or self.lost or leader > self.leader_id):
+                    continue              # ours is live and higher-valued
+                self.follow(leader, beat, pl["s"])
+                best = None               # routes heard so far were the old leader's
+            elif beat < self.beat:
+                self.beat = beat
             if self.is_leader:
                 continue
-            if pl["s"] > self.s and not self.lp.fixed_s:
-                self.s = pl["s"]
-            route = (h + 1, pl.get("a", 0) + 1)
+            h = pl.get("h")
+            if h is None or pl["a"] >= self.timeout:
+                continue
+            route = (h + 1, pl["a"] + 1, pl["s"])
             if best is None or route < best:
                 best = route
         if self.is_leader:
@@ -154,33 +184,53 @@ class LeaderController(Controller):
         # ``age`` is how old the leader's information behind our hop count is:
         # it grows by one per tick and per hop, so routes that only support
         # each other (the leader gone) age out instead of counting to infinity.
+        # s comes with the route: it is the leader's s as recent as the route.
         if best is not None and best[0] <= self.lp.max_hops:
             if self.hop is None or best[0] < self.hop or self.age > self.timeout:
-                self.hop, self.age = best
-            elif best[0] == self.hop:
-                self.age = min(self.age, best[1])
-            if self.candidate is not None and self.candidate <= (self.term, self.leader_id):
-                self.candidate = None     # a leader at least as good exists: join it
+                self.hop, self.age, s = best
+            elif best[0] == self.hop and best[1] <= self.age:
+                _, self.age, s = best
+            else:
+                s = self.s
+            if not self.lp.fixed_s:
+                self.s = s
         if self.hop is not None and self.age > self.timeout:
             self.hop = None
 
-    def update_election(self):
-        """Extrema-finding: a robot without a route for too long proposes
-        (newer term, own id); candidates flood, the largest wins; a robot that
-        stays the best candidate for the settle time becomes the leader."""
-        if self.is_leader:
+    def update_election(self, inbox):
+        """Extrema-finding among the robots that lost their leader."""
+        if self.is_leader or not self.elections:
             return
-        self.no_route = self.no_route + 1 if self.hop is None else 0
-        if self.candidate is None and self.no_route > self.election_timeout:
-            self.candidate, self.candidate_since = (self.term + 1, self.id), self.now
-        if (self.candidate is not None and self.candidate[1] == self.id
-                and self.now - self.candidate_since >= self.settle):
-            self.lead(self.candidate[0])
+        if not self.lost:
+            self.candidate = None
+            return
+        if self.candidate is not None:
+            self.candidate_age += 1
+        for m in inbox:
+            e = m[3].get("E")
+            if e is None:
+                continue
+            cand, age = e[0], e[1] + 1
+            if self.candidate is None or cand > self.candidate or (
+                    cand == self.candidate and age < self.candidate_age):
+                if cand != self.candidate:
+                    self.candidate_since = self.now
+                self.candidate, self.candidate_age = cand, age
+        # news of a better candidate that went quiet (it found a leader, or
+        # left) ages out, and the robot stands again
+        if self.candidate is not None and self.candidate_age > self.settle:
+            self.candidate = None
+        if self.candidate is None or self.candidate < self.id:
+            self.candidate, self.candidate_age, self.candidate_since = self.id, 0, self.now
+        elif self.candidate == self.id:
+            self.candidate_age = 0
+            if self.now - self.candidate_since >= self.settle:
+                self.lead()
 
     def step(self, sense, inbox) -> Output:
         self.now += 1
-        self.update_route(inbox)
-        self.update_election()
+        self.update_leader(inbox)
+        self.update_election(inbox)
         self.role_remaining -= 1
         if self.role_remaining <= 0:
             self.role_remaining = exp_ticks(self.rng, self.lp.role_mean_s * self.tick_rate)
@@ -191,16 +241,25 @@ class LeaderController(Controller):
         diss = False
         if self.member:
             heard = disseminated(inbox)
+            # (before this tick's DMVD step, as the authors' code reads its
+            # packets before it updates its state)
+            collecting = not self.lp.collect_while_disseminating or self.dmvd.disseminating
             diss = self.dmvd.step(self.colour(sense), heard)
             if self.evaluation is not None:
-                self.evaluation.step(self.dmvd.opinion, heard)
+                self.evaluation.step(self.dmvd.opinion, heard if collecting else ())
                 self.s = self.evaluation.s
         command = self.walk.step(sense.proximity)
         op = self.dmvd.opinion
-        broadcast = {"L": self.leader_id, "h": self.hop, "a": self.age, "s": self.s,
-                     "T": self.term} if self.hop is not None else {}
+        broadcast = {}
+        if self.leader_id is not None and not self.lost:
+            broadcast = {"L": self.leader_id, "b": self.beat, "s": self.s}
+            if self.hop is not None:
+                # the leader's neighbours are at hop 1 whatever hop the leader
+                # counts itself at (leader_hop)
+                broadcast["h"] = 0 if self.is_leader else self.hop
+                broadcast["a"] = self.age
         if self.candidate is not None:
-            broadcast["E"] = list(self.candidate)
+            broadcast["E"] = [self.candidate, self.candidate_age]
         if diss:
             broadcast["o"] = op
             broadcast["d"] = 1

@@ -1,19 +1,22 @@
 """Decision detectors and run metrics, fed one tick at a time by either engine.
 
-- whole swarm: >= threshold of all robots hold one opinion for >= hold_s;
-- subset: the same rule over the current S_DM (roles decision-making/leader);
-- leader: the leader's own final decision (k consistent step decisions).
-The strategy's primary detector ends the run: swarm -> whole swarm,
-distributed -> subset, leader -> leader.
+- subset: >= threshold of the current S_DM (roles decision-making/leader)
+  hold one opinion for >= hold_s: the paper's final decision, for every
+  method, so the primary detector of all three strategies (for the whole
+  swarm S_DM is every robot that is up);
+- whole swarm: the same rule over all robots, down ones included;
+- leader: the leader's own final decision (k consistent step decisions),
+  recorded as a detector and an event, not the end of the run.
+The primary detector ends the run.
 """
 from __future__ import annotations
 
 from collections import Counter
 from statistics import median
 
-from core.params import DM_ROLES, ROLE_DOWN
+from core.params import DM_ROLES, ROLE_DOWN, ROLE_LEADER
 
-PRIMARY = {"swarm": "swarm", "distributed": "subset", "leader": "leader"}
+PRIMARY = {"swarm": "subset", "distributed": "subset", "leader": "subset"}
 
 
 class HoldDetector:
@@ -67,7 +70,10 @@ class RunMonitor:
         self.white_dm_per_s = []
         self.white_all_per_s = []
         self.down_per_s = []
+        self.down_robot_ticks = 0   # robots down, summed over every tick
         self.last = None
+        self.leaders = frozenset()   # robots leading (a leader that is down still counts)
+        self.leader_changes = 0      # robots that took the lead after the start
         self.ticks = 0
         self.events = []   # (tick, text) for logs and recordings
 
@@ -79,6 +85,7 @@ class RunMonitor:
         # runs every tick over every robot)
         all_ops, roles, _, _, finals = zip(*telemetry) if telemetry else ((),) * 5
         dm_ops = [op for op, role in zip(all_ops, roles) if role in DM_ROLES]
+        self.down_robot_ticks += roles.count(ROLE_DOWN)
         if self.swarm.observe(tick, all_ops) and self.swarm.tick == tick:
             self.events.append((tick, f"whole swarm decided {self.swarm.decision}"))
         if self.subset.observe(tick, dm_ops) and self.subset.tick == tick:
@@ -89,12 +96,24 @@ class RunMonitor:
                     self.leader_decision, self.leader_tick = t.final, tick
                     self.events.append((tick, f"leader decided {t.final}"))
                     break
+        if self.cfg.strategy == "leader":
+            self._follow_leaders(tick, roles)
         if tick % self.tick_rate == 0:
             self.dm_per_s.append(len(dm_ops))
             self.white_dm_per_s.append(round(sum(dm_ops) / len(dm_ops), 4) if dm_ops else None)
             self.white_all_per_s.append(round(sum(all_ops) / len(all_ops), 4))
             self.down_per_s.append(sum(1 for t in telemetry if t.role == ROLE_DOWN))
         return self.done
+
+    def _follow_leaders(self, tick: int, roles):
+        """Count the robots that take the lead after the start (a recording
+        shows each change as an event, derived from the same telemetry)."""
+        now = {i for i, r in enumerate(roles) if r == ROLE_LEADER}
+        now.update(i for i in self.leaders if roles[i] == ROLE_DOWN)
+        if now != self.leaders:
+            if tick > 0:
+                self.leader_changes += len(now - self.leaders)
+            self.leaders = frozenset(now)
 
     @property
     def done(self) -> bool:
@@ -133,6 +152,11 @@ class RunMonitor:
             "white_share_dm_per_s": self.white_dm_per_s,
             "white_share_all_per_s": self.white_all_per_s,
             "robots_down_per_s": self.down_per_s,
+            # over every tick of the run: robots down on average, and that as
+            # a share of robot-time (the faulty-robots scenario's 10 %)
+            "robots_down_mean": round(self.down_robot_ticks / self.ticks, 4) if self.ticks else None,
+            "robot_time_down_fraction": round(self.down_robot_ticks / (self.ticks * cfg.robots), 5)
+            if self.ticks and cfg.robots else None,
             "detectors": {
                 "swarm": self.swarm.summary(self.tick_rate),
                 "subset": self.subset.summary(self.tick_rate),
@@ -144,8 +168,9 @@ class RunMonitor:
         }
         last = self.last or []
         if cfg.strategy == "leader":
-            leaders = [t for t in last if t.role == 3]
+            leaders = [t for t in last if t.role == ROLE_LEADER]
             out["final_s"] = leaders[0].s if leaders else max((t.s for t in last), default=None)
+            out["leader_changes"] = self.leader_changes
         elif cfg.strategy == "distributed":
             counts = Counter(t.s for t in last)
             out["s_distribution"] = {str(k): counts[k] for k in sorted(counts)}

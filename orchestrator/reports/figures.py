@@ -1,5 +1,7 @@
 """``subcdm report RESULTS.jsonl --out DIR``: the paper's measurements as PNG
-figures and a markdown table, from the rows of one or more sweep JSONL files.
+figures and a markdown table, from the rows of one or more sweep JSONL files,
+and ``fidelity.md``: each of the paper's qualitative claims against the rows
+(``orchestrator/fidelity.py``).
 
 Figures (each written only when the rows hold what it needs):
 - ``accuracy_vs_ratio.png``: share of correct decisions vs the black-to-white
@@ -391,7 +393,8 @@ def markdown(rows, figures, sources) -> str:
            f"{len(seeds)} distinct seeds.", "",
            "Accuracy: share of runs whose decision is the majority colour (a run without a "
            "decision counts as not correct). DM robots steady: median of the per-second DM "
-           "robot count over the run's last 30 s. Decision time: of the runs that decided.", ""]
+           "robot count over the run's last 30 s. Decision time: of the runs that decided.", "",
+           "The paper's qualitative claims against these runs: [fidelity.md](fidelity.md).", ""]
     rr = ratio_rows(rows)
     if rr:
         out += ["## By strategy and black fraction (black-to-white ratio)", "",
@@ -467,8 +470,12 @@ def write_report(paths, out_dir: str, only=None) -> dict:
     md_path = os.path.join(out_dir, "report.md")
     with open(md_path, "w") as fh:
         fh.write(md)
+    from orchestrator.reports.fidelity import fidelity_markdown
+    fidelity_path = os.path.join(out_dir, "fidelity.md")
+    with open(fidelity_path, "w") as fh:
+        fh.write(fidelity_markdown(rr, rows, sources) + "\n")
     summary = {"rows": len(rows), "figures": [os.path.join(out_dir, f) for f in figures],
-               "markdown": md_path}
+               "markdown": md_path, "fidelity": fidelity_path}
     with open(os.path.join(out_dir, "report.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     return summary
@@ -485,6 +492,7 @@ def cmd_report(args) -> int:
     for f in summary["figures"]:
         print(f)
     print(summary["markdown"])
+    print(summary["fidelity"])
     return 0
 
 

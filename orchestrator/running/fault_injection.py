@@ -22,6 +22,9 @@ class FaultInjector:
         self.actions = {}      # observed tick -> [(kind, rid)]
         for rid, ivs in schedule["down"].items():
             for a, b in ivs:
+                # an interval that starts with a crash is the crash's (a
+                # malfunction merged into it is covered by it); a malfunction
+                # that runs into a crash is frozen first and killed at the crash
                 if any(c == rid and t == a for c, t, _ in schedule["crashes"]):
                     continue
                 # resumed a little before its return tick, still down by the
