@@ -121,8 +121,10 @@ class Launcher:
                 p.kill()
                 p.wait(2.0)
         for s, p in self.procs.items():
-            # stopped by us: a clean end, whatever the signal did to the code
-            self.codes.setdefault(s, 0 if p.returncode in (0, -signal.SIGTERM) else p.returncode)
+            # stopped by us (or by the same Ctrl-C): a clean end, whatever the
+            # signal did to the code
+            clean = (0, -signal.SIGTERM, -signal.SIGINT)
+            self.codes.setdefault(s, 0 if p.returncode in clean else p.returncode)
         self.procs = {}
         for fh in self.logs:
             fh.close()

@@ -18,7 +18,7 @@ from core import protocol as P
 from core.config import from_dict
 from core.initial import initial_opinions
 from core.messages import Sense
-from core.node_main import node_parser, parse_conf, serve, stop_on_signals, undeclare_all
+from core.node_main import ends_at_once_on_signals, node_parser, parse_conf, serve, undeclare_all
 from core.zenoh_session import blocking_publisher
 
 _NOTHING = (0.0,) * 24     # the proximity of a robot that sees nothing
@@ -101,14 +101,14 @@ def main(argv=None) -> int:
     ap.add_argument("--life", type=int, default=0,
                     help="restart number after a crash (a fresh controller)")
     conf = parse_conf(ap, argv, extra=("robot_id", "life"))
-    stop = stop_on_signals()
+    ends_at_once_on_signals()   # until the node runs (see core/node_main.serve)
     try:
         session, robot_id = open_robot_session(conf)   # agent/identity.py
     except ValueError as exc:
         ap.error(str(exc))
     return serve(conf, None, lambda s, c, msg: RobotNode(s, c.run, robot_id, msg,
                                                          life=c.extra["life"]),
-                 stop=stop, session=session)
+                 session=session)
 
 
 if __name__ == "__main__":

@@ -56,9 +56,17 @@ def parse_conf(ap: argparse.ArgumentParser, argv=None, extra=()) -> NodeConf:
                     lease_ms=args.lease_ms, extra={k: getattr(args, k) for k in extra})
 
 
-def stop_on_signals() -> threading.Event:
-    """An event set by SIGTERM or SIGINT (the process's way to end cleanly)."""
-    stop = threading.Event()
+def ends_at_once_on_signals() -> None:
+    """SIGTERM/SIGINT end the process at once (the default action). Used until
+    a node runs: a Python handler cannot run while Zenoh blocks in open() or
+    get() waiting for its router or the run's config, and a process with one
+    ignored the signal (a launcher had to SIGKILL it)."""
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, signal.SIG_DFL)
+
+
+def stop_on_signals(stop: threading.Event) -> threading.Event:
+    """From now on SIGTERM/SIGINT set ``stop`` (the node ends cleanly, reports)."""
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     return stop
@@ -74,11 +82,13 @@ def serve(conf: NodeConf, user: str, build, stop: threading.Event | None = None,
     """Run one node: ``build(session, conf, config_msg)`` returns an object
     with ``loop(stop)`` and ``close()``. ``session``: one already open (e.g. a
     robot that claimed its id), else one is opened as ``user``."""
-    stop = stop or stop_on_signals()
+    stop = stop or threading.Event()
+    ends_at_once_on_signals()
     session = session or open_node_session(conf, user)
     try:
         msg = P.decode(fetch_config(session, P.key(conf.run, "config")), "config", conf.run)
         node = build(session, conf, msg)
+        stop_on_signals(stop)
         try:
             node.loop(stop)
             time.sleep(0.2)   # let the last messages leave before the session closes

@@ -82,28 +82,45 @@ def test_credentials_files(tmp_path, monkeypatch):
     assert conf.get_json("transport/auth/usrpwd/user") == "null"
 
 
-def test_launcher_runs_one_process_per_robot_and_stops_them(tmp_path):
+def _threads(pid: int) -> int:
+    try:
+        return len(os.listdir(f"/proc/{pid}/task"))
+    except OSError:
+        return 0
+
+
+@pytest.mark.parametrize("how", ["SIGTERM to the launcher", "Ctrl-C to the group"])
+def test_launcher_runs_one_process_per_robot_and_stops_them(tmp_path, how):
     """No router listening: each robot waits to connect; SIGTERM to the
-    launcher ends every one of them."""
+    launcher (or SIGINT to its process group) ends every one of them at once
+    and the launcher exits 0. The signal comes once every robot is inside
+    Zenoh's open() (its runtime threads exist), where a Python signal handler
+    cannot run: such robots used to be SIGKILLed after the 3 s grace (exit 1;
+    seen once on a loaded machine, where the robots got that far first)."""
     env = dict(os.environ, SUBCDM_CONNECT="tcp/127.0.0.1:9", PYTHONUNBUFFERED="1")
     env.pop("SUBCDM_CREDENTIALS", None)
     p = subprocess.Popen([sys.executable, "-m", "agent.launcher", "--run", "lt1", "--ids", "0-2,5"],
                          env=env, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        from proctable import children_of
-        end = time.monotonic() + 20
-        kids = {}
-        while time.monotonic() < end:
+        from proctable import children_of, wait_until
+
+        def robots_connecting():
             # (a child caught between fork and exec still has the launcher's argv)
             kids = {pid: argv for pid, argv in children_of(p.pid).items() if "--id" in argv}
-            if len(kids) == 4:
-                break
-            time.sleep(0.1)
+            return kids if len(kids) == 4 and all(_threads(k) > 1 for k in kids) else None
+        kids = wait_until(robots_connecting, 30, step=0.05)
+        assert kids, f"the 4 robots did not start: {children_of(p.pid)}"
         ids = sorted(argv[argv.index("--id") + 1] for argv in kids.values())
         assert ids == ["0", "1", "2", "5"]
         assert all(argv[argv.index("--run") + 1] == "lt1" for argv in kids.values())
-        p.send_signal(signal.SIGTERM)
-        assert p.wait(10) == 0
+        t0 = time.monotonic()
+        if how == "SIGTERM to the launcher":
+            p.send_signal(signal.SIGTERM)
+        else:
+            os.killpg(p.pid, signal.SIGINT)
+        assert p.wait(10) == 0, p.stderr.read()
+        elapsed = time.monotonic() - t0
+        assert elapsed < 2.0, f"the robots took {elapsed:.1f} s: killed after the grace?"
         for pid in kids:
             assert not os.path.exists(f"/proc/{pid}") or open(f"/proc/{pid}/stat").read().split()[2] == "Z"
     finally:
