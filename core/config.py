@@ -7,6 +7,7 @@ ARGoS code); a profile sets defaults, the file and the flags override them.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from typing import Optional
@@ -125,6 +126,12 @@ NON_NEGATIVE_INT = {"leader.leader_hop", "faults.crash_robots", "leader.fixed_s"
 # keys that changed section: a file with the old name gets told the new one
 MOVED = {"walk.wheel_base": "body.wheel_base"}
 SIGNED = {"faults.respawn_after_s", "faults.leader_down_at_s"}   # negative = off
+# > 0: a size, a mass or a divisor (0 crashed pymunk, the floor or the clock)
+POSITIVE = {"max_time", "arena.size", "arena.tile", "body.diameter", "body.mass",
+            "body.wheel_base", "emulator.speed", "emulator.deadline_s",
+            "emulator.start_timeout_s"}
+S_LIMIT = 32767          # the trace stores s as int16 (orchestrator/trace.py)
+MAX_TILES = 10_000_000   # the floor holds 9 bytes a tile (and the recorder an image of it)
 
 
 def _check_value(name: str, value, default, source: str):
@@ -138,12 +145,18 @@ def _check_value(name: str, value, default, source: str):
         low = 0 if name in NON_NEGATIVE_INT or name == "seed" else 1
         if value < low:
             raise ConfigError(f"{where}: must be >= {low}, got {value}")
+        if name.endswith("s_max") and value > S_LIMIT:
+            raise ConfigError(f"{where}: must be <= {S_LIMIT}, got {value}")
     elif isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         value = float(value)
-        if value != value or (value < 0 and name not in SIGNED):
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: must be a finite number, got {value}")
+        if value < 0 and name not in SIGNED:
             raise ConfigError(f"{where}: must be a non-negative number, got {value}")
+        if value == 0 and name in POSITIVE:
+            raise ConfigError(f"{where}: must be greater than 0, got {value}")
         if name in PROBABILITIES and value > 1.0:
             raise ConfigError(f"{where}: must be in [0, 1], got {value}")
     elif isinstance(default, str):
@@ -164,8 +177,11 @@ def _apply(cfg: Config, path: tuple, changes: dict) -> Config:
     return dataclasses.replace(cfg, **{path[0]: _apply(inner, path[1:], changes)})
 
 
-def build(data: dict, source: str = "command line", base: Optional[Config] = None) -> Config:
-    """A Config from a nested dict (the TOML layout), checked key by key."""
+def build(data: dict, source: str = "command line", base: Optional[Config] = None,
+          partial: bool = False) -> Config:
+    """A Config from a nested dict (the TOML layout), checked key by key and,
+    unless ``partial`` (a layer that more layers will override), as a whole
+    (``check``)."""
     data = dict(data)
     profile = data.get("profile", base.profile if base else "paper")
     _check_value("profile", profile, "paper", source)
@@ -204,6 +220,12 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
             raise ConfigError(f"unknown key {key!r} in {source}; known: "
                               f"{', '.join(TOP_LEVEL + tuple(SECTIONS))}")
     cfg = dataclasses.replace(cfg, **top)
+    return cfg if partial else check(cfg, source)
+
+
+def check(cfg: Config, source: str = "command line") -> Config:
+    """What no single key shows: values that only clash together. Quick
+    (arithmetic only), so a run that cannot work fails before anything starts."""
     f = cfg.faults
     if f.malfunction_down_mean_s > 0 and f.malfunction_up_mean_s <= 0:
         raise ConfigError(f"'faults.malfunction_up_mean_s' in {source}: must be > 0 when "
@@ -211,10 +233,34 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
     if cfg.leader_id is not None and cfg.leader_id >= cfg.robots:
         raise ConfigError(f"'leader_id' in {source}: {cfg.leader_id} is not a robot id "
                           f"(0..{cfg.robots - 1})")
+    if cfg.max_ticks < 1:
+        raise ConfigError(f"'max_time' in {source}: {cfg.max_time} s is less than one tick "
+                          f"(1/{cfg.tick_rate} s)")
+    a = cfg.arena
+    tiles = a.size / a.tile
+    if round(tiles) < 1 or abs(tiles - round(tiles)) > 1e-6 * tiles:
+        raise ConfigError(f"'arena.tile' in {source}: tile = {a.tile} m does not divide "
+                          f"[arena] size = {a.size} m into whole tiles ({tiles:.4g})")
+    if round(tiles) ** 2 > MAX_TILES:
+        raise ConfigError(f"'arena.tile' in {source}: {round(tiles)} x {round(tiles)} tiles "
+                          f"(size {a.size} m, tile {a.tile} m) is more than {MAX_TILES:,}")
+    from world.world import placement_capacity
+    fits = placement_capacity(a.size, cfg.body.diameter / 2)
+    if cfg.robots > fits:
+        raise ConfigError(
+            f"'robots' in {source}: {cfg.robots} robots of [body] diameter = "
+            f"{cfg.body.diameter} m cannot be placed in an [arena] size = {a.size} m arena "
+            f"(at most {fits}: random placement without overlap)")
+    for section in ("leader", "distributed"):
+        p = getattr(cfg.controller, section)
+        if p.fixed_s > p.s_max:
+            raise ConfigError(f"'{section}.fixed_s' in {source}: {p.fixed_s} is more than "
+                              f"[{section}] s_max = {p.s_max}")
     return cfg
 
 
-def load(path: Optional[str] = None, overrides: Optional[dict] = None) -> Config:
+def load(path: Optional[str] = None, overrides: Optional[dict] = None,
+         partial: bool = False) -> Config:
     """Profile defaults, then the TOML file, then flag overrides."""
     cfg = None
     if path:
@@ -223,13 +269,16 @@ def load(path: Optional[str] = None, overrides: Optional[dict] = None) -> Config
                 data = tomllib.load(fh)
         except FileNotFoundError:
             raise ConfigError(f"config file not found: {path}") from None
+        except OSError as exc:
+            raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: not valid TOML: {exc}") from None
         if overrides and "profile" in overrides:
             data["profile"] = overrides["profile"]
-        cfg = build(data, path)
+        cfg = build(data, path, partial=partial or bool(overrides))
     if overrides:
-        cfg = build(overrides, "command line", base=cfg) if cfg else build(overrides)
+        cfg = (build(overrides, "command line", base=cfg, partial=partial) if cfg
+               else build(overrides, partial=partial))
     return cfg or Config()
 
 

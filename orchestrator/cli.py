@@ -7,7 +7,7 @@ import sys
 import time
 
 from agent.controllers import STRATEGIES
-from core.config import PROFILES, ConfigError, build, load
+from core.config import PROFILES, ConfigError, build, check, load
 
 RUN_FLAGS = (  # flag -> config key
     ("strategy", "strategy"), ("black", "black"), ("robots", "robots"), ("seed", "seed"),
@@ -37,12 +37,29 @@ def config_from_args(args):
     """Profile, then the config file, then the scenario, then the flags."""
     overrides = {key: getattr(args, flag) for flag, key in RUN_FLAGS
                  if getattr(args, flag, None) is not None}
-    cfg = load(args.config, {"profile": overrides["profile"]} if "profile" in overrides else None)
+    # only the last layer is checked as a whole (a file's arena may be too
+    # small for the default robots and right for the --robots given with it)
+    cfg = load(args.config, {"profile": overrides["profile"]} if "profile" in overrides else None,
+               partial=True)
+    sources = [args.config] if args.config else []
     if getattr(args, "scenario", None):
-        from orchestrator.experiments.scenarios import apply_scenario
-        cfg = apply_scenario(cfg, args.scenario)
+        from orchestrator.experiments.scenarios import apply_scenario, path_of
+        cfg = apply_scenario(cfg, args.scenario, partial=True)
+        sources.append(path_of(args.scenario))
     rest = {k: v for k, v in overrides.items() if k != "profile"}
-    return build(rest, "command line", base=cfg) if rest else cfg
+    if rest or "profile" in overrides:
+        cfg = build(rest, "command line", base=cfg, partial=True)
+        sources.append("command line")
+    return check(cfg, " and ".join(sources) or "the defaults")
+
+
+def make_out_dir(path: str) -> None:
+    """``--out``, created if missing; a clear error (exit 2) if it cannot be."""
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {path}: cannot create the results directory "
+                          f"({exc.strerror})") from None
 
 
 def progress_line(cfg, tick, dm, white_all, rtf, extra=""):
@@ -70,7 +87,7 @@ def cmd_simulate(args) -> int:
     from orchestrator.observing.results import run_name, write_json
     cfg = config_from_args(args)
     name = args.name or run_name(cfg)
-    os.makedirs(args.out, exist_ok=True)
+    make_out_dir(args.out)
     trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
 
     started = time.perf_counter()

@@ -5,12 +5,14 @@ import os
 import sys
 import time
 
-from orchestrator.cli import config_from_args, print_summary, progress_line
+from orchestrator.cli import config_from_args, make_out_dir, print_summary, progress_line
 from core.config import build
 
 
 def cmd_run(args) -> int:
+    from orchestrator.deployment.external import check_flags
     from orchestrator.observing.results import run_name, write_json
+    check_flags(args)
     cfg = config_from_args(args)
     em_over = {}
     if args.clock:
@@ -19,8 +21,13 @@ def cmd_run(args) -> int:
         em_over["speed"] = args.speed
     if em_over:
         cfg = build({"emulator": em_over}, "command line", base=cfg)
+    if getattr(args, "start_timeout", None) is not None:   # checked now, applied by emulator_for
+        build({"emulator": {"start_timeout_s": args.start_timeout}}, "command line", base=cfg)
+    if not getattr(args, "external_agents", False):
+        from orchestrator.running.processes import check_room_for_robots
+        check_room_for_robots(cfg.robots, embedded_router=not args.connect)
     name = args.name or run_name(cfg)
-    os.makedirs(args.out, exist_ok=True)
+    make_out_dir(args.out)
     trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
 
     started = time.perf_counter()

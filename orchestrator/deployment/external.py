@@ -94,10 +94,26 @@ def add_flags(p):
                    help="seconds to wait for every process to join (emulator.start_timeout_s)")
 
 
+def check_flags(args):
+    """The flags' own errors (exit 2), before anything starts."""
+    from core.config import ConfigError
+    if getattr(args, "run_id", None):
+        try:
+            P.root(args.run_id)
+        except ValueError as exc:
+            raise ConfigError(f"--run-id: {exc}") from None
+    external = getattr(args, "external_agents", False) or getattr(args, "external_world", False)
+    if external and not getattr(args, "connect", None):
+        raise ConfigError("--external-agents/--external-world need --connect "
+                          "tcp/HOST:7447, a router the other processes can reach (the embedded "
+                          "one listens on a random loopback port)")
+
+
 def emulator_for(args, cfg, **kw):
     """The Emulator for ``subcdm run``'s flags (plain, or one that waits for
     processes started elsewhere)."""
     from core.config import build
+    check_flags(args)
     if getattr(args, "connect", None):
         os.environ.setdefault("SUBCDM_USER", "orchestrator")   # its Zenoh user (deploy/README.md)
     else:
@@ -109,13 +125,8 @@ def emulator_for(args, cfg, **kw):
     if getattr(args, "start_timeout", None) is not None:
         cfg = build({"emulator": {"start_timeout_s": args.start_timeout}}, "command line", base=cfg)
     if getattr(args, "run_id", None):
-        P.root(args.run_id)        # a bad run id fails here, before any process starts
         kw["run_id"] = args.run_id
     external = getattr(args, "external_agents", False) or getattr(args, "external_world", False)
-    if external and not getattr(args, "connect", None):
-        raise SystemExit("subcdm run: --external-agents/--external-world need --connect "
-                         "tcp/HOST:7447, a router the other processes can reach (the embedded "
-                         "one listens on a random loopback port)")
     if not (external or getattr(args, "run_id", None)):
         return Emulator(cfg, **kw)
     return ExternalEmulator(cfg, spawn_world=not args.external_world,

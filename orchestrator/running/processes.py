@@ -11,7 +11,61 @@ import time
 
 from core.zenoh_session import die_with_parent
 
+# Memory a run needs on this host (measured: benchmarks/bench_emulator.py,
+# README "Speed and memory"): each robot process ~5.5 MB PSS (forked from the
+# zygote, so most pages are shared); world, gate, zygote and orchestrator
+# (with the recorder) together stay under ~300 MB.
+ROBOT_PROCESS_MB = 5.5
+RUN_BASE_MB = 300.0
 
+
+def available_memory_mb():
+    """MemAvailable of /proc/meminfo, lowered by a cgroup v2 memory limit; None if unknown."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    try:
+        with open("/sys/fs/cgroup/memory.max") as fh:
+            limit = fh.read().strip()
+        with open("/sys/fs/cgroup/memory.current") as fh:
+            used = int(fh.read())
+        if limit != "max" and avail is not None:
+            avail = min(avail, (int(limit) - used) / 2**20)
+    except (OSError, ValueError):
+        pass
+    return avail
+
+
+def check_room_for_robots(robots: int, embedded_router: bool = True):
+    """Before anything is forked: can this host hold ``robots`` robot processes?
+    A ConfigError naming the key, instead of a swapping or half-started run."""
+    from core.config import ConfigError
+    need = RUN_BASE_MB + robots * ROBOT_PROCESS_MB
+    avail = available_memory_mb()
+    if avail is not None and need > avail:
+        fit = max(0, int((avail - RUN_BASE_MB) / ROBOT_PROCESS_MB))
+        raise ConfigError(
+            f"'robots' = {robots}: {robots} robot processes need about {need / 1024:.1f} GB "
+            f"({ROBOT_PROCESS_MB} MB each + {RUN_BASE_MB:.0f} MB for world, gate and "
+            f"orchestrator), more than the {avail / 1024:.1f} GB available here (MemAvailable); "
+            f"at most ~{fit} robots fit, or use `subcdm simulate` (one process)")
+    if embedded_router:
+        # the embedded router holds one socket per robot in this process
+        import resource
+        soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+        want = robots + 256
+        if soft != resource.RLIM_INFINITY and soft < want:
+            if hard == resource.RLIM_INFINITY or hard >= want:
+                resource.setrlimit(resource.RLIMIT_NOFILE, (want, hard))
+            else:
+                raise ConfigError(
+                    f"'robots' = {robots}: the embedded router needs ~{want} open files, more "
+                    f"than this process may have (ulimit -n: {soft}, hard limit {hard})")
 
 
 class ForkedProcess:

@@ -41,6 +41,6 @@ def load_scenario(name_or_path: str) -> dict:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
-def apply_scenario(cfg, name_or_path: str):
+def apply_scenario(cfg, name_or_path: str, partial: bool = False):
     """The config with the scenario's overrides (checked like a config file)."""
-    return build(load_scenario(name_or_path), path_of(name_or_path), base=cfg)
+    return build(load_scenario(name_or_path), path_of(name_or_path), base=cfg, partial=partial)
