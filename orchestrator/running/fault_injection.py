@@ -40,19 +40,26 @@ class FaultInjector:
         self.lives = {}
         self.done_until = -2
 
+    def _signal(self, t: int, rid: int, sig, text: str):
+        """Signal robot ``rid``; if its process is gone, say so in the events
+        (the schedule still counts it down: world and gate follow the schedule)."""
+        try:
+            self.signal_fn(rid, sig)
+        except ProcessLookupError as exc:
+            self.event_fn(t + 1, f"robot {rid}: {sig.name} not delivered: {exc}")
+            return
+        self.event_fn(t + 1, text)
+
     def on_tick(self, tick: int):
         """Run every action due at or before the observed ``tick``."""
         for t in range(self.done_until + 1, tick + 1):
             for kind, rid in self.actions.get(t, ()):
                 if kind == "freeze":
-                    self.signal_fn(rid, self.sig.SIGSTOP)
-                    self.event_fn(t + 1, f"robot {rid} down (frozen, SIGSTOP)")
+                    self._signal(t, rid, self.sig.SIGSTOP, f"robot {rid} down (frozen, SIGSTOP)")
                 elif kind == "resume":
-                    self.signal_fn(rid, self.sig.SIGCONT)
-                    self.event_fn(t + 1, f"robot {rid} up (SIGCONT)")
+                    self._signal(t, rid, self.sig.SIGCONT, f"robot {rid} up (SIGCONT)")
                 elif kind == "crash":
-                    self.signal_fn(rid, self.sig.SIGKILL)
-                    self.event_fn(t + 1, f"robot {rid} crashed (SIGKILL)")
+                    self._signal(t, rid, self.sig.SIGKILL, f"robot {rid} crashed (SIGKILL)")
                 elif kind == "respawn":
                     life = self.lives[rid] = self.lives.get(rid, 0) + 1
                     self.respawn_fn(rid, life)

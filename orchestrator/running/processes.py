@@ -197,9 +197,21 @@ class ProcessGroup:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
 
     def signal(self, name: str, sig):
+        """Send ``sig`` to child ``name``; ProcessLookupError (naming it and how
+        it ended) if there is no such live process: a fault that cannot be
+        injected is reported, not skipped in silence."""
         p = self.procs.get(name)
-        if p is not None and p.poll() is None:
-            os.kill(p.pid, sig)
+        if p is None:
+            raise ProcessLookupError(f"no process {name!r} was started")
+        code = p.poll()
+        if code is None:
+            try:
+                os.kill(p.pid, sig)
+                return
+            except ProcessLookupError:
+                code = p.poll()
+        raise ProcessLookupError(f"process {name!r} (pid {p.pid}) is gone"
+                                 + (f" (exit code {code})" if code is not None else ""))
 
     def stop_all(self, grace_s: float = 1.5):
         """SIGCONT (frozen children cannot act on SIGTERM) and SIGTERM every

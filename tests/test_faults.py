@@ -1,0 +1,108 @@
+"""Faults that really happen (issue 13, item 3): a scheduled freeze is a real
+SIGSTOP, seen in the process table (/proc/PID/stat state ``T``) during the
+freeze and not before or after; a fault that cannot be injected (the process
+is gone) is reported, not skipped in silence."""
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+
+from orchestrator.config import build, load
+from orchestrator.emulator import Emulator
+from orchestrator.faults import RESUME_EARLY_TICKS, FaultInjector, fault_schedule
+from orchestrator.procs import ProcessGroup
+
+
+def state_of(pid: int):
+    """The state letter of /proc/PID/stat (R, S, T, Z, ...), None once gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None
+
+
+def test_a_scheduled_freeze_stops_the_robot_process_in_the_process_table():
+    cfg = build({"faults": {"malfunction_prob": 0.5, "malfunction_window_s": 4.0,
+                            "malfunction_min_s": 3.0, "malfunction_max_s": 4.0}},
+                base=load(None, {"strategy": "swarm", "robots": 8, "seed": 11,
+                                 "max_time": 14.0}))
+    down = fault_schedule(cfg)["down"]
+    assert down and len(down) < cfg.robots, "the seed must freeze some robots, not all"
+    em = Emulator(cfg)
+    states = {}                       # observed tick -> {robot: state letter}
+
+    def read_proc(tick, poses, telemetry, monitor):
+        states[tick] = {rid: state_of(em.agent_pid(rid)) for rid in range(cfg.robots)}
+    em.observers.append(read_proc)
+    result = em.run()
+    assert result["status"] == "complete", result.get("error")
+    assert len(states) == cfg.max_ticks
+    for rid in range(cfg.robots):
+        frozen = set()
+        for a, b in down.get(rid, ()):
+            # SIGSTOP once tick a-1 is seen, SIGCONT once the tick before the
+            # early resume is (orchestrator/faults.py)
+            frozen |= set(range(a, max(a, b - RESUME_EARLY_TICKS)))
+        # the signal goes out while its tick is being observed: that tick
+        # (and the one after a SIGCONT) may see either state
+        edges = {t + d for a, b in down.get(rid, ())
+                 for t in (a - 1, max(a, b - RESUME_EARLY_TICKS) - 1) for d in (0, 1)}
+        for tick, seen in states.items():
+            if tick in edges:
+                continue
+            expected = "T" if tick in frozen else "not T"
+            got = seen[rid]
+            assert (got == "T") == (tick in frozen), \
+                f"robot {rid} at tick {tick}: state {got}, expected {expected}"
+            assert got is not None and got != "Z", f"robot {rid} gone at tick {tick}"
+    # some frozen ticks were seen at all (the check above is not vacuous)
+    seen_t = sum(1 for s in states.values() for v in s.values() if v == "T")
+    assert seen_t >= sum(max(0, b - RESUME_EARLY_TICKS - a - 1)
+                         for ivs in down.values() for a, b in ivs)
+
+
+def _exited_child(group: ProcessGroup, name: str):
+    proc = group.spawn(name, "this", [])        # ``python -m this`` prints and exits 0
+    proc.wait(30)
+    return proc
+
+
+def test_signal_reports_a_missing_process():
+    group = ProcessGroup()
+    try:
+        with pytest.raises(ProcessLookupError, match="no process 'agent/3'"):
+            group.signal("agent/3", signal.SIGSTOP)
+        proc = _exited_child(group, "agent/4")
+        with pytest.raises(ProcessLookupError, match=rf"'agent/4' \(pid {proc.pid}\) is gone "
+                                                     r"\(exit code 0\)"):
+            group.signal("agent/4", signal.SIGSTOP)
+        live = group.spawn("agent/5", "http.server", ["--bind", "127.0.0.1", "0"])
+        group.signal("agent/5", signal.SIGSTOP)           # a live one is signalled
+        deadline = time.monotonic() + 5
+        while state_of(live.pid) != "T" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert state_of(live.pid) == "T"
+    finally:
+        group.stop_all()
+
+
+def test_a_fault_on_a_gone_process_is_an_event():
+    """The injector, with the real ProcessGroup's signal: a robot whose process
+    is gone by its freeze gets an event saying the signal was not delivered."""
+    group = ProcessGroup()
+    try:
+        _exited_child(group, "agent/0")
+        events = []
+        schedule = {"down": {0: [(5, 30)]}, "crashes": []}
+        inj = FaultInjector(schedule, lambda rid, sig: group.signal(f"agent/{rid}", sig),
+                            lambda rid, life: None, lambda t, text: events.append((t, text)))
+        inj.on_tick(40)
+    finally:
+        group.stop_all()
+    assert [t for t, _ in events] == [5, 20]
+    assert events[0][1].startswith("robot 0: SIGSTOP not delivered: process 'agent/0'")
+    assert "exit code 0" in events[0][1]
+    assert events[1][1].startswith("robot 0: SIGCONT not delivered")
