@@ -142,10 +142,19 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        code = args.func(args)
     except ConfigError as exc:
         print(f"subcdm: config error: {exc}", file=sys.stderr)
         return 2
+    if argv is None and args.command == "run":
+        # The program itself (not a caller of main): the result is written and
+        # every child reaped, so skip the interpreter's teardown of Zenoh,
+        # Rerun and pyarrow, which took 0.5-0.9 s of the 3 s stop budget on a
+        # loaded machine (measured at 100 robots).
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """``subcdm run`` as a user runs it, in a subprocess: Ctrl-C (SIGINT to its
 process group) and SIGTERM stop every process of the run within 3 s with no
-orphan and a complete results file; a crashed world or range gate is a
+orphan and a complete results file (at 20 robots, and at 100 after a kill -9
+of one robot, which the run survives); a crashed world or range gate is a
 'failed' run with a clear error and a non-zero exit, never a hang; and even a
 SIGKILLed orchestrator leaves no robot process behind."""
 from __future__ import annotations
@@ -31,10 +32,10 @@ def measured(name, value):
 class CliRun:
     """``subcdm run`` in its own session, as a shell would start it."""
 
-    def __init__(self, out_dir, name="life"):
-        self.out_dir, self.name = out_dir, name
+    def __init__(self, out_dir, name="life", robots=ROBOTS):
+        self.out_dir, self.name, self.robots = out_dir, name, robots
         self.proc = subprocess.Popen(
-            [SUBCDM, "run", "--strategy", "distributed", "--robots", str(ROBOTS),
+            [SUBCDM, "run", "--strategy", "distributed", "--robots", str(robots),
              "--black", "0.44", "--seed", "5", "--max-time", str(MAX_TIME),
              "--out", str(out_dir), "--name", name],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -64,7 +65,7 @@ class CliRun:
         ticks (the first progress line) are done."""
         def all_up():      # (a child between fork and exec still shows our argv)
             kids = descendants_of(self.proc.pid)   # world, gate, zygote, its robots
-            return (len(kids) == ROBOTS + 3 and all(run_id_of(a) for a in kids.values())
+            return (len(kids) == self.robots + 3 and all(run_id_of(a) for a in kids.values())
                     and kids)
         kids = wait_until(all_up, timeout, step=0.05)
         assert kids, f"the run's processes did not all start: {self.err()[-2000:]}"
@@ -97,8 +98,8 @@ class CliRun:
 def cli(tmp_path):
     runs = []
 
-    def start(name="life"):
-        run = CliRun(tmp_path, name)
+    def start(name="life", robots=ROBOTS):
+        run = CliRun(tmp_path, name, robots)
         runs.append(run)
         return run
     yield start
@@ -107,6 +108,11 @@ def cli(tmp_path):
         if run.run_id:
             for pid in processes_with(run.run_id):
                 os.kill(pid, signal.SIGKILL)
+
+
+def _ppid(pid):
+    with open(f"/proc/{pid}/stat") as fh:
+        return int(fh.read().rsplit(")", 1)[1].split()[1])
 
 
 def state_of(pid):
@@ -137,7 +143,7 @@ def stopped_within(run, limit, reaped=True):
     return elapsed
 
 
-def assert_complete_up_to_now(result, run):
+def assert_complete_up_to_now(result, run, lost=()):
     missing = [k for k in REQUIRED_KEYS if k not in result]
     assert not missing, f"results file lacks {missing}"
     assert result["run_id"] == run.run_id and result["engine"] == "emulator"
@@ -146,12 +152,14 @@ def assert_complete_up_to_now(result, run):
     assert result["sim_time_s"] == ticks / 10
     assert len(result["dm_robots_per_s"]) == math.ceil(ticks / 10)
     assert len(result["trace_sha256"]) == 64
-    assert result["robots"] == ROBOTS and result["strategy"] == "distributed"
-    assert result["lost_robots"] == [], "robots stopping at the end are not lost"
-    # the tick cut short by the stop is nobody's: no robot late, nothing stale
-    assert result["late_robot_ticks"] == {"world": 0, "gate": 0}
+    assert result["robots"] == run.robots and result["strategy"] == "distributed"
+    assert [x["id"] for x in result["lost_robots"]] == list(lost), \
+        "robots stopping at the end are not lost"
     d = result["dropped_messages"]
     assert (d["world"], d["gate"], d["orchestrator"], d["agents"]) == ({}, {}, 0, 0), d
+    if not lost:
+        # the tick cut short by the stop is nobody's: no robot late, nothing stale
+        assert result["late_robot_ticks"] == {"world": 0, "gate": 0}
 
 
 @pytest.mark.timeout(90)
@@ -173,6 +181,39 @@ def test_interrupt_stops_everything_and_writes_the_result(cli, sig):
     assert_complete_up_to_now(result, run)
     assert "[interrupted]" in run.out()
     assert time.monotonic() - t_sig < 10
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_at_100_robots_a_killed_robot_is_lost_and_ctrl_c_stops_everything(cli):
+    """The two lifecycle faults at the emulator's full size: kill -9 of one of
+    100 robot processes (the run goes on without it), then Ctrl-C of the run:
+    every process gone within the 3 s budget, the result complete so far."""
+    run = cli("life100", robots=100)
+    run.wait_running(timeout=120)
+    # the robots: the zygote's children (they carry its command line)
+    [zygote] = [p for p, argv in run.pids.items() if role_of(argv) == "agent.zygote"
+                and _ppid(p) == run.proc.pid]
+    robots = sorted(p for p in run.pids if _ppid(p) == zygote)
+    assert len(robots) == 100
+    victim_pid = robots[37]
+    os.kill(victim_pid, signal.SIGKILL)
+    # the run goes on: world and gate stop waiting for it after the lease
+    # (1 s); a new progress line (every 100 ticks) shows ticks still coming
+    lines = run.err().count(" t=")
+    assert wait_until(lambda: run.err().count(" t=") > lines or run.proc.poll() is not None, 60)
+    assert run.proc.poll() is None, f"the run ended after the kill: {run.err()[-2000:]}"
+    os.killpg(run.proc.pid, signal.SIGINT)
+    elapsed = stopped_within(run, 3.0)
+    measured("100 robots, Ctrl-C: every process of the run gone after, s", round(elapsed, 2))
+    assert elapsed <= 3.0
+    assert run.proc.returncode == 130
+    result = run.result()
+    assert result["status"] == "interrupted"
+    [lost] = result["lost_robots"]
+    assert_complete_up_to_now(result, run, lost=[lost["id"]])
+    assert lost["exit_code"] == -signal.SIGKILL
+    assert result["robots_down_per_s"][-1] == 1
 
 
 @pytest.mark.timeout(90)

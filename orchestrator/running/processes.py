@@ -213,9 +213,11 @@ class ProcessGroup:
         raise ProcessLookupError(f"process {name!r} (pid {p.pid}) is gone"
                                  + (f" (exit code {code})" if code is not None else ""))
 
-    def stop_all(self, grace_s: float = 1.5):
+    def stop_all(self, grace_s: float = 1.0):
         """SIGCONT (frozen children cannot act on SIGTERM) and SIGTERM every
-        child, wait up to ``grace_s``, then SIGKILL what is left; reap all."""
+        child, wait up to ``grace_s``, then SIGKILL what is left; reap all.
+        (The run's stop budget is 3 s from Ctrl-C to the last process gone:
+        up to 1 s waiting for the final reports, this grace, then the kill.)"""
         live = [p for p in self.procs.values() if p.poll() is None]
         for p in live:
             for sig in (signal.SIGCONT, signal.SIGTERM):
