@@ -24,7 +24,8 @@ def measured(name, value):
 
 def zenohd_path() -> str:
     """The cached zenohd, built by deploy/build-zenohd.sh if missing (~8 min
-    once); skips the test on a machine without cargo."""
+    once). A machine without cargo fails the test with the fix: zenohd is a
+    real part of these tests, not one to skip."""
     env = dict(os.environ, PYTHON=sys.executable)
     quick = subprocess.run([BUILD_SCRIPT, "--check"], env=env, capture_output=True, text=True)
     if quick.returncode == 0 and quick.stdout.strip():
@@ -33,7 +34,8 @@ def zenohd_path() -> str:
     r = subprocess.run([BUILD_SCRIPT], env=env, capture_output=True, text=True, timeout=3600)
     if r.returncode != 0:
         if "cargo not found" in r.stderr:
-            pytest.skip("zenohd needs cargo to build (deploy/build-zenohd.sh)")
+            pytest.fail("zenohd needs cargo to build (deploy/build-zenohd.sh): install Rust "
+                        "(rustup, or Debian's cargo) and rerun")
         raise RuntimeError(f"deploy/build-zenohd.sh failed:\n{r.stderr[-3000:]}")
     measured("zenohd build (deploy/build-zenohd.sh)", f"{time.monotonic() - t0:.0f} s")
     return r.stdout.strip().splitlines()[-1]

@@ -21,16 +21,13 @@ SUBNET = "198.18.0"        # /24 inside 198.18.0.0/15
 
 
 def available() -> str | None:
-    """None if namespaces can be made here, else the reason."""
+    """None if namespaces can be made here, else the reason: only what a
+    developer's machine may lack by design (root, iproute2). A root that then
+    fails to make a namespace is a failing test, not a skipped one."""
     if os.geteuid() != 0:
         return "needs root (ip netns)"
     if not shutil.which("ip"):
         return "needs iproute2 (ip)"
-    name = f"scdmprobe{os.getpid()}"
-    r = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True)
-    if r.returncode != 0:
-        return f"ip netns add failed: {r.stderr.strip()}"
-    subprocess.run(["ip", "netns", "del", name], capture_output=True)
     return None
 
 

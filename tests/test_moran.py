@@ -95,8 +95,8 @@ def test_matches_brute_force(shape, queen, transform):
 @pytest.mark.parametrize("rook", [True, False])
 @pytest.mark.parametrize("transform", ["r", "b"])
 def test_matches_esda(shape, rook, transform):
-    esda = pytest.importorskip("esda")
-    libpysal = pytest.importorskip("libpysal")
+    import esda          # the independent implementation (the test extras)
+    import libpysal
     rng = np.random.default_rng(7)
     g = rng.poisson(1.5, size=shape).astype(float)
     g[: shape[0] // 2, : shape[1] // 2] += 3     # some clustering

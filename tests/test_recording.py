@@ -248,58 +248,64 @@ def _free_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_rerun_connect_streams_the_run_to_a_viewer(tmp_path):
-    """A real viewer (``rerun --headless``, the one that ships with
-    rerun-sdk) receives the run through ``--rerun-connect``. Skipped where the
-    viewer cannot start (it needs a Vulkan adapter, e.g. Mesa's lavapipe)."""
-    from rerun.experimental import ViewerClient
+    """A real Rerun endpoint (``rerun --serve-grpc``, the server that ships with
+    rerun-sdk, the one a viewer connects to; it needs no graphics adapter)
+    receives the run through ``--rerun-connect``: what it saved of the stream
+    equals the run's own .rrd (``rerun rrd compare``), with the recording's id,
+    every tick and the default blueprint's views."""
+    import signal
+    import socket
     import time
+    from rerun.chunk import RrdReader
     port = _free_port()
     url = f"rerun+http://127.0.0.1:{port}/proxy"
-    # its own process group: the `rerun` entry point runs the viewer binary as a
+    received = tmp_path / "received.rrd"
+    # its own process group: the `rerun` entry point runs the binary as a
     # child, which must go too when the test ends
-    viewer = subprocess.Popen([RERUN, "--headless", "--port", str(port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                              env=dict(os.environ, RUST_LOG="error"), start_new_session=True)
+    server = subprocess.Popen([RERUN, "--serve-grpc", "--port", str(port), "--save", str(received)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              env=dict(os.environ, RUST_LOG="warn"), start_new_session=True)
     try:
-        client, deadline = None, time.monotonic() + 60
-        while client is None:
-            if viewer.poll() is not None or time.monotonic() > deadline:
-                pytest.skip("the Rerun viewer cannot start here (no graphics adapter?)")
-            try:
-                client = ViewerClient.connect(url)
-                client.get_state()
-            except Exception:
-                client = None
-                time.sleep(0.5)
+        deadline = time.monotonic() + 60
+        while True:
+            assert server.poll() is None, f"rerun --serve-grpc exited: {server.stderr.read()!r}"
+            with socket.socket() as sock:
+                if sock.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            assert time.monotonic() < deadline, "rerun --serve-grpc does not listen"
+            time.sleep(0.2)
         out = tmp_path / "results"
         assert cli_main(["simulate", "--strategy", "leader", "--robots", "20", "--seed", "3",
                          "--max-time", "20", "--out", str(out), "--quiet", "--name", "live",
                          "--rerun-connect", url]) == 0
         assert (out / "live.rrd").exists()      # the file is written as well
-        expected = recording_id(cfg_for("leader", seed=3, max_time=20.0), "in-process")
-        deadline = time.monotonic() + 30
-        while True:
-            state = client.get_state()
-            recs = {r.store_id.rsplit(":", 1)[-1]: r for r in state.recordings
-                    if r.store_id.startswith("Recording")}
-            rec = recs.get(expected)
-            ticks = rec and {t.name: (t.start, t.end) for t in rec.timelines}.get("tick")
-            if ticks == (0, 199) or time.monotonic() > deadline:
-                break
+        deadline = time.monotonic() + 30        # the server may still be writing
+        while rerun_cli("rrd", "compare", str(received), str(out / "live.rrd"),
+                        check=False).returncode != 0:
+            assert time.monotonic() < deadline, \
+                rerun_cli("rrd", "compare", str(received), str(out / "live.rrd"), check=False).stderr
             time.sleep(0.5)
-        assert ticks == (0, 199), state
-        origins = {v.origin for v in state.views}
-        assert {"/arena", "/plots/dm_robots", "/plots/s", "/events"} <= origins
     finally:
-        import signal
         for sig in (signal.SIGTERM, signal.SIGKILL):
             try:
-                os.killpg(viewer.pid, sig)
+                os.killpg(server.pid, sig)
             except ProcessLookupError:
                 break
             try:
-                viewer.wait(5)
+                server.wait(5)
                 time.sleep(0.2)         # the group's other members get the signal too
             except subprocess.TimeoutExpired:
                 continue
+    expected = recording_id(cfg_for("leader", seed=3, max_time=20.0), "in-process")
+    reader = RrdReader(str(received))   # (a stream saved as received: no footer)
+    [store] = reader.recordings()
+    assert store.recording_id == expected
+    ticks = sorted(t for c in reader.stream(store=store) if c.entity_path == "/arena/robots"
+                   and not c.is_static for t in c.to_record_batch().to_pydict()["tick"])
+    assert ticks == list(range(200))
+    [blueprint] = reader.blueprints()
+    origins = {"/" + o[0] for c in reader.stream(store=blueprint)
+               for o in c.to_record_batch().to_pydict().get("ViewBlueprint:space_origin", [])}
+    assert {"/arena", "/plots/dm_robots", "/plots/s", "/events"} <= origins

@@ -5,11 +5,9 @@ import os
 import numpy as np
 import pytest
 
-pytest.importorskip("matplotlib")
-
-from orchestrator.cli import main                      # noqa: E402
-from orchestrator.reports.figures import accuracy, load_rows, wilson, write_report   # noqa: E402
-from orchestrator.experiments.sweep import load_spec, run_sweep    # noqa: E402
+from orchestrator.cli import main
+from orchestrator.reports.figures import accuracy, load_rows, wilson, write_report
+from orchestrator.experiments.sweep import load_spec, run_sweep
 
 PNG = b"\x89PNG\r\n\x1a\n"
 RATIO_FIGS = ("accuracy_vs_ratio.png", "dm_robots_vs_ratio.png", "convergence_time_vs_ratio.png")
