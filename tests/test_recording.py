@@ -309,3 +309,66 @@ def test_rerun_connect_streams_the_run_to_a_viewer(tmp_path):
     origins = {"/" + o[0] for c in reader.stream(store=blueprint)
                for o in c.to_record_batch().to_pydict().get("ViewBlueprint:space_origin", [])}
     assert {"/arena", "/plots/dm_robots", "/plots/s", "/events"} <= origins
+
+
+# -- --serve-web: loopback unless told otherwise ------------------------------------
+def _listening(port: int) -> set:
+    """Local addresses (hex, as /proc/net/tcp{,6} gives them) listening on ``port``."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as fh:
+            for line in fh.readlines()[1:]:
+                fields = line.split()
+                addr, hexport = fields[1].rsplit(":", 1)
+                if fields[3] == "0A" and int(hexport, 16) == port:   # 0A: LISTEN
+                    found.add(addr)
+    return found
+
+
+LOOPBACK, ANY = "0100007F", "00000000"
+
+
+@pytest.mark.parametrize("bind", [None, "0.0.0.0"])
+def test_serve_web_listens_on_loopback_unless_told_otherwise(bind):
+    import urllib.request
+    web, grpc = _free_port(), _free_port()
+    kw = {} if bind is None else {"web_bind": bind}
+    rec = Recording(cfg_for(), "in-process", serve_web=True, web_port=web, grpc_port=grpc, **kw)
+    try:
+        want = {ANY} if bind == "0.0.0.0" else {LOOPBACK}
+        assert _listening(grpc) == want, "the run's gRPC server"
+        assert _listening(web) == want, "the web viewer's page"
+        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10) as page:
+            assert page.status == 200
+        assert f":{web}/?url=rerun+http://" in rec.web_url and f":{grpc}/proxy" in rec.web_url
+        if bind is None:
+            assert rec.web_url.startswith(f"http://127.0.0.1:{web}/")
+        proc = rec.web_proc
+    finally:
+        rec.stop_serving()
+    assert proc.returncode is not None and rec.web_proc is None
+    import time
+    deadline = time.monotonic() + 5            # the binary, the wrapper's child, too
+    while _listening(web) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _listening(web), "the web viewer's page is still served"
+
+
+def test_web_bind_flag_defaults_to_loopback():
+    from orchestrator.cli import build_parser
+    for command in ("simulate", "run"):
+        assert build_parser().parse_args([command]).web_bind == "127.0.0.1"
+        assert build_parser().parse_args([command, "--web-bind", "0.0.0.0"]).web_bind == "0.0.0.0"
+
+
+def test_serve_web_on_a_taken_port_is_bad_input(tmp_path):
+    import socket
+    from core.config import ConfigError
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(ConfigError, match=f"127.0.0.1:{port}"):
+            Recording(cfg_for(), "in-process", serve_web=True, web_port=port,
+                      grpc_port=_free_port(), rrd_path=str(tmp_path / "x.rrd"))
+    assert not (tmp_path / "x.rrd").exists(), "nothing written before the check"

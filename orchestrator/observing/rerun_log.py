@@ -458,17 +458,24 @@ def _level(text: str) -> str:
 
 
 # -- sinks and the CLI -------------------------------------------------------
+WEB_BIND = "127.0.0.1"     # --serve-web listens here unless --web-bind says otherwise
+
+
 class Recording:
     """A RecordingStream with its sinks, plus the recorder observer."""
 
     def __init__(self, cfg, engine: str, *, rrd_path=None, spawn=False, connect_url=None,
                  serve_web=False, links=False, batch_ticks=500, live_flush_s=0.25,
-                 web_port=None, grpc_port=None):
+                 web_port=None, grpc_port=None, web_bind=WEB_BIND):
         import rerun as rr
         self.cfg = cfg
         self.rrd_path = rrd_path
         self.serve_web = serve_web
         self.web_url = None
+        self.web_proc = None
+        if serve_web:      # before anything is written: a taken port is bad input
+            for port in (grpc_port or 9876, web_port or 9090):
+                _check_free(web_bind, port)
         # send_properties=False: the default properties carry the wall-clock
         # start time, which would make two identical runs' recordings differ
         # batcher NEVER: the few rows logged one by one (the static content)
@@ -489,15 +496,18 @@ class Recording:
         if connect_url:
             sinks.append(rr.GrpcSink(connect_url))
         if serve_web:
-            server = rr.GrpcServerSink(port=grpc_port or 9876)
-            sinks.append(server)
-            self.grpc_uri = server.uri.replace("0.0.0.0", "127.0.0.1")
+            # the run's data and the viewer's page only on ``web_bind``
+            # (loopback unless --web-bind says otherwise)
+            host = _url_host(web_bind)
+            grpc_port = grpc_port or 9876
+            sinks.append(rr.GrpcServerSink(bind_ip=web_bind, port=grpc_port))
+            self.grpc_uri = f"rerun+http://{host}:{grpc_port}/proxy"
         bp = blueprint(cfg)
         self.rec.set_sinks(*sinks, default_blueprint=bp)
         if serve_web:
-            rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=self.grpc_uri)
             port = web_port or 9090
-            self.web_url = f"http://localhost:{port}/?url={self.grpc_uri}"
+            self.web_proc = _serve_web_viewer(web_bind, port, self.grpc_uri)
+            self.web_url = f"http://{host}:{port}/?url={self.grpc_uri}"
         self.rec.send_recording_name(f"{cfg.strategy} b{cfg.black:.2f} n{cfg.robots} s{cfg.seed}")
         live = spawn or bool(connect_url) or serve_web
         self.recorder = Recorder(cfg, self.rec, links=links, batch_ticks=batch_ticks,
@@ -516,6 +526,79 @@ class Recording:
         if not self.serve_web:
             self.rec.disconnect()
 
+    def stop_serving(self):
+        """The end of --serve-web: the gRPC server and the viewer's page go."""
+        self.rec.disconnect()
+        proc, self.web_proc = self.web_proc, None
+        if proc is not None:
+            import signal
+            import subprocess
+            for sig in (signal.SIGTERM, signal.SIGKILL):
+                try:
+                    os.killpg(proc.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    proc.wait(3.0)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+
+
+def _url_host(bind: str) -> str:
+    """Where a browser on this host finds a server bound to ``bind``."""
+    if bind in ("0.0.0.0", "::", ""):
+        import socket
+        return socket.gethostname()
+    return f"[{bind}]" if ":" in bind else bind
+
+
+def _check_free(bind: str, port: int):
+    import socket
+    from core.config import ConfigError
+    with socket.socket(socket.AF_INET6 if ":" in bind else socket.AF_INET) as sock:
+        try:
+            sock.bind((bind, port))
+        except OSError as exc:
+            raise ConfigError(f"--serve-web: cannot listen on {bind}:{port} "
+                              f"({exc.strerror}; another run or viewer?)") from None
+
+
+def _rerun_binary() -> str:
+    """The viewer binary itself (the ``rerun`` script only wraps it in a child
+    that would outlive us): so that die-with-parent reaches the server."""
+    if os.environ.get("RERUN_CLI_PATH"):
+        return os.environ["RERUN_CLI_PATH"]
+    import rerun_cli
+    return os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")
+
+
+def _serve_web_viewer(bind: str, port: int, grpc_uri: str):
+    """Rerun's web viewer page, served by the ``rerun`` binary of rerun-sdk
+    bound to ``bind`` (the SDK's own serve_web_viewer binds every interface).
+    Given the gRPC URL it serves only the page; it dies with this process."""
+    import socket
+    import subprocess
+    from core.zenoh_session import die_with_parent
+    proc = subprocess.Popen([_rerun_binary(), "--serve-web",
+                             "--bind", bind, "--web-viewer-port", str(port), grpc_uri],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env=dict(os.environ, RUST_LOG="warn"),
+                            start_new_session=True, preexec_fn=die_with_parent)
+    probe = "127.0.0.1" if bind in ("0.0.0.0", "") else ("::1" if bind == "::" else bind)
+    deadline = time.monotonic() + 30.0
+    while True:
+        if proc.poll() is not None:
+            raise RuntimeError(f"rerun --serve-web exited with code {proc.returncode}: "
+                               f"{proc.stderr.read().decode(errors='replace')[-500:]}")
+        with socket.socket(socket.AF_INET6 if ":" in probe else socket.AF_INET) as sock:
+            if sock.connect_ex((probe, port)) == 0 and proc.poll() is None:
+                return proc
+        if time.monotonic() > deadline:
+            proc.kill()
+            raise RuntimeError(f"rerun --serve-web does not listen on {bind}:{port}")
+        time.sleep(0.1)
+
 
 def add_recording_flags(p):
     """The recording flags of ``subcdm run`` and ``subcdm simulate``."""
@@ -525,7 +608,10 @@ def add_recording_flags(p):
                    help="stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
     g.add_argument("--serve-web", dest="serve_web", action="store_true",
                    help="serve the run over gRPC to Rerun's web viewer (kept up after the run "
-                        "until Ctrl-C)")
+                        "until Ctrl-C), on loopback only unless --web-bind says otherwise")
+    g.add_argument("--web-bind", dest="web_bind", default=WEB_BIND, metavar="ADDR",
+                   help="address --serve-web listens on (default 127.0.0.1; 0.0.0.0 = every "
+                        "interface: anyone who can reach this host sees the run)")
     g.add_argument("--rrd", metavar="PATH", help="save the recording here "
                    "(default: <out>/<run>.rrd next to the result)")
     g.add_argument("--no-rrd", dest="no_rrd", action="store_true", help="do not save a recording")
@@ -544,7 +630,8 @@ def start_recording(args, cfg, name: str, engine: str):
     if not (rrd or spawn or connect or web):
         return None
     r = Recording(cfg, engine, rrd_path=rrd, spawn=spawn, connect_url=connect, serve_web=web,
-                  links=getattr(args, "rerun_links", False))
+                  links=getattr(args, "rerun_links", False),
+                  web_bind=getattr(args, "web_bind", WEB_BIND))
     if r.web_url:
         print(f"Rerun web viewer: {r.web_url}", file=sys.stderr)
     return r
@@ -573,4 +660,4 @@ def serve_recording(recording) -> None:
             time.sleep(1.0)
     except KeyboardInterrupt:
         pass
-    recording.rec.disconnect()
+    recording.stop_serving()
