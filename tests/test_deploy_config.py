@@ -300,3 +300,14 @@ def test_readme_documents_every_variable_and_port():
         assert name in text, f"deploy/README.md does not mention {name}"
     assert str(ZENOH_PORT) in text and "30447" in text
     assert re.search(r"threat model", text, re.I)
+
+
+def test_no_instructions_make_secrets_world_readable():
+    """Secrets stay mode 0600 (orchestrator/deployment/acl.py writes them so); nothing
+    in deploy/ or the README tells an operator to open them to every user."""
+    world_readable = re.compile(r"chmod\s+(-R\s+)?(a\+r|o\+r|\+r|[0-7]?[0-7][0-7][4-7]\b)")
+    for parts in (("deploy", "README.md"), ("README.md",), ("deploy", "compose.yaml"),
+                  ("deploy", "entrypoint.sh"), ("deploy", "Dockerfile")):
+        text = read(*parts)
+        assert not world_readable.search(text), (parts, world_readable.search(text).group(0))
+    assert "sudo chown 10001" in read("deploy", "README.md")
