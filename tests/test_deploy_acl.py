@@ -59,13 +59,14 @@ class Attack:
         w = self.witness
         self.handles = [
             w.declare_subscriber(P.key(run, "**"), self._witness),
-            w.liveliness().declare_subscriber(P.key(run, "alive/**"), self._token),
+            # (alive/*/*: what the recorder user may watch; alive/** is refused)
+            w.liveliness().declare_subscriber(P.key(run, "alive/*/*"), self._token),
         ]
-        a = self.attacker_s
-        for key in (P.robot_key(run, victim, "in"), P.robot_key(run, victim, "out"),
-                    P.key(run, "world/frame"), P.key(run, "gate/commands"), P.key(run, "**"),
-                    "**"):
-            self.handles.append(a.declare_subscriber(key, self._eavesdrop))
+        for a in (self.attacker_s, self.claimer):
+            for key in (P.robot_key(run, victim, "in"), P.robot_key(run, victim, "out"),
+                        P.key(run, "world/frame"), P.key(run, "gate/commands"),
+                        P.key(run, "**"), "**"):
+                self.handles.append(a.declare_subscriber(key, self._eavesdrop))
 
     def _witness(self, sample):
         if MARK in sample.payload.to_bytes():
@@ -115,17 +116,32 @@ class Attack:
                     "status", run, t, kind="world", status="finished", x="attack"),
                 P.key(run, "event"): lambda t: P.encode("event", run, t, text="x", x="attack"),
             }
-            tokens = [a.liveliness().declare_token(P.alive_key(run, "agent", 50)),
-                      a.liveliness().declare_token(P.alive_key(run, "world", 1))]
-            spoof_config = a.declare_queryable(
-                P.key(run, "config"), lambda q: q.reply(q.key_expr, b'{"x":"attack"}'))
+            # the shared claim credential may only claim: it tries all the same
+            c = self.claimer
+            tokens, spoofs = [], []
+            for s in (a, c):
+                tokens += [s.liveliness().declare_token(P.alive_key(run, "agent", 50)),
+                           s.liveliness().declare_token(P.alive_key(run, "world", 1))]
+                spoofs.append(s.declare_queryable(
+                    P.key(run, "config"), lambda q: q.reply(q.key_expr, b'{"x":"attack"}')))
             for i in range(10):
                 for key, make in forged.items():
                     for t in (tick + i, tick + i + 1):
                         a.put(key, make(t))
-                # the claim user may only claim
-                self.claimer.put(P.key(run, "ctl"), P.encode("ctl", run, tick, op="stop", x="attack"))
+                        c.put(key, make(t))
+                c.put(P.robot_key(run, v, "status"),
+                      P.encode("status", run, tick, kind="probe", status="x", x="attack"))
                 time.sleep(0.05)
+            # nor read the run's config (it carries nothing secret, but the
+            # claim user needs only its claim)
+            # what it may do: claim (a malformed claim here, answered with an
+            # error by the orchestrator of the external topology): its link is up
+            self.claim_answers = [r.err is not None for r in c.get(
+                P.key(run, "claim"), payload=b"{}", timeout=2.0)]
+            # (its own spoofing queryable answers it locally: not the run's)
+            self.claimer_config_replies = [
+                r.ok.payload.to_bytes() for r in c.get(P.key(run, "config"), timeout=2.0)
+                if r.ok is not None and MARK not in r.ok.payload.to_bytes()]
             # allowed: robot 3's own status key (the orchestrator drops it as
             # not a report, and counts it)
             a.put(P.robot_key(run, me, "status"),
@@ -134,9 +150,8 @@ class Attack:
                                                                          timeout=2.0) if r.ok]
             self.config_replies = replies
             time.sleep(0.5)
-            spoof_config.undeclare()
-            for tok in tokens:
-                tok.undeclare()
+            for h in spoofs + tokens:
+                h.undeclare()
         except Exception as exc:   # pragma: no cover - reported by the test
             self.errors.append(repr(exc))
         finally:
@@ -241,6 +256,7 @@ def test_robot_credentials_cannot_publish_on_other_keys(kind, topology, tmp_path
     assert attack.tokens_seen == []
     assert len(attack.config_replies) == 1 and b"attack" not in attack.config_replies[0]
     assert attack.eavesdropped == 0
+    assert attack.claimer_config_replies == []
     # ... and the run is unaffected
     assert result["status"] == "complete", result.get("error")
     assert result["trace_sha256"] == reference["trace_sha256"]
@@ -250,6 +266,7 @@ def test_robot_credentials_cannot_publish_on_other_keys(kind, topology, tmp_path
     assert result["lost_robots"] == []
     if topology == "external":
         # every robot got its id and its own password from the orchestrator
-        assert result["claims"] == {"granted": cfg.robots, "refused": 0}
+        assert result["claims"] == {"granted": cfg.robots, "refused": 1}
+        assert attack.claim_answers == [True], "the claim user's one allowed query"
         assert codes == {"world": 0, "gate": 0, "robots": 0}, "each ends cleanly with the run"
     print(json.dumps({"kind": kind, "witnessed": attack.witnessed}))
