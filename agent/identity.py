@@ -85,8 +85,12 @@ def parse_ids(spec: str) -> list:
 def claim_id(session, run: str, want: int = -1, timeout_s: float = 60.0,
              nonce: str | None = None) -> dict:
     """Ask the orchestrator for a robot id; retries until it answers or the
-    timeout. The reply: {"id": k, "user": "robot-k", "password": str or None}."""
-    nonce = nonce or uuid.uuid4().hex
+    timeout. The reply: {"id": k, "user": "robot-k", "password": str or None}.
+    The nonce names the claimant: $SUBCDM_CLAIM_NONCE if set (stable across
+    a restart, so the robot gets its id back), else a random one."""
+    nonce = nonce or os.environ.get("SUBCDM_CLAIM_NONCE") or uuid.uuid4().hex
+    if not 8 <= len(nonce) <= 128:
+        raise ValueError(f"SUBCDM_CLAIM_NONCE must have 8..128 characters, got {len(nonce)}")
     payload = P.encode("claim", run, 0, id=int(want), nonce=nonce)
     deadline = time.monotonic() + timeout_s
     last = "no reply"

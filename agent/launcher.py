@@ -21,6 +21,7 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 
 from agent.identity import parse_ids
 from core.zenoh_session import AGENT_ZENOH_RUNTIME, add_zenoh_flags, die_with_parent
@@ -52,6 +53,8 @@ class Launcher:
         self.stop = threading.Event()
         self.env = dict(os.environ)
         self.env.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
+        self.env.pop("SUBCDM_CLAIM_NONCE", None)   # never one claimant for several slots
+        self.token = uuid.uuid4().hex
         self.logs = []
 
     def log(self, text):
@@ -69,9 +72,13 @@ class Launcher:
     def start(self, slot):
         life = self.lives.get(slot, 0)
         out = self._out(slot)
+        env = self.env
+        if self.specs[slot].startswith("claim"):
+            # one claimant per slot: a restarted robot claims its own id again
+            env = dict(env, SUBCDM_CLAIM_NONCE=f"{self.token}-{slot}")
         self.procs[slot] = subprocess.Popen(
             child_argv(self.args, self.specs[slot], life), stdin=subprocess.DEVNULL,
-            stdout=out, stderr=subprocess.STDOUT if out else None, env=self.env,
+            stdout=out, stderr=subprocess.STDOUT if out else None, env=env,
             preexec_fn=die_with_parent, close_fds=True)
 
     def run(self) -> int:

@@ -46,23 +46,81 @@ def test_id_ranges():
             parse_ids(bad)
 
 
-def test_claims_grant_free_ids_once_per_claim():
-    now = [0.0]
+def test_claims_grant_only_unclaimed_ids_and_one_per_claimant():
     alive = set()
-    c = IdClaims("r", 4, lambda: set(alive), passwords={"robot-2": "pw2"}, hold_s=30,
-                 clock=lambda: now[0])
+    c = IdClaims("r", 4, lambda: set(alive), passwords={"robot-2": "pw2"})
     assert c.grant("n0000000") == 0
-    assert c.grant("n0000000") == 0, "a retried claim gets the same id"
+    assert c.grant("n0000000") == 0, "a retried claim (or a restart) gets the same id"
     assert c.grant("n1111111", want=2) == 2, "a wanted id, if free"
     assert c.grant("n2222222", want=2) == 1, "else the lowest free one"
-    alive.add(3)
+    alive.add(3)                      # a fixed-id robot joined
     assert c.grant("n3333333") is None, "an alive id is not free"
     assert c.refused == 1
-    now[0] = 31.0          # robot 0 never came: its id is free again after the hold
-    assert c.grant("n4444444") == 0
-    alive.add(0)
-    now[0] = 100.0
-    assert c.grant("n5555555") == 1, "holds expire; alive ids stay taken"
+    # robot 0's claimant never joined: its id stays its own, never re-granted
+    assert c.grant("n4444444", want=0) is None
+    assert c.grant("n0000000") == 0
+    # a claimant whose robot is alive gets nothing more: its password is not
+    # handed to a second process with the same nonce
+    alive.add(2)
+    assert c.grant("n1111111") is None
+    alive.discard(2)                  # it went down: its claimant may come back
+    assert c.grant("n1111111") == 2
+    assert c.refused == 3
+    assert sorted(c.granted) == [0, 1, 2] and len(c.by_nonce) == 3
+
+
+@pytest.mark.timeout(180)
+def test_a_restarted_claiming_robot_gets_its_own_id_back(tmp_path):
+    """Real claims over the embedded router: ``agent.launcher --claim 4
+    --restart`` joins a run; one robot is killed mid-run and restarted by the
+    launcher as the same claimant (its slot's nonce): it gets its own id back
+    and rejoins, and no fifth id is handed out."""
+    import threading
+    from core.config import build
+    from orchestrator.deployment.external import ExternalEmulator
+    from proctable import children_of, wait_until
+    # long enough for the restart (~1-2 s wall) and no decision ending it first
+    cfg = build({"strategy": "swarm", "robots": 4, "seed": 3, "max_time": 400.0,
+                 "decision": {"hold_s": 10000.0}})
+    em = ExternalEmulator(cfg, spawn_agents=False, run_id=f"claims-{os.getpid()}")
+    launcher = {}
+
+    def start_launcher():
+        ep = wait_until(lambda: em.endpoint, 60)
+        env = dict(os.environ)
+        env.pop("SUBCDM_CREDENTIALS", None)          # the embedded router has no auth
+        launcher["proc"] = subprocess.Popen(
+            [sys.executable, "-m", "agent.launcher", "--connect", ep, "--run", em.run_id,
+             "--claim", "4", "--restart", "--log-dir", str(tmp_path / "logs")],
+            env=env, stderr=subprocess.DEVNULL, start_new_session=True)
+    killed = {}
+
+    def kill_one(tick, poses, telemetry, monitor):
+        if tick == 50 and not killed:
+            kids = children_of(launcher["proc"].pid)
+            pid = sorted(kids)[1]
+            os.kill(pid, signal.SIGKILL)
+            killed["pid"] = pid
+    em.observers.append(kill_one)
+    t = threading.Thread(target=start_launcher, daemon=True)
+    t.start()
+    try:
+        result = em.run()
+    finally:
+        t.join(5)
+        p = launcher.get("proc")
+        if p is not None and p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+    assert killed, "no robot was killed"
+    assert result["status"] == "complete", result.get("error")
+    [lost] = result["lost_robots"]
+    assert result["lost_robot_outcomes"] == {str(lost["id"]): "rejoined"}
+    assert result["claims"]["granted"] == 4, "the restart was the same claimant"
 
 
 def test_credentials_files(tmp_path, monkeypatch):

@@ -1,11 +1,16 @@
 """Robot ids handed out by the orchestrator (``subcdm/<run>/claim``).
 
 A robot process started with ``--id claim`` (or ``claim:<wanted id>``) asks
-this queryable for an id. The orchestrator grants the wanted id if it is free,
-else the lowest free one; an id is free when no robot of that id is alive
-(liveliness) and it was not granted in the last ``hold_s`` seconds (the time
-for the claimer to connect and declare its token). The same claim (nonce)
-gets the same answer, so a retried query does not take a second id.
+this queryable for an id. A claimant is its nonce (random per process, or
+$SUBCDM_CLAIM_NONCE: the launcher's slot, a container's host name, so that a
+restarted robot is the same claimant). The rules:
+- an id is handed out only if it is unclaimed (never granted to another
+  claimant in this run, however long that one takes to join) and no robot of
+  that id is alive (a fixed-id robot, liveliness);
+- the wanted id if it is free, else the lowest free one;
+- at most one id per claimant: the same nonce gets the same id again (a
+  retried query, a restart), but only while that robot is not alive, so that
+  a claim cannot hand a live robot's password to a second process.
 
 With credentials for the robots (a ``user:password`` file), the reply also
 carries ``robot-<id>``'s password, so a claimer needs only the ``claim``
@@ -14,9 +19,10 @@ credential, which may do nothing else (see orchestrator/deployment/acl.py).
 from __future__ import annotations
 
 import threading
-import time
 
 from core import protocol as P
+
+NONCE_MIN, NONCE_MAX = 8, 128
 
 
 def read_passwords(path) -> dict:
@@ -33,31 +39,29 @@ def read_passwords(path) -> dict:
 
 
 class IdClaims:
-    def __init__(self, run: str, robots: int, alive_ids, passwords=None, hold_s: float = 30.0,
-                 clock=time.monotonic):
+    def __init__(self, run: str, robots: int, alive_ids, passwords=None):
         self.run, self.robots = run, robots
         self.alive_ids = alive_ids          # () -> set of live robot ids (ints)
         self.passwords = passwords or {}
-        self.hold_s = hold_s
-        self.clock = clock
         self.lock = threading.Lock()
-        self.granted = {}                   # id -> (time, nonce)
+        self.granted = {}                   # id -> nonce, for the whole run
         self.by_nonce = {}                  # nonce -> id
         self.refused = 0
 
     def grant(self, nonce: str, want: int = -1):
-        """The id for claim ``nonce`` (None if every id is taken)."""
-        now = self.clock()
+        """The id for claimant ``nonce``, or None (every id claimed or alive,
+        or this claimant's robot is alive already)."""
         alive = self.alive_ids()
         with self.lock:
             if nonce in self.by_nonce:
-                return self.by_nonce[nonce]
+                rid = self.by_nonce[nonce]
+                if rid in alive:
+                    self.refused += 1
+                    return None
+                return rid
 
             def free(rid):
-                if rid in alive:
-                    return False
-                held = self.granted.get(rid)
-                return held is None or now - held[0] > self.hold_s
+                return rid not in alive and rid not in self.granted
 
             if 0 <= want < self.robots and free(want):
                 rid = want
@@ -66,10 +70,7 @@ class IdClaims:
             if rid is None:
                 self.refused += 1
                 return None
-            old = self.granted.get(rid)
-            if old is not None:
-                self.by_nonce.pop(old[1], None)
-            self.granted[rid] = (now, nonce)
+            self.granted[rid] = nonce
             self.by_nonce[nonce] = rid
             return rid
 
@@ -79,8 +80,9 @@ class IdClaims:
             payload = query.payload
             msg = P.decode(payload.to_bytes() if payload is not None else b"", "claim", self.run)
             nonce = msg.get("nonce")
-            if not isinstance(nonce, str) or not 8 <= len(nonce) <= 64:
-                raise P.ProtocolError("claim: nonce must be a string of 8..64 characters")
+            if not isinstance(nonce, str) or not NONCE_MIN <= len(nonce) <= NONCE_MAX:
+                raise P.ProtocolError(f"claim: nonce must be a string of {NONCE_MIN}.."
+                                      f"{NONCE_MAX} characters")
         except P.ProtocolError as exc:
             with self.lock:
                 self.refused += 1
@@ -88,7 +90,7 @@ class IdClaims:
             return
         rid = self.grant(nonce, msg["id"])
         if rid is None:
-            query.reply_err(f"no free robot id among {self.robots}".encode())
+            query.reply_err(f"no unclaimed robot id among {self.robots} for this claim".encode())
             return
         user = f"robot-{rid}"
         query.reply(query.key_expr, P.encode("claim", self.run, 0, id=rid, nonce=nonce, user=user,
