@@ -307,7 +307,10 @@ def validate(tasks: list):
         k = canonical(t["point"])
         if k not in seen:
             seen.add(k)
-            config_for(t)
+            cfg = config_for(t)
+            if t["engine"] == "emulator":     # one robot process each, on this host
+                from orchestrator.running.processes import check_room_for_robots
+                check_room_for_robots(cfg.robots)
 
 
 def fixed_s_of(row: dict) -> int:
