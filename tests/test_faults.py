@@ -4,6 +4,7 @@ freeze and not before or after; a fault that cannot be injected (the process
 is gone) is reported, not skipped in silence."""
 from __future__ import annotations
 
+import os
 import signal
 import time
 
@@ -106,3 +107,55 @@ def test_a_fault_on_a_gone_process_is_an_event():
     assert events[0][1].startswith("robot 0: SIGSTOP not delivered: process 'agent/0'")
     assert "exit code 0" in events[0][1]
     assert events[1][1].startswith("robot 0: SIGCONT not delivered")
+
+
+def _unscheduled_fault(sig):
+    """A real-time run in which robot 3 gets ``kill -STOP`` / ``kill -9`` by
+    hand at tick 60 (no schedule knows it): (result, what the test saw)."""
+    cfg = build({"emulator": {"clock": "realtime", "speed": 2.0}},
+                base=load(None, {"strategy": "swarm", "robots": 8, "seed": 5,
+                                 "max_time": 20.0}))
+    assert not fault_schedule(cfg)["down"]
+    em = Emulator(cfg)
+    victim, at = 3, 60
+    hit = {}
+
+    def fault(tick, poses, telemetry, monitor):
+        if tick == at and not hit:
+            pid = em.agent_pid(victim)
+            os.kill(pid, getattr(signal, sig))
+            hit["pid"], hit["tick"] = pid, tick
+            if sig == "SIGSTOP":
+                deadline = time.monotonic() + 2
+                while state_of(pid) != "T" and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                hit["state"] = state_of(pid)
+    em.observers.append(fault)
+    result = em.run()
+    assert hit, "the fault was not injected"
+    if sig == "SIGSTOP":
+        assert hit["state"] == "T"
+    return cfg, result, victim, at
+
+
+@pytest.mark.parametrize("sig", ["SIGSTOP", "SIGKILL"])
+def test_a_fault_outside_the_schedule_is_noticed_and_survived(sig):
+    """Late, then lost through the transport (its lease), and the run goes on."""
+    cfg, result, victim, at = _unscheduled_fault(sig)
+    assert result["status"] == "complete", result.get("error")
+    assert result["ticks"] == cfg.max_ticks, "the run went on to its end"
+    if sig == "SIGSTOP":
+        # a frozen robot's link stays up until its lease ends: late first;
+        # a killed one's closes at once, so it is lost at once
+        assert result["late_robot_ticks"]["world"] >= 1, "late before lost"
+    [lost] = result["lost_robots"]
+    assert lost["id"] == victim and lost["tick"] >= at
+    assert result["robots_down_per_s"][-1] == 1
+
+
+@pytest.mark.xfail(strict=True, reason="issue 13.3, the lead's part (new world loop): a loss "
+                   "out of the schedule is not yet an event; remove this mark with it")
+def test_a_fault_outside_the_schedule_is_an_event():
+    cfg, result, victim, at = _unscheduled_fault("SIGSTOP")
+    texts = [e["text"] for e in result["events"] if e["tick"] >= at]
+    assert any(f"robot {victim}" in t and "lost" in t for t in texts), texts
