@@ -33,30 +33,42 @@ def test_a_scheduled_freeze_stops_the_robot_process_in_the_process_table():
     down = fault_schedule(cfg)["down"]
     assert down and len(down) < cfg.robots, "the seed must freeze some robots, not all"
     em = Emulator(cfg)
+    frozen = {rid: set() for rid in range(cfg.robots)}
+    edges = {rid: set() for rid in range(cfg.robots)}
+    for rid, ivs in down.items():
+        for a, b in ivs:
+            # SIGSTOP once tick a-1 is seen, SIGCONT once the tick before the
+            # early resume is (orchestrator/faults.py)
+            frozen[rid] |= set(range(a, max(a, b - RESUME_EARLY_TICKS)))
+            # the signal goes out while its tick is being observed: that tick
+            # (and the one after a SIGCONT) may see either state
+            edges[rid] |= {t + d for t in (a - 1, max(a, b - RESUME_EARLY_TICKS) - 1)
+                           for d in (0, 1)}
     states = {}                       # observed tick -> {robot: state letter}
 
     def read_proc(tick, poses, telemetry, monitor):
-        states[tick] = {rid: state_of(em.agent_pid(rid)) for rid in range(cfg.robots)}
+        # Observed ticks can come in a burst (the world runs ahead of the
+        # orchestrator), microseconds after a signal: allow the kernel up to
+        # 0.5 s to deliver it before taking the state.
+        seen = {}
+        for rid in range(cfg.robots):
+            pid, want = em.agent_pid(rid), tick in frozen[rid]
+            deadline = time.monotonic() + (0.0 if tick in edges[rid] else 0.5)
+            while (state_of(pid) == "T") != want and time.monotonic() < deadline:
+                time.sleep(0.002)
+            seen[rid] = state_of(pid)
+        states[tick] = seen
     em.observers.append(read_proc)
     result = em.run()
     assert result["status"] == "complete", result.get("error")
     assert len(states) == cfg.max_ticks
     for rid in range(cfg.robots):
-        frozen = set()
-        for a, b in down.get(rid, ()):
-            # SIGSTOP once tick a-1 is seen, SIGCONT once the tick before the
-            # early resume is (orchestrator/faults.py)
-            frozen |= set(range(a, max(a, b - RESUME_EARLY_TICKS)))
-        # the signal goes out while its tick is being observed: that tick
-        # (and the one after a SIGCONT) may see either state
-        edges = {t + d for a, b in down.get(rid, ())
-                 for t in (a - 1, max(a, b - RESUME_EARLY_TICKS) - 1) for d in (0, 1)}
         for tick, seen in states.items():
-            if tick in edges:
+            if tick in edges[rid]:
                 continue
-            expected = "T" if tick in frozen else "not T"
+            expected = "T" if tick in frozen[rid] else "not T"
             got = seen[rid]
-            assert (got == "T") == (tick in frozen), \
+            assert (got == "T") == (tick in frozen[rid]), \
                 f"robot {rid} at tick {tick}: state {got}, expected {expected}"
             assert got is not None and got != "Z", f"robot {rid} gone at tick {tick}"
     # some frozen ticks were seen at all (the check above is not vacuous)
