@@ -10,10 +10,11 @@ import time
 
 import pytest
 
-from orchestrator.config import build, load
-from orchestrator.emulator import Emulator
-from orchestrator.faults import RESUME_EARLY_TICKS, FaultInjector, fault_schedule
-from orchestrator.procs import ProcessGroup
+from core.config import build, load
+from core.faults import fault_schedule
+from orchestrator.running.emulator import Emulator
+from orchestrator.running.fault_injection import RESUME_EARLY_TICKS, FaultInjector
+from orchestrator.running.processes import ProcessGroup
 
 
 def state_of(pid: int):
@@ -38,7 +39,7 @@ def test_a_scheduled_freeze_stops_the_robot_process_in_the_process_table():
     for rid, ivs in down.items():
         for a, b in ivs:
             # SIGSTOP once tick a-1 is seen, SIGCONT once the tick before the
-            # early resume is (orchestrator/faults.py)
+            # early resume is (orchestrator/running/fault_injection.py)
             frozen[rid] |= set(range(a, max(a, b - RESUME_EARLY_TICKS)))
             # the signal goes out while its tick is being observed: that tick
             # (and the one after a SIGCONT) may see either state
