@@ -130,6 +130,10 @@ SIGNED = {"faults.respawn_after_s", "faults.leader_down_at_s"}   # negative = of
 POSITIVE = {"max_time", "arena.size", "arena.tile", "body.diameter", "body.mass",
             "body.wheel_base", "emulator.speed", "emulator.deadline_s",
             "emulator.start_timeout_s"}
+# Zenoh links expire after the lease: measured with 20 robots at load ~20,
+# 250 ms crawled (440 late robot-ticks in 118 ticks), 100 ms lost the world
+# within 3 s, 1 ms never started; 500 ms ran clean with 20 and 100 robots.
+INT_MIN = {"emulator.lease_ms": 500}
 S_LIMIT = 32767          # the trace stores s as int16 (orchestrator/trace.py)
 MAX_TILES = 10_000_000   # the floor holds 9 bytes a tile (and the recorder an image of it)
 
@@ -142,7 +146,7 @@ def _check_value(name: str, value, default, source: str):
     elif isinstance(default, int) and name != "leader_id":
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        low = 0 if name in NON_NEGATIVE_INT or name == "seed" else 1
+        low = INT_MIN.get(name, 0 if name in NON_NEGATIVE_INT or name == "seed" else 1)
         if value < low:
             raise ConfigError(f"{where}: must be >= {low}, got {value}")
         if name.endswith("s_max") and value > S_LIMIT:

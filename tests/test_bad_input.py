@@ -50,6 +50,8 @@ BAD = {
     "--speed 0": ("run", ["--clock", "realtime", "--speed", "0"], None,
                   ["'emulator.speed'", "0"]),
     "deadline 0": ("run", [], "[emulator]\ndeadline_s = 0\n", ["'emulator.deadline_s'", "0"]),
+    "lease too short": ("run", [], "[emulator]\nlease_ms = 100\n",
+                        ["'emulator.lease_ms'", "100", ">= 500"]),
     "--start-timeout 0": ("run", ["--start-timeout", "0"], None,
                           ["'emulator.start_timeout_s'", "0"]),
     "fixed s above s_max": ("simulate", ["--strategy", "distributed"],
