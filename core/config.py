@@ -12,6 +12,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Optional
 
+from core.geometry import placement_capacity
 from core.params import (REFERENCE_CODE, STRATEGIES, ArenaParams, BodyParams, CommParams,
                          ControllerParams, DistributedParams, DmvdParams, NoiseParams,
                          LeaderParams, WalkParams)
@@ -248,7 +249,6 @@ def check(cfg: Config, source: str = "command line") -> Config:
     if round(tiles) ** 2 > MAX_TILES:
         raise ConfigError(f"'arena.tile' in {source}: {round(tiles)} x {round(tiles)} tiles "
                           f"(size {a.size} m, tile {a.tile} m) is more than {MAX_TILES:,}")
-    from world.world import placement_capacity
     fits = placement_capacity(a.size, cfg.body.diameter / 2)
     if cfg.robots > fits:
         raise ConfigError(
