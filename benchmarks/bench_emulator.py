@@ -1,14 +1,19 @@
-"""Emulator benchmark: lock-step ticks/s with one OS process per robot, the
-in-process engine's figure beside it in the same run, and robot memory (PSS).
+"""Emulator benchmark: lock-step ticks/s with one OS process per robot, where
+the CPU goes (per process role), the Zenoh floor of the same message pattern
+and the in-process engine, in one run; robot memory (PSS/USS).
 
-    python benchmarks/bench_emulator.py --robots 100 --seconds 30 --strategy distributed
+    python benchmarks/bench_emulator.py --robots 100 --seconds 30
+    python benchmarks/bench_emulator.py --router both --reps 3     # router placements, alternating
 
-Prints the machine, ticks/s over the run (first tick excluded), the
-in-process ticks/s for the same config, start-up (spawn to first tick),
-and per-robot private memory: PSS (proportional set size, shared pages
-split among their users) and USS (pages only this process holds), from
-/proc/<pid>/smaps_rollup, median and total over the robot processes.
-No recording: this measures the emulator itself.
+Prints the machine and its load, then per configuration the median ticks/s
+over the run (the first 10 ticks excluded: start-up), the real-time factor,
+CPU milliseconds per tick of each role (orchestrator with its embedded router
+if it has one, world, gate, all robots together; from /proc/<pid>/stat over
+the same ticks: less sensitive to other load than ticks/s), spawn to first
+tick and late robot-ticks. ``--floor`` adds benchmarks/bench_zenoh_floor.py
+with the emulator's pattern (1 message in and 1 out per robot per tick);
+the in-process engine's ticks/s for the same config comes last. No
+recording: this measures the emulator itself.
 """
 from __future__ import annotations
 
@@ -16,10 +21,13 @@ import argparse
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+CLK = os.sysconf("SC_CLK_TCK")
 
 
 def mem_kb(pid: int):
@@ -36,6 +44,16 @@ def mem_kb(pid: int):
     return pss, uss
 
 
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process (0 if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / CLK
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def cpu_model() -> str:
     try:
         for line in open("/proc/cpuinfo"):
@@ -46,50 +64,122 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+class Probe:
+    """An emulator observer: tick times, CPU per role at tick 10 and at the end,
+    robot memory at mid-run."""
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.em = None
+        self.stamps = []
+        self.cpu = {}
+        self.mem = {}
+
+    def pids(self) -> dict:
+        em = self.em
+        out = {"orchestrator": [os.getpid()], "world": [em.procs.pid("world")],
+               "gate": [em.procs.pid("gate")],
+               "robots": [em.agent_pid(r) for r in range(self.cfg.robots)]}
+        return out
+
+    def sample(self) -> dict:
+        out = {}
+        for role, pids in self.pids().items():
+            if role == "orchestrator":
+                out[role] = time.process_time()
+            else:
+                out[role] = sum(cpu_s(p) for p in pids)
+        return out
+
+    def __call__(self, tick, poses, telemetry, monitor):
+        self.stamps.append(time.perf_counter())
+        if tick == 10:
+            self.cpu["start"] = (tick, self.sample())
+        if tick == self.cfg.max_ticks - 1:
+            self.cpu["end"] = (tick, self.sample())
+        if tick == self.cfg.max_ticks // 2:
+            for rid in range(self.cfg.robots):
+                m = mem_kb(self.em.agent_pid(rid))
+                if m:
+                    self.mem[rid] = m
+
+
+def run_emulator(cfg, router: str) -> dict:
+    from orchestrator.running.emulator import Emulator
+    probe = Probe(cfg)
+    em = Emulator(cfg, observers=[probe], router=router)
+    probe.em = em
+    res = em.run()
+    s = probe.stamps[10:]
+    rate = (len(s) - 1) / (s[-1] - s[0]) if len(s) > 1 else float("nan")
+    (t0, c0), (t1, c1) = probe.cpu.get("start", (0, {})), probe.cpu.get("end", (0, {}))
+    per_tick = {k: 1000.0 * (c1[k] - c0[k]) / max(1, t1 - t0) for k in c0} if c0 and c1 else {}
+    return {"router": router, "rate": rate, "status": res["status"], "cpu_ms": per_tick,
+            "spawn_s": res["timings"].get("spawn_to_first_tick_s"),
+            "late": res["late_robot_ticks"], "mem": probe.mem}
+
+
+def floor(robots: int, ticks: int) -> str:
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "bench_zenoh_floor.py"),
+                          "--robots", str(robots), "--in", "1", "--out", "1", "--ticks", str(ticks)],
+                         capture_output=True, text=True, timeout=600)
+    return (out.stdout.strip().splitlines() or [out.stderr.strip()[-200:]])[-1]
+
+
 def main():
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robots", type=int, default=100)
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds")
     ap.add_argument("--strategy", default="distributed")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--router", default="gate", choices=("orchestrator", "gate", "both"),
+                    help="where the run's Zenoh router lives (both: alternate the two)")
+    ap.add_argument("--reps", type=int, default=1, help="repetitions (median)")
+    ap.add_argument("--floor", action="store_true", help="also the Zenoh floor, 1 in + 1 out")
+    ap.add_argument("--no-inprocess", action="store_true")
     args = ap.parse_args()
     from core.config import load
-    from orchestrator.running.emulator import Emulator
     from orchestrator.running.inprocess import InProcessEngine
     cfg = load(None, {"strategy": args.strategy, "robots": args.robots, "seed": args.seed,
                       "max_time": args.seconds, "black": 0.44,
                       "decision": {"hold_s": 1e6}})   # no early stop: a fixed length
-    stamps, mem = [], {}
-    em = None
-
-    def observer(tick, poses, telemetry, monitor):
-        stamps.append(time.perf_counter())
-        if tick == cfg.max_ticks // 2:
-            for rid in range(cfg.robots):
-                m = mem_kb(em.agent_pid(rid))
-                if m:
-                    mem[rid] = m
-    em = Emulator(cfg, observers=[observer])
-    res = em.run()
-    emu = (len(stamps) - 1) / (stamps[-1] - stamps[0])
-    t0 = time.perf_counter()
-    InProcessEngine(cfg).run()
-    inproc = cfg.max_ticks / (time.perf_counter() - t0)
-    pss = [m[0] / 1024 for m in mem.values()]
-    uss = [m[1] / 1024 for m in mem.values()]
+    routers = ("orchestrator", "gate") if args.router == "both" else (args.router,)
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-          f"load average {os.getloadavg()[0]:.1f}")
+          f"load average {os.getloadavg()[0]:.1f} at start")
     print(f"config: {args.strategy}, {cfg.robots} robots, {cfg.max_ticks} ticks, lock-step, "
-          f"status {res['status']}")
-    print(f"emulator:   {emu:7.1f} ticks/s  ({emu / cfg.tick_rate:5.2f}x real time); "
-          f"spawn to first tick {res['timings'].get('spawn_to_first_tick_s')} s; "
-          f"late robot-ticks {res['late_robot_ticks']}")
-    print(f"in-process: {inproc:7.1f} ticks/s  ({inproc / cfg.tick_rate:5.2f}x real time); "
-          f"ratio {inproc / emu:.1f}")
-    if pss:
-        print(f"robot memory: PSS median {statistics.median(pss):.1f} MB, total {sum(pss):.0f} MB; "
-              f"USS (private) median {statistics.median(uss):.1f} MB, total {sum(uss):.0f} MB "
-              f"over {len(pss)} robot processes")
+          f"{args.reps} rep(s), routers {', '.join(routers)}")
+    runs = {r: [] for r in routers}
+    for _ in range(args.reps):
+        for r in routers:
+            runs[r].append(run_emulator(cfg, r))
+            x = runs[r][-1]
+            print(f"  {r:12s} {x['rate']:7.1f} ticks/s  [{x['status']}]  load "
+                  f"{os.getloadavg()[0]:.1f}", flush=True)
+    for r, xs in runs.items():
+        rate = statistics.median(x["rate"] for x in xs)
+        roles = xs[0]["cpu_ms"].keys()
+        cpu = {k: statistics.median(x["cpu_ms"][k] for x in xs) for k in roles}
+        cpu_txt = ", ".join(f"{k} {v:.2f}" for k, v in cpu.items())
+        print(f"emulator, router in {r}: {rate:7.1f} ticks/s ({rate / cfg.tick_rate:5.2f}x real "
+              f"time, median of {len(xs)}); CPU ms/tick: {cpu_txt} (total "
+              f"{sum(cpu.values()):.1f}); spawn to first tick {xs[0]['spawn_s']} s; late "
+              f"robot-ticks {xs[0]['late']}")
+        mem = xs[0]["mem"]
+        if mem:
+            pss = [m[0] / 1024 for m in mem.values()]
+            uss = [m[1] / 1024 for m in mem.values()]
+            print(f"  robot memory: PSS median {statistics.median(pss):.1f} MB, total "
+                  f"{sum(pss):.0f} MB; USS (private) median {statistics.median(uss):.1f} MB "
+                  f"over {len(pss)} robot processes")
+    if args.floor:
+        print(f"zenoh floor, 1 in + 1 out: {floor(args.robots, 300)}")
+    if not args.no_inprocess:
+        t0 = time.perf_counter()
+        InProcessEngine(cfg).run()
+        inproc = cfg.max_ticks / (time.perf_counter() - t0)
+        print(f"in-process: {inproc:7.1f} ticks/s ({inproc / cfg.tick_rate:5.2f}x real time)")
+    print(f"load average {os.getloadavg()[0]:.1f} at end")
 
 
 if __name__ == "__main__":

@@ -84,6 +84,15 @@ def main():
         start_s = time.perf_counter() - t0
         time.sleep(0.5)
         import json
+        clk = os.sysconf("SC_CLK_TCK")
+
+        def cpu(pid):
+            try:
+                f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+                return (int(f[11]) + int(f[12])) / clk
+            except OSError:
+                return 0.0
+        e0, r0 = sum(cpu(p.pid) for p in procs), time.process_time()
         t1 = time.perf_counter()
         for t in range(args.ticks):
             body = json.dumps({"tick": t, "g": [1.0] * 4, "p": [0.0] * 24}).encode()
@@ -93,9 +102,12 @@ def main():
             with done:
                 done.wait_for(lambda: got.get(t, 0) >= n * args.nout, timeout=10)
         rate = args.ticks / (time.perf_counter() - t1)
+        echo_ms = 1000 * (sum(cpu(p.pid) for p in procs) - e0) / args.ticks
+        hub_ms = 1000 * (time.process_time() - r0) / args.ticks
         print(f"{platform.processor() or platform.machine()} cores={os.cpu_count()} "
               f"robots={n} in={args.nin} out={args.nout} start={start_s:.2f}s "
-              f"ticks/s={rate:.1f}")
+              f"ticks/s={rate:.1f} cpu ms/tick: echoes {echo_ms:.1f}, driver+router "
+              f"{hub_ms:.1f}; load {os.getloadavg()[0]:.1f}")
     finally:
         for p in procs:
             p.kill()
