@@ -51,6 +51,9 @@ class RobotNode:
 
     def on_in(self, sample):
         """One tick: this runs in Zenoh's receiving thread, one sample at a time."""
+        if P.has_wildcard(sample.key_expr):
+            self.dropped += 1
+            return
         try:
             msg = P.decode(sample.payload.to_bytes(), "in", self.run)
             inbox = P.check_in(msg)
@@ -67,6 +70,9 @@ class RobotNode:
                                   tel=list(out.telemetry), b=out.broadcast))
 
     def on_ctl(self, sample):
+        if P.has_wildcard(sample.key_expr):
+            self.dropped += 1
+            return
         try:
             msg = P.decode(sample.payload.to_bytes(), "ctl", self.run)
         except P.ProtocolError:

@@ -8,13 +8,16 @@ starts no thread, so the fork is safe). Each child is then an ordinary robot
 process: its own PID, its own Zenoh session, nothing shared at run time.
 
 Protocol on stdin/stdout, one line each:
-  ``spawn NAME LOGFILE|- ARG...`` -> ``pid NAME PID``; later ``exit PID CODE``.
+  ``{"spawn": NAME, "log": LOGFILE or "-", "argv": [...], "env": {...}}`` (JSON)
+  -> ``pid NAME PID``; later ``exit PID CODE``. ``env`` is added to the
+  child's environment (its credentials: a pipe, never its command line).
 The zygote and its children die with their parent (PR_SET_PDEATHSIG).
 Its own arguments (``--run RUN``) only label its command line, which the
 children inherit, so a run's robots can be found in the process table.
 """
 from __future__ import annotations
 
+import json
 import os
 import select
 import signal
@@ -26,7 +29,7 @@ from core.zenoh_session import die_with_parent
 
 
 
-def _child(log: str, argv: list, fds: tuple):
+def _child(log: str, argv: list, env: dict, fds: tuple):
     os.setsid()                      # no terminal signals: the orchestrator stops us
     die_with_parent()
     for fd in fds:
@@ -40,6 +43,7 @@ def _child(log: str, argv: list, fds: tuple):
     sys.stdout = open(1, "w", buffering=1)
     sys.stderr = open(2, "w", buffering=1)
     signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+    os.environ.update(env)
     code = 1
     try:
         code = agent.node.main(argv) or 0
@@ -79,13 +83,15 @@ def main() -> int:
         buf += data
         while b"\n" in buf:
             line, buf = buf.split(b"\n", 1)
-            parts = line.decode().split()
-            if len(parts) < 3 or parts[0] != "spawn":
+            try:
+                req = json.loads(line)
+                name, log, argv = req["spawn"], req["log"], list(req["argv"])
+                env = {str(k): str(v) for k, v in (req.get("env") or {}).items()}
+            except (ValueError, KeyError, TypeError):
                 continue
-            name, log, argv = parts[1], parts[2], parts[3:]
             pid = os.fork()
             if pid == 0:
-                _child(log, argv, (stdin, stdout))
+                _child(log, argv, env, (stdin, stdout))
             children.add(pid)
             os.write(stdout, f"pid {name} {pid}\n".encode())
     return 0

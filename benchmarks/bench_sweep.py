@@ -25,7 +25,9 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from orchestrator.experiments.sweep import default_jobs, load_spec, read_rows, run_sweep  # noqa: E402
+from orchestrator.experiments.sweep_runner import default_jobs, run_sweep  # noqa: E402
+from orchestrator.experiments.sweep_spec import load_spec  # noqa: E402
+from orchestrator.experiments.sweep_store import read_rows  # noqa: E402
 
 
 def cpu_seconds() -> float:

@@ -84,6 +84,8 @@ def serve(conf: NodeConf, user: str, build, stop: threading.Event | None = None,
     robot that claimed its id), else one is opened as ``user``."""
     stop = stop or threading.Event()
     ends_at_once_on_signals()
+    import zenoh
+    zenoh.init_log_from_env_or("error")   # Zenoh's own errors in the log (RUST_LOG=debug etc.)
     session = session or open_node_session(conf, user)
     try:
         msg = P.decode(fetch_config(session, P.key(conf.run, "config")), "config", conf.run)

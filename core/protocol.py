@@ -96,6 +96,14 @@ def alive_key(run: str, kind: str, ident="0") -> str:
     return f"{root(run)}/alive/{kind}/{ident}"
 
 
+def has_wildcard(key_expr) -> bool:
+    """A key with ``*``, ``**`` or ``$*``: Zenoh delivers a put on such a key to
+    every matching subscriber, with the wildcard as its key, so one message
+    could reach every robot or every run. Receivers drop these (counted as
+    "wildcard"); the run's ACL refuses them at the router already."""
+    return "*" in str(key_expr)
+
+
 def robot_id_of(key_expr: str) -> int:
     """The <id> of ``.../robot/<id>/<channel>``; ProtocolError if absent."""
     parts = str(key_expr).split("/")

@@ -99,6 +99,19 @@ def make_config(mode="client", connect=(), listen=(), config_file=None,
     return conf
 
 
+def open_router(listen, lease_ms=DEFAULT_LEASE_MS, dictionary=None, access_control=None):
+    """A router in this process, listening on ``listen``; with ``dictionary``
+    (a usrpwd ``user:password`` file) every client must authenticate, with
+    ``access_control`` (an ACL section, orchestrator/deployment/acl.py) each
+    user may do only what its rules allow."""
+    conf = make_config(mode="router", listen=listen, lease_ms=lease_ms)
+    if dictionary:
+        conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(dictionary))
+    if access_control:
+        conf.insert_json5("access_control", json.dumps(access_control))
+    return zenoh.open(conf)
+
+
 def open_session(args=None, mode=None, connect=(), listen=(), config_file=None,
                  lease_ms=DEFAULT_LEASE_MS, user=None, password=None) -> zenoh.Session:
     if args is not None:

@@ -82,7 +82,9 @@ def test_a_restarted_claiming_robot_gets_its_own_id_back(tmp_path):
     # long enough for the restart (~1-2 s wall) and no decision ending it first
     cfg = build({"strategy": "swarm", "robots": 4, "seed": 3, "max_time": 400.0,
                  "decision": {"hold_s": 10000.0}})
-    em = ExternalEmulator(cfg, spawn_agents=False, run_id=f"claims-{os.getpid()}")
+    # no authentication on the embedded router: the launcher here joins with no
+    # credential (claims with credentials: test_deploy_acl.py, external topology)
+    em = ExternalEmulator(cfg, spawn_agents=False, run_id=f"claims-{os.getpid()}", secure=False)
     launcher = {}
 
     def start_launcher():

@@ -343,6 +343,13 @@ class Garbage:
         self.put(rk(v, "in"), self.header_garbage("in", now + 1), "agent")
         self.put(rk(v, "in"), in_bad + self.wrong_ticks("in", now), "agent")
 
+        # well-formed messages on wildcard keys: Zenoh hands them to every
+        # matching subscriber with the wildcard as their key (one put could
+        # reach every robot, every run); each receiver drops and counts them
+        self.put(rk("*", "out"), [self.valid("out", now + 1)], "gate")
+        self.put(rk("*", "in"), [self.valid("in", now + 1)], "agents")
+        self.put("subcdm/*/ctl", [self.valid("ctl", now)], "world", "gate", "agents")
+
         # ctl: world, gate and every agent
         ctl_bad = (self.header_garbage("ctl", now)
                    + [self.valid("ctl", now, op=op) for op in ("explode", "", "STOP", 5, None)])
@@ -372,7 +379,9 @@ class Garbage:
 def test_garbage_on_every_key_is_dropped_counted_and_changes_nothing(tmp_path):
     cfg = cfg_for("distributed", max_time=30.0)
     clean = InProcessEngine(cfg).run()
-    em = Emulator(cfg, log_dir=str(tmp_path))
+    # no authentication: this is about what the receivers do with whatever
+    # reaches them (tests/test_security.py: what the router lets through)
+    em = Emulator(cfg, log_dir=str(tmp_path), secure=False)
     census = ProcessCensus(em, at_tick=5)
     garbage = Garbage(em)
     em.observers += [census, garbage]
@@ -404,7 +413,7 @@ def test_garbage_on_every_key_is_dropped_counted_and_changes_nothing(tmp_path):
     assert d["agents"] == sum(by_robot.values())
     # (which of stale / future / unexpected a near-tick message to robot 999
     # gets depends on timing; these three kinds are always there)
-    for reason in ("malformed", "stale", "future"):
+    for reason in ("malformed", "stale", "future", "wildcard"):
         assert d["world"].get(reason) and d["gate"].get(reason), reason
     # foreign liveliness tokens are nobody's robot: nothing was taken as lost
     assert result["lost_robots"] == []

@@ -7,7 +7,8 @@ import pytest
 
 from orchestrator.cli import main
 from orchestrator.reports.figures import accuracy, load_rows, wilson, write_report
-from orchestrator.experiments.sweep import load_spec, run_sweep
+from orchestrator.experiments.sweep_runner import run_sweep
+from orchestrator.experiments.sweep_spec import load_spec
 
 PNG = b"\x89PNG\r\n\x1a\n"
 RATIO_FIGS = ("accuracy_vs_ratio.png", "dm_robots_vs_ratio.png", "convergence_time_vs_ratio.png")

@@ -15,8 +15,10 @@ from core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
 from core.messages import Telemetry
 from core.config import Config, ConfigError
 from orchestrator.observing.coverage import CoverageAccumulator
-from orchestrator.experiments.sweep import (JsonlWriter, config_for, expand, fixed_s_of, frange, load_spec,
-                                parse_values, read_rows, rep_seed, run_key, run_sweep)
+from orchestrator.experiments.sweep_runner import run_sweep
+from orchestrator.experiments.sweep_spec import (config_for, expand, fixed_s_of, frange, load_spec,
+                                                 parse_values, rep_seed, run_key)
+from orchestrator.experiments.sweep_store import JsonlWriter, read_rows
 
 SUBCDM = [sys.executable, "-m", "orchestrator"]
 

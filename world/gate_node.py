@@ -85,8 +85,9 @@ class Membership:
 
 
 class GateNode:
-    def __init__(self, session, run: str, config_msg: dict):
+    def __init__(self, session, run: str, config_msg: dict, hosts_router: bool = False):
         self.session, self.run = session, run
+        self.hosts_router = hosts_router
         self.cfg = cfg = from_dict(config_msg["config"])
         self.n = cfg.robots
         self.ids = list(range(self.n))
@@ -115,6 +116,9 @@ class GateNode:
 
     # -- callbacks (Zenoh's receiving thread) ----------------------------
     def on_frame(self, sample):
+        if P.has_wildcard(sample.key_expr):
+            self.counters.drop("wildcard")
+            return
         try:
             msg = P.decode(sample.payload.to_bytes(), "frame", self.run)
             P.check_frame(msg, self.n)
@@ -132,6 +136,9 @@ class GateNode:
                 self.cond.notify_all()
 
     def on_out(self, sample):
+        if P.has_wildcard(sample.key_expr):
+            self.counters.drop("wildcard")
+            return
         try:
             rid = P.robot_id_of(sample.key_expr)
             msg = P.decode(sample.payload.to_bytes(), "out", self.run)
@@ -210,6 +217,11 @@ class GateNode:
         self.status_pub.put(P.encode("status", self.run, tick, kind="gate", status="finished",
                                      dropped=self.counters.dropped, late=self.counters.late,
                                      lost=self.members.lost))
+        if self.hosts_router:
+            # the run's router lives in this process: the orchestrator and the
+            # robots still talk through it (ctl stop, the robots' reports)
+            # until the orchestrator ends the run's processes (SIGTERM)
+            stop.wait()
 
     def _send_inputs(self, tick, frame, expected, inboxes):
         g, near = frame["g"], dict((k, row) for k, row in frame["p"])
@@ -230,7 +242,8 @@ class GateNode:
 
 def main(argv=None) -> int:
     conf = parse_conf(node_parser("python -m world.gate_node", __doc__), argv)
-    return serve(conf, "gate", lambda s, c, msg: GateNode(s, c.run, msg))
+    return serve(conf, "gate", lambda s, c, msg: GateNode(s, c.run, msg,
+                                                          hosts_router=c.mode == "router"))
 
 
 if __name__ == "__main__":

@@ -48,6 +48,9 @@ class Control:
         self.stop_tick = None
 
     def on_ctl(self, sample):
+        if P.has_wildcard(sample.key_expr):
+            self.counters.drop("wildcard")
+            return
         try:
             msg = P.decode(sample.payload.to_bytes(), "ctl", self.run)
         except P.ProtocolError:
@@ -84,6 +87,9 @@ class WorldNode:
         ]
 
     def on_commands(self, sample):
+        if P.has_wildcard(sample.key_expr):
+            self.counters.drop("wildcard")
+            return
         try:
             msg = P.decode(sample.payload.to_bytes(), "commands", self.run)
             P.check_commands(msg, self.n)

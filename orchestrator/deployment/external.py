@@ -81,53 +81,14 @@ class ExternalEmulator(Emulator):
         return result
 
 
-# -- the command line (orchestrator/cli_emulator.py) --------------------------
-def add_flags(p):
-    p.add_argument("--run-id", help="fixed run id (the processes started elsewhere need it; "
-                                    "default: a new one)")
-    p.add_argument("--external-agents", action="store_true",
-                   help="start no robot processes: wait for them to join (python -m agent "
-                        "or agent.launcher on any host, same router and run id)")
-    p.add_argument("--external-world", action="store_true",
-                   help="start no world or range-gate process: wait for them to join")
-    p.add_argument("--start-timeout", type=float,
-                   help="seconds to wait for every process to join (emulator.start_timeout_s)")
-
-
-def check_flags(args):
-    """The flags' own errors (exit 2), before anything starts."""
-    from core.config import ConfigError
-    if getattr(args, "run_id", None):
-        try:
-            P.root(args.run_id)
-        except ValueError as exc:
-            raise ConfigError(f"--run-id: {exc}") from None
-    external = getattr(args, "external_agents", False) or getattr(args, "external_world", False)
-    if external and not getattr(args, "connect", None):
-        raise ConfigError("--external-agents/--external-world need --connect "
-                          "tcp/HOST:7447, a router the other processes can reach (the embedded "
-                          "one listens on a random loopback port)")
-
-
-def emulator_for(args, cfg, **kw):
-    """The Emulator for ``subcdm run``'s flags (plain, or one that waits for
-    processes started elsewhere)."""
-    from core.config import build
-    check_flags(args)
-    if getattr(args, "connect", None):
-        os.environ.setdefault("SUBCDM_USER", "orchestrator")   # its Zenoh user (deploy/README.md)
-    else:
-        # The embedded router has no authentication, and a Zenoh client that
-        # presents a user/password to such a router is refused (measured with
-        # zenoh 1.10): the children it spawns must not use credentials.
-        for name in ("SUBCDM_CREDENTIALS", "SUBCDM_PASSWORD"):
-            os.environ.pop(name, None)
-    if getattr(args, "start_timeout", None) is not None:
-        cfg = build({"emulator": {"start_timeout_s": args.start_timeout}}, "command line", base=cfg)
-    if getattr(args, "run_id", None):
-        kw["run_id"] = args.run_id
-    external = getattr(args, "external_agents", False) or getattr(args, "external_world", False)
-    if not (external or getattr(args, "run_id", None)):
-        return Emulator(cfg, **kw)
-    return ExternalEmulator(cfg, spawn_world=not args.external_world,
-                            spawn_agents=not args.external_agents, **kw)
+def make_emulator(cfg, *, connect=None, run_id=None, external_agents=False,
+                  external_world=False, **kw):
+    """The Emulator of a run: plain, or one that waits for processes started
+    elsewhere (and serves robot ids to claim) when some are external or the
+    run id is fixed (processes started elsewhere need it)."""
+    if run_id:
+        kw["run_id"] = run_id
+    if not (external_agents or external_world or run_id):
+        return Emulator(cfg, connect=connect, **kw)
+    return ExternalEmulator(cfg, connect=connect, spawn_world=not external_world,
+                            spawn_agents=not external_agents, **kw)

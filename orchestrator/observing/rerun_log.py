@@ -48,6 +48,8 @@ but the chunks may differ.)
 from __future__ import annotations
 
 import hashlib
+from dataclasses import dataclass
+from typing import Optional
 import json
 import os
 import sys
@@ -600,38 +602,27 @@ def _serve_web_viewer(bind: str, port: int, grpc_uri: str):
         time.sleep(0.1)
 
 
-def add_recording_flags(p):
-    """The recording flags of ``subcdm run`` and ``subcdm simulate``."""
-    g = p.add_argument_group("Rerun recording and live view")
-    g.add_argument("--spawn", action="store_true", help="spawn the native Rerun viewer and stream to it")
-    g.add_argument("--rerun-connect", dest="rerun_connect", metavar="URL",
-                   help="stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
-    g.add_argument("--serve-web", dest="serve_web", action="store_true",
-                   help="serve the run over gRPC to Rerun's web viewer (kept up after the run "
-                        "until Ctrl-C), on loopback only unless --web-bind says otherwise")
-    g.add_argument("--web-bind", dest="web_bind", default=WEB_BIND, metavar="ADDR",
-                   help="address --serve-web listens on (default 127.0.0.1; 0.0.0.0 = every "
-                        "interface: anyone who can reach this host sees the run)")
-    g.add_argument("--rrd", metavar="PATH", help="save the recording here "
-                   "(default: <out>/<run>.rrd next to the result)")
-    g.add_argument("--no-rrd", dest="no_rrd", action="store_true", help="do not save a recording")
-    g.add_argument("--rerun-links", dest="rerun_links", action="store_true",
-                   help="also draw a link between every two robots within radio range")
+@dataclass(frozen=True)
+class RecordingOptions:
+    """What to record and where to show it (the CLI's recording flags, as values)."""
+    rrd: Optional[str] = None          # the .rrd file, or None
+    spawn: bool = False                # start the native viewer and stream to it
+    connect_url: Optional[str] = None  # stream to a running viewer
+    serve_web: bool = False            # gRPC + Rerun's web viewer, kept up after the run
+    web_bind: str = WEB_BIND
+    links: bool = False                # a line between every two robots within radio range
+
+    @property
+    def anything(self) -> bool:
+        return bool(self.rrd or self.spawn or self.connect_url or self.serve_web)
 
 
-def start_recording(args, cfg, name: str, engine: str):
-    """The run's Recording as the flags ask, or None if nothing is to be
-    recorded. By default the recording is saved as ``<out>/<run>.rrd``."""
-    rrd = None if getattr(args, "no_rrd", False) else (
-        getattr(args, "rrd", None) or os.path.join(args.out, f"{name}.rrd"))
-    spawn = getattr(args, "spawn", False)
-    connect = getattr(args, "rerun_connect", None)
-    web = getattr(args, "serve_web", False)
-    if not (rrd or spawn or connect or web):
+def open_recording(opts: RecordingOptions, cfg, engine: str):
+    """The run's Recording as ``opts`` ask, or None if nothing is to be recorded."""
+    if not opts.anything:
         return None
-    r = Recording(cfg, engine, rrd_path=rrd, spawn=spawn, connect_url=connect, serve_web=web,
-                  links=getattr(args, "rerun_links", False),
-                  web_bind=getattr(args, "web_bind", WEB_BIND))
+    r = Recording(cfg, engine, rrd_path=opts.rrd, spawn=opts.spawn, connect_url=opts.connect_url,
+                  serve_web=opts.serve_web, links=opts.links, web_bind=opts.web_bind)
     if r.web_url:
         print(f"Rerun web viewer: {r.web_url}", file=sys.stderr)
     return r

@@ -18,7 +18,8 @@ from collections import defaultdict
 import numpy as np
 
 from orchestrator.reports.figures import wilson
-from orchestrator.experiments.sweep import black_white_ratio, fixed_s_of
+from orchestrator.experiments.sweep_spec import fixed_s_of
+from orchestrator.experiments.sweep_store import black_white_ratio
 
 PAPER_REPS = 20                  # repetitions per point issue 9 asks for
 ALPHA = 0.05                     # one-sided level of the trend tests

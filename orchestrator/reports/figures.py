@@ -34,7 +34,8 @@ import numpy as np
 
 from orchestrator.observing.coverage import MORAN_WEIGHTS
 from orchestrator.observing.moran import moran_i
-from orchestrator.experiments.sweep import black_white_ratio, fixed_s_of, read_rows
+from orchestrator.experiments.sweep_spec import fixed_s_of
+from orchestrator.experiments.sweep_store import black_white_ratio, read_rows
 
 STRATEGY_ORDER = ("leader", "distributed", "swarm")
 STRATEGY_LABEL = {"leader": "leader-based", "distributed": "distributed", "swarm": "whole swarm"}
@@ -479,26 +480,3 @@ def write_report(paths, out_dir: str, only=None) -> dict:
     with open(os.path.join(out_dir, "report.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     return summary
-
-
-def cmd_report(args) -> int:
-    import sys
-    try:
-        only = [f.strip().removesuffix(".png") for f in args.figures.split(",")] if args.figures else None
-        summary = write_report(args.results, args.out, only)
-    except (FileNotFoundError, ValueError) as exc:
-        print(f"subcdm report: {exc}", file=sys.stderr)
-        return 2
-    for f in summary["figures"]:
-        print(f)
-    print(summary["markdown"])
-    print(summary["fidelity"])
-    return 0
-
-
-def register(sub):
-    p = sub.add_parser("report", help="the paper's figures (PNG) and a markdown table from sweep results")
-    p.add_argument("results", nargs="+", help="results JSONL file(s) written by `subcdm sweep`")
-    p.add_argument("--out", default="report", help="output directory (default: report/)")
-    p.add_argument("--figures", help=f"only these figures, comma separated: {', '.join(FIGURES)}")
-    p.set_defaults(func=cmd_report)

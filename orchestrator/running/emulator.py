@@ -21,7 +21,9 @@ import numpy as np
 
 from core import protocol as P
 from core.messages import Telemetry
-from core.zenoh_session import AGENT_ZENOH_RUNTIME, blocking_publisher, open_session
+from core.zenoh_session import (AGENT_ZENOH_RUNTIME, blocking_publisher, open_router,
+                                open_session)
+from orchestrator.running.credentials import RunCredentials
 from core.config import to_dict
 from orchestrator.running.inprocess import leader_of
 from core.faults import fault_schedule, is_down, longest_down_s
@@ -40,8 +42,10 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def agent_env() -> dict:
-    env = dict(os.environ)
+def agent_env(base=None) -> dict:
+    """The robot processes' environment: ``base`` (default ours) with the
+    one-thread Zenoh runtime (agent/zenoh_session.py)."""
+    env = dict(os.environ if base is None else base)
     env.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
     return env
 
@@ -52,13 +56,20 @@ def new_run_id(cfg) -> str:
 
 class Emulator:
     def __init__(self, cfg, connect=None, run_id=None, trace_path=None, progress=None,
-                 observers=(), log_dir=None, spawn_agents=True, router=None):
+                 observers=(), log_dir=None, spawn_agents=True, router=None, secure=True):
         """``progress(ticks, monitor, emulator)`` every 10 simulated s;
-        ``observers``: callables (tick, poses, telemetry, monitor)."""
+        ``observers``: callables (tick, poses, telemetry, monitor).
+        ``secure`` (the default): the embedded router authenticates every
+        process with per-run credentials and enforces the run's ACL
+        (orchestrator/running/credentials.py); False: anyone on the host may
+        connect and publish anything. An external router (``connect``) has
+        its own access control (deploy/zenoh/router.json5)."""
         self.cfg = cfg
         self.connect = connect
         self.router = "external" if connect else (router or cfg.emulator.router)
         self.run_id = run_id or new_run_id(cfg)
+        self.secure = secure and self.router != "external"
+        self.credentials = RunCredentials(self.run_id, cfg.robots) if self.secure else None
         self.observer = RunObserver(
             cfg, trace_path, observers,
             progress=(lambda ticks, monitor: progress(ticks, monitor, self)) if progress else None)
@@ -91,13 +102,21 @@ class Emulator:
         lease = self.agent_lease_ms()
         if self.router == "external":
             self.endpoint = self.connect
-            self.session = open_session(mode="client", connect=[self.connect], lease_ms=lease)
+            # its Zenoh user on a shared router: $SUBCDM_USER, else "orchestrator"
+            # (deploy/README.md); the password from $SUBCDM_CREDENTIALS / $SUBCDM_PASSWORD
+            self.session = open_session(mode="client", connect=[self.connect], lease_ms=lease,
+                                        user=os.environ.get("SUBCDM_USER") or "orchestrator")
         elif self.router == "gate":
             # the gate process is spawned first and listens; we are its client
-            self.session = open_session(mode="client", connect=[self.endpoint], lease_ms=lease)
+            pw = self.credentials.password("orchestrator") if self.secure else None
+            self.session = open_session(mode="client", connect=[self.endpoint], lease_ms=lease,
+                                        user="orchestrator" if pw else None, password=pw)
         else:
             self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-            self.session = open_session(mode="router", listen=[self.endpoint], lease_ms=lease)
+            c = self.credentials
+            self.session = open_router([self.endpoint], lease,
+                                       c.dictionary if c else None,
+                                       c.access_control() if c else None)
         run = self.run_id
         self.config_payload = P.encode("config", run, 0, config=to_dict(self.cfg),
                                        leader_id=leader_of(self.cfg),
@@ -120,6 +139,9 @@ class Emulator:
         query.reply(query.key_expr, self.config_payload)
 
     def _on_state(self, sample):
+        if P.has_wildcard(sample.key_expr):
+            self.dropped += 1
+            return
         try:
             msg = P.decode(sample.payload.to_bytes(), "state", self.run_id)
             P.check_state(msg, self.cfg.robots)
@@ -129,6 +151,9 @@ class Emulator:
         self.states.put(msg)
 
     def _on_status(self, sample):
+        if P.has_wildcard(sample.key_expr):
+            self.dropped += 1
+            return
         try:
             msg = P.decode(sample.payload.to_bytes(), "status", self.run_id)
         except P.ProtocolError:
@@ -139,6 +164,9 @@ class Emulator:
 
     def _on_agent_status(self, sample):
         """A robot process's report at the end: how many messages it dropped."""
+        if P.has_wildcard(sample.key_expr):
+            self.dropped += 1
+            return
         try:
             rid = P.robot_id_of(sample.key_expr)
             msg = P.decode(sample.payload.to_bytes(), "status", self.run_id)
@@ -179,23 +207,41 @@ class Emulator:
         self.event_pub.put(P.encode("event", self.run_id, max(tick, 0), text=text))
 
     # -- processes -------------------------------------------------------
+    def child_env(self, user) -> dict:
+        """A child's environment: its own password only (embedded router;
+        ``user`` None: no password at all), or the caller's credentials (an
+        external router: each finds its own line)."""
+        base = dict(os.environ)
+        if self.credentials is not None:
+            return self.credentials.env_for(user, base)
+        if self.router != "external":
+            # an unauthenticated router refuses a client that presents a
+            # user/password (zenoh 1.10): the children must not use any
+            for name in ("SUBCDM_CREDENTIALS", "SUBCDM_PASSWORD"):
+                base.pop(name, None)
+        return base
+
     def _spawn_router_gate(self):
         """router = "gate": the gate process hosts the router, so it starts
         before this process opens its session (and the rest connect to it)."""
         self._t_spawn = time.perf_counter()
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.procs.spawn("gate", "world.gate_node",
-                         ["--mode", "router", "--listen", self.endpoint, "--run", self.run_id,
-                          "--lease-ms", str(self.agent_lease_ms())])
+        args = ["--mode", "router", "--run", self.run_id, "--lease-ms", str(self.agent_lease_ms())]
+        if self.credentials is not None:
+            args += ["--config", self.credentials.router_config_file(self.endpoint,
+                                                                     self.agent_lease_ms())]
+        else:
+            args += ["--listen", self.endpoint]
+        self.procs.spawn("gate", "world.gate_node", args, env=self.child_env("gate"))
 
     def _spawn(self):
         if self.router != "gate":
             self._t_spawn = time.perf_counter()
         common = ["--connect", self.endpoint, "--run", self.run_id,
                   "--lease-ms", str(self.cfg.emulator.lease_ms)]
-        self.procs.spawn("world", "world", common)
+        self.procs.spawn("world", "world", common, env=self.child_env("world"))
         if self.router != "gate":
-            self.procs.spawn("gate", "world.gate_node", common)
+            self.procs.spawn("gate", "world.gate_node", common, env=self.child_env("gate"))
         if self.spawn_agents:
             for rid in range(self.cfg.robots):
                 self._spawn_agent(rid)
@@ -215,7 +261,10 @@ class Emulator:
                 "--lease-ms", str(self.agent_lease_ms()), "--id", str(rid)]
         if life:
             args += ["--life", str(life)]
-        self.procs.spawn_robot(f"agent/{rid}", args, env=agent_env(), tag=("--run", self.run_id))
+        own = {"SUBCDM_PASSWORD": self.credentials.password(f"robot-{rid}")} \
+            if self.credentials is not None else None
+        self.procs.spawn_robot(f"agent/{rid}", args, env=agent_env(self.child_env(None)),
+                               tag=("--run", self.run_id), child_env=own)
 
     def _signal_agent(self, rid: int, sig):
         if self.spawn_agents:
@@ -356,6 +405,10 @@ class Emulator:
         gate_st = self.statuses.get("gate", {})
         extra = {
             "run_id": self.run_id, "clock": cfg.emulator.clock, "router": self.endpoint,
+            # an external router's own config decides (deploy/zenoh/router.json5)
+            "security": {"authentication": self.secure if self.router != "external" else None,
+                         "access_control": self.secure if self.router != "external" else None,
+                         "router": self.router},
             "lost_robots": self.lost,
             "dropped_messages": {"world": world_st.get("dropped"), "gate": gate_st.get("dropped"),
                                  "orchestrator": self.dropped,
@@ -419,3 +472,5 @@ class Emulator:
             self.session.close()
         except Exception:
             pass
+        if self.credentials is not None:
+            self.credentials.remove()

@@ -2,6 +2,7 @@
 orchestrator's life (PR_SET_PDEATHSIG), stopped by PID, never orphaned."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -135,11 +136,14 @@ class Zygote:
                 if fp.returncode is None:
                     fp._exited(-signal.SIGKILL)
 
-    def spawn(self, name: str, log: str, argv: list, timeout: float = 10.0) -> ForkedProcess:
+    def spawn(self, name: str, log: str, argv: list, env=None,
+              timeout: float = 10.0) -> ForkedProcess:
+        """``env``: variables added to the child's environment (over the pipe)."""
         ev, box = threading.Event(), []
         with self.lock:
             self.waiting[name] = (ev, box)
-        self.proc.stdin.write((" ".join(["spawn", name, log, *argv]) + "\n").encode())
+        req = {"spawn": name, "log": log, "argv": list(argv), "env": dict(env or {})}
+        self.proc.stdin.write((json.dumps(req) + "\n").encode())
         self.proc.stdin.flush()
         if not ev.wait(timeout):
             raise RuntimeError(f"the robot-process zygote did not start {name}")
@@ -164,15 +168,17 @@ class ProcessGroup:
         self._logs = []
         self.zygote = None
 
-    def spawn_robot(self, name: str, args: list, env=None, tag=()):
-        """A robot process forked from the pre-loaded zygote (fast start-up)."""
+    def spawn_robot(self, name: str, args: list, env=None, tag=(), child_env=None):
+        """A robot process forked from the pre-loaded zygote (fast start-up);
+        ``env``: the zygote's environment, ``child_env``: this robot's own
+        variables on top of it (its password)."""
         if self.zygote is None:
             self.zygote = Zygote(env, tag)
         log = "-"
         if self.log_dir:
             os.makedirs(self.log_dir, exist_ok=True)
             log = os.path.join(self.log_dir, f"{name.replace('/', '_')}.log")
-        proc = self.zygote.spawn(name.replace("/", "_"), log, args)
+        proc = self.zygote.spawn(name.replace("/", "_"), log, args, child_env)
         self.procs[name] = proc
         return proc
 

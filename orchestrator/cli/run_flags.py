@@ -1,13 +1,13 @@
-"""``subcdm``: the orchestrator's command line."""
+"""The flags ``subcdm run`` and ``subcdm simulate`` share, and what they become:
+a checked Config, the recording options, the results directory."""
 from __future__ import annotations
 
 import argparse
 import os
 import sys
-import time
 
-from agent.controllers import STRATEGIES
-from core.config import PROFILES, ConfigError, build, check, load
+from core.config import PROFILES, STRATEGIES, ConfigError, build, check, load
+from orchestrator.observing.rerun_log import RecordingOptions
 
 RUN_FLAGS = (  # flag -> config key
     ("strategy", "strategy"), ("black", "black"), ("robots", "robots"), ("seed", "seed"),
@@ -29,7 +29,6 @@ def add_run_flags(p: argparse.ArgumentParser):
     p.add_argument("--name", help="run name (default: strategy-bBLACK-nROBOTS-sSEED)")
     p.add_argument("--trace", action="store_true", help="also write <run>.trace.jsonl")
     p.add_argument("--quiet", action="store_true", help="no progress line")
-    from orchestrator.observing.rerun_log import add_recording_flags
     add_recording_flags(p)   # --spawn, --rerun-connect, --serve-web, --rrd, --no-rrd
 
 
@@ -82,80 +81,32 @@ def print_summary(result, path):
     print(path)
 
 
-def cmd_simulate(args) -> int:
-    from orchestrator.running.inprocess import InProcessEngine
-    from orchestrator.observing.results import run_name, write_json
-    cfg = config_from_args(args)
-    name = args.name or run_name(cfg)
-    make_out_dir(args.out)
-    trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
 
-    started = time.perf_counter()
-
-    def progress(tick, monitor):
-        wall = time.perf_counter() - started
-        progress_line(cfg, tick, monitor.dm_per_s[-1] if monitor.dm_per_s else 0,
-                      monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
-                      tick / cfg.tick_rate / max(wall, 1e-9))
-
-    from orchestrator.observing import rerun_log as recorder
-    recording = recorder.start_recording(args, cfg, name, "in-process")
-    engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress,
-                             observers=recorder.observers_of(recording))
-    result = engine.run()
-    result["run"] = name
-    recorder.end_recording(recording, result)
-    path = write_json(os.path.join(args.out, f"{name}.json"), result)
-    print_summary(result, path)
-    recorder.serve_recording(recording)
-    return 130 if result["status"] == "interrupted" else 0
+def add_recording_flags(p):
+    """The recording flags of ``subcdm run`` and ``subcdm simulate``."""
+    g = p.add_argument_group("Rerun recording and live view")
+    g.add_argument("--spawn", action="store_true", help="spawn the native Rerun viewer and stream to it")
+    g.add_argument("--rerun-connect", dest="rerun_connect", metavar="URL",
+                   help="stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+    g.add_argument("--serve-web", dest="serve_web", action="store_true",
+                   help="serve the run over gRPC to Rerun's web viewer (kept up after the run "
+                        "until Ctrl-C), on loopback only unless --web-bind says otherwise")
+    g.add_argument("--web-bind", dest="web_bind", default="127.0.0.1", metavar="ADDR",
+                   help="address --serve-web listens on (default 127.0.0.1; 0.0.0.0 = every "
+                        "interface: anyone who can reach this host sees the run)")
+    g.add_argument("--rrd", metavar="PATH", help="save the recording here "
+                   "(default: <out>/<run>.rrd next to the result)")
+    g.add_argument("--no-rrd", dest="no_rrd", action="store_true", help="do not save a recording")
+    g.add_argument("--rerun-links", dest="rerun_links", action="store_true",
+                   help="also draw a link between every two robots within radio range")
 
 
-def cmd_scenarios(args) -> int:
-    from orchestrator.experiments.scenarios import builtin
-    for name, (path, text) in builtin().items():
-        print(f"{name:16s} {text}")
-    return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="subcdm", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-    sim = sub.add_parser("simulate", help="run the experiment in one process (fast sweeps)")
-    add_run_flags(sim)
-    sim.set_defaults(func=cmd_simulate)
-    sc = sub.add_parser("scenarios", help="list the built-in robustness scenarios")
-    sc.set_defaults(func=cmd_scenarios)
-    from orchestrator.experiments import sweep
-    from orchestrator.reports import figures as report
-    sweep.register(sub)
-    report.register(sub)
-    try:
-        from orchestrator import cli_emulator
-        cli_emulator.register(sub, add_run_flags)
-    except ImportError as exc:  # pragma: no cover - during development only
-        if "cli_emulator" not in str(exc):
-            raise
-    return p
-
-
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        code = args.func(args)
-    except ConfigError as exc:
-        print(f"subcdm: config error: {exc}", file=sys.stderr)
-        return 2
-    if argv is None and args.command == "run":
-        # The program itself (not a caller of main): the result is written and
-        # every child reaped, so skip the interpreter's teardown of Zenoh,
-        # Rerun and pyarrow, which took 0.5-0.9 s of the 3 s stop budget on a
-        # loaded machine (measured at 100 robots).
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    return code
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def recording_options(args, name: str) -> RecordingOptions:
+    """The recording flags as plain values; by default the recording is
+    saved as ``<out>/<run>.rrd`` next to the result."""
+    rrd = None if args.no_rrd else (args.rrd or os.path.join(args.out, f"{name}.rrd"))
+    return RecordingOptions(rrd=rrd, spawn=args.spawn, connect_url=args.rerun_connect,
+                            serve_web=args.serve_web, web_bind=args.web_bind,
+                            links=args.rerun_links)

@@ -1,0 +1,28 @@
+"""``subcdm report``: the paper's figures, a markdown table and fidelity.md from
+sweep results (orchestrator/reports/figures.py, fidelity.py)."""
+from __future__ import annotations
+
+from orchestrator.reports.figures import FIGURES, write_report
+
+
+def cmd_report(args) -> int:
+    import sys
+    try:
+        only = [f.strip().removesuffix(".png") for f in args.figures.split(",")] if args.figures else None
+        summary = write_report(args.results, args.out, only)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"subcdm report: {exc}", file=sys.stderr)
+        return 2
+    for f in summary["figures"]:
+        print(f)
+    print(summary["markdown"])
+    print(summary["fidelity"])
+    return 0
+
+
+def register(sub):
+    p = sub.add_parser("report", help="the paper's figures (PNG) and a markdown table from sweep results")
+    p.add_argument("results", nargs="+", help="results JSONL file(s) written by `subcdm sweep`")
+    p.add_argument("--out", default="report", help="output directory (default: report/)")
+    p.add_argument("--figures", help=f"only these figures, comma separated: {', '.join(FIGURES)}")
+    p.set_defaults(func=cmd_report)

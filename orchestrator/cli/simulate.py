@@ -1,0 +1,44 @@
+"""``subcdm simulate``: the in-process engine (same controllers, world and range
+gate in one process)."""
+from __future__ import annotations
+
+import os
+import time
+
+from orchestrator.cli.run_flags import (add_run_flags, config_from_args, make_out_dir,
+                                        print_summary, progress_line, recording_options)
+from orchestrator.observing import rerun_log as recorder
+
+
+def cmd_simulate(args) -> int:
+    from orchestrator.running.inprocess import InProcessEngine
+    from orchestrator.observing.results import run_name, write_json
+    cfg = config_from_args(args)
+    name = args.name or run_name(cfg)
+    make_out_dir(args.out)
+    trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
+
+    started = time.perf_counter()
+
+    def progress(tick, monitor):
+        wall = time.perf_counter() - started
+        progress_line(cfg, tick, monitor.dm_per_s[-1] if monitor.dm_per_s else 0,
+                      monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
+                      tick / cfg.tick_rate / max(wall, 1e-9))
+
+    recording = recorder.open_recording(recording_options(args, name), cfg, "in-process")
+    engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress,
+                             observers=recorder.observers_of(recording))
+    result = engine.run()
+    result["run"] = name
+    recorder.end_recording(recording, result)
+    path = write_json(os.path.join(args.out, f"{name}.json"), result)
+    print_summary(result, path)
+    recorder.serve_recording(recording)
+    return 130 if result["status"] == "interrupted" else 0
+
+
+def register(sub):
+    p = sub.add_parser("simulate", help="run the experiment in one process (fast sweeps)")
+    add_run_flags(p)
+    p.set_defaults(func=cmd_simulate)

@@ -1,0 +1,83 @@
+"""``subcdm sweep``: the flags, turned into a SweepSpec (orchestrator/experiments/sweep_spec.py)."""
+from __future__ import annotations
+
+import os
+import sys
+
+from core.config import ConfigError
+from orchestrator.experiments.sweep_runner import default_jobs, run_sweep
+from orchestrator.experiments.sweep_spec import ENGINES, SweepSpec, expand, load_spec, validate
+
+FLAG_SETTINGS = (("strategy", "strategy"), ("black", "black"), ("robots", "robots"),
+                 ("max_time", "max_time"), ("profile", "profile"), ("scenario", "scenario"),
+                 ("fixed_s", "fixed_s"), ("leader_id", "leader_id"))
+
+
+def spec_from_args(args) -> SweepSpec:
+    overrides = {}
+    for flag, key in FLAG_SETTINGS:
+        v = getattr(args, flag, None)
+        if v is not None:
+            overrides[key] = v
+    for item in args.set or ():
+        if "=" not in item:
+            raise ConfigError(f"--set expects KEY=VALUES, got {item!r}")
+        k, v = item.split("=", 1)
+        overrides[k.strip()] = v.strip()
+    options = {"reps": args.reps, "seed0": args.seed0, "seeds": args.seeds,
+               "coverage": True if args.coverage else None,
+               "coverage_cells": args.coverage_cells, "coverage_window_s": args.coverage_window,
+               "engine": args.engine}
+    return load_spec(args.spec, overrides, options)
+
+
+def cmd_sweep(args) -> int:
+    spec = spec_from_args(args)
+    if args.dry_run:
+        tasks = expand(spec)
+        validate(tasks)
+        for t in tasks:
+            print(f"{t['key']}  rep {t['rep']:3d}  seed {t['seed']:10d}  "
+                  + "  ".join(f"{k}={v}" for k, v in t["point"].items()))
+        print(f"{len(tasks)} runs", file=sys.stderr)
+        return 0
+    summary = run_sweep(spec, args.out, args.csv, args.jobs, args.quiet)
+    print(summary["csv"])
+    if summary["interrupted"]:
+        return 130
+    return 1 if summary["failed"] else 0
+
+
+def register(sub):
+    p = sub.add_parser(
+        "sweep", help="many runs over axes (every list-valued setting), parallel, resumable",
+        description="Every list-valued setting is an axis. Values: a comma list "
+                    "(leader,distributed), a range start:stop[:step] (stop inclusive) or one value.")
+    p.add_argument("spec", nargs="?", help="sweep TOML: a config file whose values may be lists")
+    p.add_argument("--strategy", help="e.g. leader,distributed,swarm")
+    p.add_argument("--black", help="black fractions, e.g. 0.34:0.48:0.02 or 0.34,0.40")
+    p.add_argument("--robots", help="e.g. 100 or 20,50,100")
+    p.add_argument("--max-time", dest="max_time", help="simulated seconds per run")
+    p.add_argument("--profile", help="paper,reference-code")
+    p.add_argument("--scenario", help="built-in scenario names or TOML files, comma separated")
+    p.add_argument("--fixed-s", dest="fixed_s",
+                   help="fixed s (sets leader.fixed_s and distributed.fixed_s; 0 adaptive), e.g. 1:10")
+    p.add_argument("--leader-id", dest="leader_id")
+    p.add_argument("--set", action="append", metavar="KEY=VALUES",
+                   help="any config key, e.g. --set comm.drop=0,0.5 (repeatable)")
+    p.add_argument("--reps", type=int, help="repetitions per point (default 1, or the file's)")
+    p.add_argument("--seed0", type=int, help="root seed: rep r runs with a seed derived from (seed0, r)")
+    p.add_argument("--seeds", help="explicit seeds instead of --reps/--seed0, e.g. 1,2,3 or 1:20")
+    p.add_argument("--coverage", action="store_true",
+                   help="record DM-robot coverage per cell and its Moran's I in each row")
+    p.add_argument("--coverage-cells", dest="coverage_cells", type=int, help="grid cells per side (40)")
+    p.add_argument("--coverage-window", dest="coverage_window", type=float,
+                   help="coverage over the first this many seconds (500)")
+    p.add_argument("--engine", choices=ENGINES, help="in-process (default, parallel) or emulator (sequential)")
+    p.add_argument("--jobs", "-j", type=int, help=f"worker processes (default: cores, here {default_jobs()})")
+    p.add_argument("--out", default=os.path.join("results", "sweep.jsonl"),
+                   help="results JSONL, appended run by run (default results/sweep.jsonl)")
+    p.add_argument("--csv", help="summary CSV (default: the JSONL's path with .csv)")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)

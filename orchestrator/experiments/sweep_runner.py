@@ -1,0 +1,232 @@
+"""Running a sweep: each run in a worker process, in repetition order,
+appended to the store as it finishes; a progress bar; Ctrl-C, SIGTERM and
+even SIGKILL lose no finished run (a rerun resumes)."""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+import time
+import traceback
+from typing import Optional
+
+from orchestrator.experiments.sweep_spec import SweepSpec, config_for, expand, fixed_s_of, validate
+from orchestrator.experiments.sweep_store import JsonlWriter, read_rows, write_csv
+
+
+def run_task(task: dict) -> dict:
+    """One run (in a worker): the result dict with the sweep's fields, or a
+    row with status "failed" and the error."""
+    head = {k: task[k] for k in ("key", "rep", "root_seed")}
+    head["scenario"] = task["point"].get("scenario")
+    head["axes"] = task["axes"]
+    head["point"] = task["point"]
+    try:
+        cfg = config_for(task)
+        observers = []
+        acc = None
+        if task.get("coverage"):
+            from orchestrator.observing.coverage import CoverageAccumulator
+            acc = CoverageAccumulator(cfg, cells=task["coverage"]["cells"],
+                                      window_s=task["coverage"]["window_s"])
+            observers.append(acc)
+        cpu0 = time.process_time()
+        if task["engine"] == "emulator":
+            from orchestrator.running.emulator import Emulator
+            result = Emulator(cfg, observers=observers).run()
+        else:
+            from orchestrator.running.inprocess import InProcessEngine
+            result = InProcessEngine(cfg, observers=observers).run()
+        row = dict(head)
+        row.update(result)
+        row["cpu_time_s"] = round(time.process_time() - cpu0, 3)   # this process only
+        if acc is not None:
+            row["coverage"] = acc.result()
+            row["moran_i"] = row["coverage"]["moran_i"]
+        row["fixed_s"] = fixed_s_of(row)
+        return row
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:   # a failed run is reported, not recorded: a rerun retries it
+        row = dict(head)
+        row.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                    "traceback": traceback.format_exc(), "seed": task["seed"]})
+        return row
+
+
+# --------------------------------------------------------------------- progress
+
+def fmt_duration(s: float) -> str:
+    if s is None or s != s or s == math.inf:
+        return "?"
+    s = int(round(s))
+    h, rem = divmod(s, 3600)
+    m, sec = divmod(rem, 60)
+    return f"{h}:{m:02d}:{sec:02d}" if h else f"{m}:{sec:02d}"
+
+
+class Progress:
+    """A progress bar with ETA on stderr (one line per run when not a terminal)."""
+
+    def __init__(self, total: int, already: int, stream=None, quiet: bool = False, width: int = 28):
+        self.total, self.already = total, already
+        self.done = 0
+        self.failed = 0
+        self.stream = stream or sys.stderr
+        self.quiet = quiet
+        self.width = width
+        self.start = time.perf_counter()
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+
+    def eta(self) -> float:
+        remaining = self.total - self.already - self.done - self.failed
+        if self.done + self.failed == 0:
+            return math.nan
+        return remaining * (time.perf_counter() - self.start) / (self.done + self.failed)
+
+    def line(self, last: str = "") -> str:
+        finished = self.already + self.done
+        frac = finished / self.total if self.total else 1.0
+        fill = int(round(frac * self.width))
+        elapsed = time.perf_counter() - self.start
+        fail = f"  failed {self.failed}" if self.failed else ""
+        return (f"sweep [{'#' * fill}{'.' * (self.width - fill)}] {finished}/{self.total} "
+                f"{100 * frac:5.1f}%  elapsed {fmt_duration(elapsed)}  ETA {fmt_duration(self.eta())}"
+                f"{fail}{'  ' + last if last else ''}")
+
+    def show(self, last: str = ""):
+        if self.quiet:
+            return
+        if self.tty:
+            self.stream.write("\r\033[K" + self.line(last))
+        else:
+            self.stream.write(self.line(last) + "\n")
+        self.stream.flush()
+
+    def update(self, row: dict):
+        if row.get("status") == "complete":
+            self.done += 1
+        else:
+            self.failed += 1
+        self.show(describe(row))
+
+    def close(self):
+        if not self.quiet and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def describe(row: dict) -> str:
+    axes = row.get("axes") or {}
+    bits = [f"{k}={v}" for k, v in axes.items()]
+    bits.append(f"rep {row.get('rep')}")
+    status = row.get("status")
+    tail = f"{row.get('wall_time_s')} s" if status == "complete" else status
+    return f"last: {' '.join(bits)} ({tail})"
+
+
+# ------------------------------------------------------------------------ runner
+
+def _init_worker():
+    # Ctrl-C goes to the parent only (it terminates the pool): a worker must not
+    # turn it into an "interrupted" result. A worker dies with its parent.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)   # not the parent's handler: terminate() ends us
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def default_jobs() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover
+        return os.cpu_count() or 1
+
+
+def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
+              jobs: Optional[int] = None, quiet: bool = False, stream=None) -> dict:
+    """Run every pending run of the sweep; returns counts (``interrupted`` is
+    True after Ctrl-C or SIGTERM: the finished runs are saved, the CSV written)."""
+    stream = stream or sys.stderr
+    tasks = expand(spec)
+    validate(tasks)
+    existing = read_rows(out, repair=True)
+    done_keys = {r.get("key") for r in existing if r.get("status") == "complete"}
+    wanted = {t["key"] for t in tasks}
+    pending = [t for t in tasks if t["key"] not in done_keys]
+    jobs = jobs or spec.jobs or default_jobs()
+    if spec.engine == "emulator":
+        jobs = 1
+    jobs = max(1, min(jobs, len(pending) or 1))
+    already = len(tasks) - len(pending)
+    if not quiet:
+        stream.write(f"sweep: {len(tasks)} runs ({len(spec.settings)} settings, axes: "
+                     f"{', '.join(spec.axes) or 'none'}; {spec.n_reps} reps), "
+                     f"{already} already in {out}, {len(pending)} to run on {jobs} "
+                     f"{'process' if jobs == 1 else 'processes'} ({spec.engine})\n")
+        stream.flush()
+    progress = Progress(len(tasks), already, stream, quiet)
+    writer = JsonlWriter(out)
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    failed = []
+    interrupted = False
+    start = time.perf_counter()
+
+    def handle(row):
+        if row.get("status") == "complete":
+            writer.append(row)
+        elif row.get("status") == "interrupted":
+            raise KeyboardInterrupt
+        else:
+            failed.append(row)
+            stream.write(f"\nsweep: run {row['key']} ({describe(row)}) failed: "
+                         f"{row.get('error')}\n")
+        progress.update(row)
+
+    pool = None
+    try:
+        progress.show()
+        if jobs == 1:
+            for task in pending:
+                handle(run_task(task))
+        else:
+            import multiprocessing as mp
+            pool = mp.get_context("fork").Pool(jobs, initializer=_init_worker)
+            for row in pool.imap_unordered(run_task, pending, chunksize=1):
+                handle(row)
+            pool.close()
+            pool.join()
+            pool = None
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+        writer.close()
+        progress.close()
+        signal.signal(signal.SIGTERM, old_term)
+    rows = [r for r in read_rows(out) if r.get("status") == "complete"]
+    mine = [r for r in rows if r.get("key") in wanted]
+    csv_path = csv_path or os.path.splitext(out)[0] + ".csv"
+    write_csv(mine, csv_path)
+    summary = {"runs": len(tasks), "done": len({r['key'] for r in mine}),
+               "ran": progress.done, "failed": len(failed), "skipped": already,
+               "wall_time_s": round(time.perf_counter() - start, 2), "jsonl": out,
+               "csv": csv_path, "jobs": jobs, "interrupted": interrupted}
+    if not quiet:
+        stream.write(f"sweep: {summary['ran']} run, {summary['skipped']} skipped (done before), "
+                     f"{summary['failed']} failed; {summary['done']}/{summary['runs']} in {out}; "
+                     f"{summary['wall_time_s']} s wall; summary {csv_path}\n")
+        if interrupted:
+            stream.write("sweep: interrupted; rerun the same command to resume\n")
+        stream.flush()
+    return summary

@@ -1,0 +1,318 @@
+"""A sweep's specification: its axes, repetitions and seeds, and the runs they expand to.
+
+Every list-valued setting is an axis (as in Mesa's batch runner); the runs are
+the Cartesian product of the axes times the repetitions. A setting is any
+config key (``black``, ``strategy``, ``robots``, ``leader.fixed_s``, ...), plus
+``scenario`` (a built-in name or a TOML file) and ``fixed_s`` (sets both
+``leader.fixed_s`` and ``distributed.fixed_s``). Values come from a sweep TOML
+(the layout of a config file, where any value may be a list, or a range
+string "0.34:0.48:0.02", stop inclusive) and/or from flags
+(``--black 0.34:0.48:0.02``, ``--strategy leader,distributed,swarm``,
+``--set leader.fixed_s=1:10``); a flag replaces the file's value of its key.
+
+Seeds: repetition r of every point runs with seed ``derive_seed(seed0, "sweep/rep/r")``
+(mod 2^31), so all points share the same seed per repetition (common random
+numbers), and the seed and rep are recorded in each row. ``seeds = [...]``
+gives explicit seeds instead.
+
+Each finished run is appended at once to the JSONL file (one line, flushed and
+fsync'ed) with its run key: a hash of its settings, seed, engine and coverage
+options. A rerun skips the keys already there, so an interrupted sweep loses
+no finished run and resumes where it stopped. A summary CSV (one row per run)
+is written at the end.
+
+The sweep TOML's own options live in a ``[sweep]`` table::
+
+    strategy = ["leader", "distributed", "swarm"]
+    black = "0.34:0.48:0.02"
+    robots = 100
+    [sweep]
+    reps = 20         # repetitions per point
+    seed0 = 1         # root seed
+    coverage = false  # record DM-robot coverage (orchestrator/observing/coverage.py)
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import re
+import tomllib
+from typing import Optional
+
+from core.config import SECTIONS, TOP_LEVEL, Config, ConfigError, build
+
+SPECIAL = ("scenario", "fixed_s")
+SWEEP_OPTIONS = {"reps": 1, "seed0": 1, "seeds": None, "coverage": False,
+                 "coverage_cells": 40, "coverage_window_s": 500.0, "engine": "in-process",
+                 "jobs": None}
+ENGINES = ("in-process", "emulator")
+_RANGE = re.compile(r"^\s*(-?[\d.eE+-]+)\s*:\s*(-?[\d.eE+-]+)\s*(?::\s*(-?[\d.eE+-]+)\s*)?$")
+
+
+# ----------------------------------------------------------------- values and axes
+
+def default_of(key: str):
+    """The default value of a dotted config key (its type types the sweep values),
+    or None if the key is not a config key (yet)."""
+    cfg = Config()
+    if "." not in key:
+        if key == "tick_rate":
+            return cfg.controller.tick_rate
+        return getattr(cfg, key, None) if key in TOP_LEVEL else None
+    section, name = key.split(".", 1)
+    if section not in SECTIONS:
+        return None
+    obj = cfg
+    for attr in SECTIONS[section][0]:
+        obj = getattr(obj, attr)
+    return getattr(obj, name, None)
+
+
+def _literal(text: str):
+    t = text.strip()
+    if t.lower() in ("true", "false"):
+        return t.lower() == "true"
+    for conv in (int, float):
+        try:
+            return conv(t)
+        except ValueError:
+            pass
+    return t
+
+
+def frange(start: float, stop: float, step: float) -> list:
+    """start, start+step, ... up to stop inclusive (rounded to 10 digits)."""
+    if step == 0 or (stop - start) / step < 0:
+        raise ConfigError(f"bad range {start}:{stop}:{step}")
+    n = int(math.floor((stop - start) / step + 1e-9))
+    return [round(start + i * step, 10) for i in range(n + 1)]
+
+
+def _coerce(key: str, value):
+    """A value typed like the key's default (so 1 and 1.0 give the same run key)."""
+    default = default_of("leader.fixed_s" if key == "fixed_s" else key)
+    if isinstance(default, bool) or isinstance(value, bool):
+        return value
+    if isinstance(default, float) and isinstance(value, int):
+        return float(value)
+    if isinstance(value, float):
+        return round(value, 10)
+    return value
+
+
+def parse_values(key: str, value) -> list:
+    """The list of values of one setting: a list, a range string
+    "start:stop[:step]" (stop inclusive; step 1 if omitted), a comma list
+    string (from a flag), or one value. Strings are typed (int, float, bool)
+    unless the key holds strings (strategy, profile, scenario, ...)."""
+    text_key = key == "scenario" or isinstance(default_of(key), str)
+    if isinstance(value, list):
+        items = list(value)
+    elif isinstance(value, str) and not text_key and _RANGE.match(value):
+        a, b, c = _RANGE.match(value).groups()
+        parts = [_literal(a), _literal(b), _literal(c) if c else 1]
+        if all(isinstance(p, int) for p in parts):
+            if parts[2] == 0:
+                raise ConfigError(f"{key!r}: bad range {value!r}")
+            items = list(range(parts[0], parts[1] + (1 if parts[2] > 0 else -1), parts[2]))
+        else:
+            items = frange(*map(float, parts))
+        if not items:
+            raise ConfigError(f"{key!r}: empty range {value!r}")
+    elif isinstance(value, str):
+        items = [v.strip() for v in value.split(",") if v.strip()]
+        if not text_key:
+            items = [_literal(v) for v in items]
+    else:
+        items = [value]
+    if not items:
+        raise ConfigError(f"{key!r}: no values")
+    out = []
+    for v in items:
+        v = _coerce(key, v)
+        if v not in out:
+            out.append(v)
+    return out
+
+
+def flatten(data: dict, prefix: str = "") -> dict:
+    """TOML layout -> {dotted key: value}."""
+    out = {}
+    for k, v in data.items():
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def unflatten(flat: dict) -> dict:
+    out = {}
+    for k, v in flat.items():
+        if "." in k:
+            section, name = k.split(".", 1)
+            out.setdefault(section, {})[name] = v
+        else:
+            out[k] = v
+    return out
+
+
+@dataclasses.dataclass
+class SweepSpec:
+    settings: dict                 # dotted key -> list of values (len > 1: an axis)
+    reps: int = 1
+    seed0: int = 1
+    seeds: Optional[list] = None
+    coverage: bool = False
+    coverage_cells: int = 40
+    coverage_window_s: float = 500.0
+    engine: str = "in-process"
+    jobs: Optional[int] = None
+
+    @property
+    def axes(self) -> list:
+        return [k for k, v in self.settings.items() if len(v) > 1]
+
+    def seed_of(self, rep: int) -> int:
+        if self.seeds is not None:
+            return int(self.seeds[rep])
+        return rep_seed(self.seed0, rep)
+
+    @property
+    def n_reps(self) -> int:
+        return len(self.seeds) if self.seeds is not None else self.reps
+
+
+def rep_seed(root: int, rep: int) -> int:
+    from core.seeding import derive_seed
+    return derive_seed(root, f"sweep/rep/{rep}") % (2 ** 31)
+
+
+def load_spec(path: Optional[str] = None, overrides: Optional[dict] = None,
+              options: Optional[dict] = None) -> SweepSpec:
+    """The sweep TOML (optional), then flag settings (dotted key -> raw value)
+    and flag options (reps, seed0, ...) on top."""
+    data = {}
+    if path:
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(f"sweep file not found: {path}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    opts = dict(SWEEP_OPTIONS)
+    sweep_table = data.pop("sweep", {}) or {}
+    for k, v in sweep_table.items():
+        if k not in SWEEP_OPTIONS:
+            raise ConfigError(f"unknown key 'sweep.{k}' in {path}; known: {', '.join(SWEEP_OPTIONS)}")
+        opts[k] = v
+    for k, v in (options or {}).items():
+        if v is not None:
+            opts[k] = v
+    raw = flatten(data)
+    raw.update(overrides or {})
+    settings = {k: parse_values(k, v) for k, v in raw.items()}
+    if opts["engine"] not in ENGINES:
+        raise ConfigError(f"engine must be one of {', '.join(ENGINES)}, got {opts['engine']!r}")
+    if opts["seeds"] is not None:
+        opts["seeds"] = [int(s) for s in parse_values("seed", opts["seeds"])]
+    if "seed" in settings:
+        raise ConfigError("'seed' is set per run from 'seed0' and the repetition; "
+                          "use --seed0/--reps or --seeds (sweep.seeds) instead")
+    if int(opts["reps"]) < 1:
+        raise ConfigError(f"reps must be >= 1, got {opts['reps']}")
+    spec = SweepSpec(settings=settings, reps=int(opts["reps"]), seed0=int(opts["seed0"]),
+                     seeds=opts["seeds"], coverage=bool(opts["coverage"]),
+                     coverage_cells=int(opts["coverage_cells"]),
+                     coverage_window_s=float(opts["coverage_window_s"]),
+                     engine=opts["engine"], jobs=opts["jobs"])
+    return spec
+
+
+# ------------------------------------------------------------------------ runs
+
+def canonical(obj) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"))
+
+
+def run_key(point: dict, seed: int, engine: str, coverage: Optional[dict]) -> str:
+    body = {"point": point, "seed": int(seed), "engine": engine}
+    if coverage:
+        body["coverage"] = coverage
+    return hashlib.sha256(canonical(body).encode()).hexdigest()[:16]
+
+
+def expand(spec: SweepSpec) -> list:
+    """Every run of the sweep, repetition-major (all points of rep 0 first, so an
+    interrupted sweep has whole repetitions), one dict per run."""
+    keys = list(spec.settings)
+    combos = [dict(zip(keys, values))
+              for values in itertools.product(*(spec.settings[k] for k in keys))]
+    axes = spec.axes
+    cov = ({"cells": spec.coverage_cells, "window_s": spec.coverage_window_s}
+           if spec.coverage else None)
+    tasks, seen = [], set()
+    for rep in range(spec.n_reps):
+        seed = spec.seed_of(rep)
+        for point in combos:
+            key = run_key(point, seed, spec.engine, cov)
+            if key in seen:
+                continue
+            seen.add(key)
+            tasks.append({"key": key, "rep": rep, "seed": seed, "root_seed": spec.seed0
+                          if spec.seeds is None else None,
+                          "point": point, "axes": {k: point[k] for k in axes},
+                          "engine": spec.engine, "coverage": cov})
+    return tasks
+
+
+def config_for(task: dict):
+    """Profile, then the scenario, then the point's settings, then the seed
+    (the order of `subcdm simulate`: a setting overrides the scenario)."""
+    point = dict(task["point"])
+    scenario = point.pop("scenario", None)
+    fixed_s = point.pop("fixed_s", None)
+    if fixed_s is not None:
+        point.setdefault("leader.fixed_s", fixed_s)
+        point.setdefault("distributed.fixed_s", fixed_s)
+    profile = point.pop("profile", None)
+    cfg = build({"profile": profile}, "sweep") if profile else Config()
+    if scenario:
+        from orchestrator.experiments.scenarios import apply_scenario
+        cfg = apply_scenario(cfg, scenario)
+    data = unflatten(point)
+    data["seed"] = int(task["seed"])
+    return build(data, "sweep", base=cfg)
+
+
+def validate(tasks: list):
+    """Build the config of every distinct point once: a bad setting or scenario
+    fails before any run starts (ConfigError naming the key)."""
+    seen = set()
+    for t in tasks:
+        k = canonical(t["point"])
+        if k not in seen:
+            seen.add(k)
+            cfg = config_for(t)
+            if t["engine"] == "emulator":     # one robot process each, on this host
+                from orchestrator.running.processes import check_room_for_robots
+                check_room_for_robots(cfg.robots)
+
+
+def fixed_s_of(row: dict) -> int:
+    """The run's fixed s (0 = adaptive), from its config or its settings."""
+    ctrl = (row.get("config") or {}).get("controller") or {}
+    strategy = row.get("strategy")
+    if strategy in ("leader", "distributed"):
+        v = (ctrl.get(strategy) or {}).get("fixed_s")
+        if v is not None:
+            return int(v)
+    point = row.get("point") or {}
+    for k in (f"{strategy}.fixed_s", "fixed_s"):
+        if point.get(k) is not None:
+            return int(point[k])
+    return 0
