@@ -2,25 +2,41 @@
 #   docker run subcdm world | gate | agent | agents | orchestrator | router | acl
 # (deploy/entrypoint.sh). Build from the repository root:
 #   docker build -f deploy/Dockerfile -t subcdm .
-FROM python:3.11-slim
+# deploy/containers.sh builds it with podman and no registry: BASE is then a
+# Debian image made with mmdebstrap, and pip installs from cached wheels
+# (PIP_NO_INDEX=1, PIP_FIND_LINKS=/wheels, a volume of the build).
+ARG BASE=python:3.11-slim
+FROM ${BASE}
+# unset unless given: pip then uses PyPI
+ARG PIP_NO_INDEX
+ARG PIP_FIND_LINKS
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PATH=/opt/subcdm/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
 
 WORKDIR /opt/subcdm
-COPY pyproject.toml README.md ./
+# the dependencies first, in a layer of their own: it stays cached while only
+# the code changes
+COPY pyproject.toml ./
+RUN python3 -m venv /opt/subcdm/venv \
+ && python3 -c 'import tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["dependencies"]))' > requirements.txt \
+ && pip install -r requirements.txt
+COPY README.md ./
 COPY core ./core
 COPY agent ./agent
 COPY world ./world
 COPY orchestrator ./orchestrator
-RUN pip install . \
- && useradd --system --uid 10001 --home-dir /home/subcdm --create-home subcdm \
- && mkdir -p /results && chown subcdm /results
+RUN pip install --no-deps . \
+ && useradd --uid 10001 --user-group --home-dir /home/subcdm --create-home subcdm \
+ && mkdir -p /results && chown subcdm:subcdm /results
 COPY deploy/entrypoint.sh /usr/local/bin/subcdm-entrypoint
 
-USER 10001
+# The entrypoint starts as root only to hand the process its credential file
+# (a compose secret is a bind mount of a 0600 file the host owns), then runs it
+# as uid 10001 (deploy/entrypoint.sh). Kubernetes runs it as 10001 from the start.
 WORKDIR /home/subcdm
 # the orchestrator writes its results here
 VOLUME ["/results"]

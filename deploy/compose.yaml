@@ -1,14 +1,22 @@
-# A SubCDM run in containers: a Zenoh router (the official eclipse/zenoh image,
-# with the access-control config of zenoh/router.json5), the world, the range
-# gate, the orchestrator and a scalable number of robot processes.
+# A SubCDM run in containers: a Zenoh router (by default the official
+# eclipse/zenoh image; SUBCDM_ROUTER_IMAGE replaces it, e.g. by the zenohd image
+# deploy/containers.sh builds where no registry is reachable), with the
+# access-control config of zenoh/router.json5; the world, the range gate, the
+# orchestrator, and SUBCDM_AGENT_CONTAINERS robot containers of
+# SUBCDM_ROBOTS_PER_CONTAINER robot processes each (agent.launcher). Every
+# process authenticates with its own credential, given as a compose secret.
 #
 #   python -m orchestrator.deployment.acl secrets --robots 100 --out deploy/secrets   # once
-#   docker compose -f deploy/compose.yaml up --build
-#   SUBCDM_ROBOTS=20 docker compose -f deploy/compose.yaml up --scale agent=20
+#   docker compose -f deploy/compose.yaml up --build                      # 100 robots, 100 containers
+#   SUBCDM_ROBOTS=20 SUBCDM_AGENT_CONTAINERS=4 SUBCDM_ROBOTS_PER_CONTAINER=5 \
+#       docker compose -f deploy/compose.yaml up
+#   deploy/containers.sh up     # the same with podman and images built here
 #
-# Robots on another machine (same image, only the router's address):
+# SUBCDM_ROBOTS must equal SUBCDM_AGENT_CONTAINERS x SUBCDM_ROBOTS_PER_CONTAINER
+# (plus any robots started elsewhere). Robots on another machine (same image,
+# only the router's address):
 #   SUBCDM_ROUTER=tcp/<router host>:7447 docker compose -f deploy/compose.yaml \
-#       up --no-deps --scale agent=50 agent
+#       up --no-deps agent
 # See deploy/README.md (ports, environment variables, threat model).
 name: subcdm
 
@@ -28,21 +36,28 @@ x-env: &env
 
 services:
   router:
-    image: eclipse/zenoh:1.10.2
+    image: ${SUBCDM_ROUTER_IMAGE:-eclipse/zenoh:1.10.2}
     command: ["-c", "/etc/zenoh/router.json5"]
     ports:
-      - "7447:7447"
+      # the only listening port of a run; e.g. SUBCDM_ROUTER_PUBLISH=127.0.0.1:7447
+      - "${SUBCDM_ROUTER_PUBLISH:-7447}:7447"
     volumes:
       - ./zenoh/router.json5:/etc/zenoh/router.json5:ro
-      - ./secrets/router.txt:/etc/zenoh/credentials.txt:ro
+    secrets:
+      # where router.json5 tells the router to read its user/password dictionary
+      - source: router
+        target: /etc/zenoh/credentials.txt
     restart: unless-stopped
 
   orchestrator:
     <<: *subcdm
+    # flags override the run config file (deploy/run.toml: any config key)
     command:
       - orchestrator
       - --external-agents
       - --external-world
+      - --config
+      - /etc/subcdm/run.toml
       - --robots
       - "${SUBCDM_ROBOTS:-100}"
       - --strategy
@@ -61,7 +76,8 @@ services:
       SUBCDM_CREDENTIALS: /run/secrets/orchestrator
     secrets: [orchestrator]
     volumes:
-      - ./results:/results
+      - ${SUBCDM_RUN_CONFIG:-./run.toml}:/etc/subcdm/run.toml:ro
+      - ${SUBCDM_RESULTS:-./results}:/results
     depends_on: [router]
 
   world:
@@ -82,26 +98,30 @@ services:
     secrets: [gate]
     depends_on: [router]
 
-  # One robot process per container; each claims a free robot id (and that
-  # robot's password) from the orchestrator, so replicas need no numbering.
+  # Robot containers: each runs SUBCDM_ROBOTS_PER_CONTAINER robot processes
+  # (one OS process per robot) that claim free robot ids, and each id's
+  # password, from the orchestrator, so replicas need no numbering and hold
+  # only the claim credential.
   agent:
     <<: *subcdm
-    command: ["agent"]
+    command: ["agents", "--claim", "${SUBCDM_ROBOTS_PER_CONTAINER:-1}"]
     environment:
       <<: *env
-      SUBCDM_ROBOT_ID: claim
       SUBCDM_CREDENTIALS: /run/secrets/claim
     secrets: [claim]
     deploy:
-      replicas: ${SUBCDM_ROBOTS:-100}
+      mode: replicated
+      replicas: ${SUBCDM_AGENT_CONTAINERS:-100}
     depends_on: [router]
 
 secrets:
+  router:
+    file: ${SUBCDM_SECRETS:-./secrets}/router.txt
   orchestrator:
-    file: ./secrets/orchestrator.txt
+    file: ${SUBCDM_SECRETS:-./secrets}/orchestrator.txt
   world:
-    file: ./secrets/world.txt
+    file: ${SUBCDM_SECRETS:-./secrets}/world.txt
   gate:
-    file: ./secrets/gate.txt
+    file: ${SUBCDM_SECRETS:-./secrets}/gate.txt
   claim:
-    file: ./secrets/claim.txt
+    file: ${SUBCDM_SECRETS:-./secrets}/claim.txt

@@ -6,7 +6,8 @@
 #   gate ARGS          python -m world.gate_node --run $SUBCDM_RUN ARGS
 #   agent ARGS         python -m agent ARGS        (id: $SUBCDM_ROBOT_ID or --id)
 #   agents ARGS        python -m agent.launcher ARGS  (--ids 0-49 | --claim K)
-#   router ARGS        python -m orchestrator.deployment.router ARGS  (a router without zenohd)
+#   router ARGS        python -m orchestrator.deployment.router ARGS  (a router without zenohd;
+#                      as root, like the eclipse/zenoh image, to read its dictionary)
 #   acl ARGS           python -m orchestrator.deployment.acl ARGS     (router config, credentials)
 #   anything else      run as a command
 # Every role reads SUBCDM_CONNECT (router endpoint) and SUBCDM_CREDENTIALS /
@@ -28,6 +29,37 @@ need_connect() {
   fi
 }
 
+# Started as root (compose, docker run): a compose secret is a bind mount of the
+# host's file, mode 0600 and owned by the host's user, which uid 10001 cannot
+# read. So root copies the credential file to a private tmpfs directory (memory,
+# never the image's layers) owned by the run user, then drops to that user for
+# good. The orchestrator writes its results as the owner of /results when that
+# is not root (a directory the user made), else /results is given to the run
+# user. Started as a user (Kubernetes: runAsUser 10001) nothing changes.
+drop_root() {
+  uid="${SUBCDM_UID:-10001}"
+  gid="${SUBCDM_GID:-$uid}"
+  if [ "$role" = orchestrator ] && [ -d /results ]; then
+    if [ "$(stat -c %u /results)" != 0 ]; then
+      uid="$(stat -c %u /results)"; gid="$(stat -c %g /results)"
+    else
+      chown "$uid:$gid" /results
+    fi
+  fi
+  if [ -n "${SUBCDM_CREDENTIALS:-}" ] && [ -f "$SUBCDM_CREDENTIALS" ]; then
+    dir="$(mktemp -d /dev/shm/subcdm.XXXXXX)"
+    cp "$SUBCDM_CREDENTIALS" "$dir/credentials"
+    chmod 0600 "$dir/credentials"
+    chown -R "$uid:$gid" "$dir"
+    export SUBCDM_CREDENTIALS="$dir/credentials"
+  fi
+  export HOME=/home/subcdm
+  exec setpriv --reuid="$uid" --regid="$gid" --clear-groups --no-new-privs -- "$0" "$role" "$@"
+}
+if [ "$(id -u)" = 0 ]; then
+  case "$role" in orchestrator|world|gate|agent|agents) drop_root "$@" ;; esac
+fi
+
 case "$role" in
   orchestrator)
     need_run; need_connect
@@ -40,10 +72,6 @@ case "$role" in
     exec python -m world.gate_node --run "$SUBCDM_RUN" "$@" ;;
   agent)
     need_run; need_connect
-    # one robot per container: the container is the claimant, so a restarted
-    # container claims its own id again (orchestrator/deployment/claims.py)
-    SUBCDM_CLAIM_NONCE="${SUBCDM_CLAIM_NONCE:-claimant-${HOSTNAME:-$(hostname)}}"
-    export SUBCDM_CLAIM_NONCE
     exec python -m agent "$@" ;;
   agents)
     need_run; need_connect
@@ -53,7 +81,7 @@ case "$role" in
   acl)
     exec python -m orchestrator.deployment.acl "$@" ;;
   help|-h|--help)
-    sed -n '2,13p' "$0"
+    sed -n '2,14p' "$0"
     exit 0 ;;
   *)
     exec "$role" "$@" ;;

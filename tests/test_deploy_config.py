@@ -99,14 +99,20 @@ def test_compose_services_images_and_ports(compose):
     services = compose["services"]
     assert set(services) == {"router", "orchestrator", "world", "gate", "agent"}
     router = services["router"]
-    # the official image, of the Zenoh version the Python package speaks
-    assert router["image"] == f"eclipse/zenoh:{ZENOH_VERSION}"
-    assert f"{ZENOH_PORT}:{ZENOH_PORT}" in router["ports"]
+    # by default the official image, of the Zenoh version the Python package speaks;
+    # a variable replaces it (deploy/containers.sh: a zenohd image built here)
+    assert interpolate(router["image"]) == f"eclipse/zenoh:{ZENOH_VERSION}"
+    assert interpolate(router["image"], {"SUBCDM_ROUTER_IMAGE": "x/y:1"}) == "x/y:1"
+    (published,) = router["ports"]
+    assert interpolate(published) == f"{ZENOH_PORT}:{ZENOH_PORT}"
     conf = router["command"][router["command"].index("-c") + 1]
     mounts = {v.split(":")[1]: v.split(":")[0] for v in router["volumes"]}
     assert mounts[conf] == "./zenoh/router.json5"
+    # the router's dictionary is a secret, where the generated config reads it
     dictionary = acl.router_config()["transport"]["auth"]["usrpwd"]["dictionary_file"]
-    assert mounts[dictionary] == "./secrets/router.txt"
+    (secret,) = router["secrets"]
+    assert secret["target"] == dictionary
+    assert interpolate(compose["secrets"][secret["source"]]["file"]) == "./secrets/router.txt"
     for name in ("orchestrator", "world", "gate", "agent"):
         s = services[name]
         assert s["build"]["dockerfile"] == "deploy/Dockerfile"
@@ -125,22 +131,29 @@ def test_compose_commands_roles_and_environment(compose):
         cmd = [interpolate(a) for a in s["command"]]
         args = check_role_args(cmd, f"compose service {name}")
         assert cmd[0] == {"orchestrator": "orchestrator", "world": "world", "gate": "gate",
-                          "agent": "agent"}[name]
+                          "agent": "agents"}[name]
         env = s["environment"]
         assert set(env) <= known, f"{name}: variables the code never reads: {set(env) - known}"
         assert interpolate(env["SUBCDM_RUN"])
         # its credentials: a compose secret from one of the generated files
         (secret,) = s["secrets"]
         assert env["SUBCDM_CREDENTIALS"] == f"/run/secrets/{secret}"
-        assert os.path.basename(secrets[secret]["file"]) in SECRET_FILES
+        assert os.path.basename(interpolate(secrets[secret]["file"])) in SECRET_FILES
         if name == "orchestrator":
             assert args.external_agents and args.external_world
-            replicas = int(interpolate(services["agent"]["deploy"]["replicas"]))
-            assert int(args.robots) == replicas, "one agent container per robot"
-            assert "./results:/results" in s["volumes"] and args.out == "/results"
-    agent = services["agent"]["environment"]
-    assert parse_id_spec(agent["SUBCDM_ROBOT_ID"])[1], "compose agents claim their ids"
-    assert services["agent"]["secrets"] == ["claim"]
+            agent = services["agent"]
+            replicas = int(interpolate(agent["deploy"]["replicas"]))
+            # podman-compose honours replicas only with the mode spelled out
+            assert agent["deploy"]["mode"] == "replicated"
+            per_container = int(interpolate(agent["command"][agent["command"].index("--claim") + 1]))
+            assert int(args.robots) == replicas * per_container, "the defaults add up"
+            mounts = {interpolate(v).split(":")[1]: interpolate(v).split(":")[0] for v in s["volumes"]}
+            assert mounts["/results"] == "./results" and args.out == "/results"
+            # the run config file: committed, and a valid config
+            assert mounts[args.config] == "./run.toml"
+            from core.config import load
+            load(os.path.join(DEPLOY, "run.toml"))
+    assert services["agent"]["secrets"] == ["claim"], "compose agents claim their ids"
 
 
 # -- Kubernetes -----------------------------------------------------------------
@@ -216,6 +229,9 @@ def test_manifests_roles_environment_and_robot_ids(manifests, kustomization):
             continue
         (c,) = containers(o)
         assert c["image"].split(":")[0] == image, name
+        # as the image's user from the start (the entrypoint drops root only under compose)
+        sc = o["spec"]["template"]["spec"]["securityContext"]
+        assert sc["runAsNonRoot"] and sc["runAsUser"] == 10001, name
         args = check_role_args(c["args"], f"{kind} {name}")
         if args is not None:
             orchestrator_args = args
@@ -250,7 +266,9 @@ def test_dockerfile_installs_the_packages_and_the_entrypoint():
     pkgs = tomllib.loads(read("pyproject.toml"))["tool"]["setuptools"]["packages"]["find"]["include"]
     for pkg in pkgs:
         assert re.search(rf"^COPY {pkg.rstrip('*')} ", text, re.M), pkg
-    assert re.search(r"^RUN pip install \.", text, re.M)
+    # the dependencies in a layer of their own, then the project without them
+    assert re.search(r"^ && pip install -r requirements.txt$", text, re.M)
+    assert re.search(r"^RUN pip install --no-deps \.", text, re.M)
     assert re.search(r"^COPY deploy/entrypoint.sh (\S+)", text, re.M).group(1) == \
         "/usr/local/bin/subcdm-entrypoint"
     assert 'ENTRYPOINT ["subcdm-entrypoint"]' in text

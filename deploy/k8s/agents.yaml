@@ -29,6 +29,7 @@ spec:
     metadata:
       labels: {app.kubernetes.io/name: subcdm, app.kubernetes.io/component: agent}
     spec:
+      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001}
       containers:
         - name: agent
           image: subcdm:latest

@@ -22,6 +22,9 @@ spec:
       labels: {app.kubernetes.io/name: subcdm, app.kubernetes.io/component: orchestrator}
     spec:
       restartPolicy: Never
+      # the image starts as root only to hand a compose secret over (deploy/entrypoint.sh);
+      # here the secret volume is readable as is, so the pod runs as the image's user
+      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001}
       containers:
         - name: orchestrator
           image: subcdm:latest
@@ -54,6 +57,9 @@ spec:
       labels: {app.kubernetes.io/name: subcdm, app.kubernetes.io/component: world}
     spec:
       restartPolicy: Never
+      # the image starts as root only to hand a compose secret over (deploy/entrypoint.sh);
+      # here the secret volume is readable as is, so the pod runs as the image's user
+      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001}
       containers:
         - name: world
           image: subcdm:latest
@@ -81,6 +87,9 @@ spec:
       labels: {app.kubernetes.io/name: subcdm, app.kubernetes.io/component: gate}
     spec:
       restartPolicy: Never
+      # the image starts as root only to hand a compose secret over (deploy/entrypoint.sh);
+      # here the secret volume is readable as is, so the pod runs as the image's user
+      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001}
       containers:
         - name: gate
           image: subcdm:latest

@@ -1,0 +1,226 @@
+#!/usr/bin/env bash
+# The container deployment on one machine with podman, no registry needed:
+#
+#   deploy/containers.sh deps    # apt-get install podman, runc, mmdebstrap, ... (root, Debian 12)
+#   deploy/containers.sh build   # base image, wheels, the subcdm image and a zenohd router image
+#   deploy/containers.sh up      # credentials (once), then podman-compose -f deploy/compose.yaml up -d
+#   deploy/containers.sh test    # build, a lock-step run in containers == the in-process engine, down
+#   deploy/containers.sh down    # podman-compose down: no container, network or volume left
+#   deploy/containers.sh status | logs [SERVICE] | compose ARGS...
+#
+# Caches (outside the clone, reused by every run and by CI on the same machine),
+# under ${SUBCDM_CACHE:-~/.cache/subcdm}:
+#   images/base-<key>.tar   the Debian root file system of the base image (mmdebstrap;
+#                           the key hashes suite, variant and package list)
+#   wheels-<key>/           the wheels of the project's dependencies (the key hashes
+#                           pyproject.toml's dependencies and the image's Python)
+#   zenohd-<version>-linger0/bin/zenohd   built by deploy/build-zenohd.sh (cargo)
+# podman's own storage keeps the images; a missing one is re-imported or rebuilt
+# from the caches in seconds.
+#
+# Variables: SUBCDM_IMAGE (localhost/subcdm:latest), SUBCDM_ROUTER_IMAGE
+# (localhost/subcdm-zenohd:<version>: the zenohd of build-zenohd.sh; compose.yaml
+# defaults to the official eclipse/zenoh image when the variable is unset),
+# SUBCDM_PROJECT (compose project name, subcdm), SUBCDM_SECRETS (deploy/secrets),
+# SUBCDM_RESULTS (deploy/results), and compose.yaml's own (deploy/README.md).
+# PYTHON: the Python that runs orchestrator.deployment.acl and pip download (default: .venv's).
+set -euo pipefail
+
+HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+ROOT="$(dirname "$HERE")"
+CACHE="${SUBCDM_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/subcdm}"
+export CONTAINERS_CONF="${CONTAINERS_CONF:-$HERE/podman/containers.conf}"
+if [[ -z "${PYTHON:-}" ]]; then
+  if [[ -x "$ROOT/.venv/bin/python" ]]; then PYTHON="$ROOT/.venv/bin/python"; else PYTHON=python3; fi
+fi
+
+SUITE="${SUBCDM_BASE_SUITE:-bookworm}"
+BASE_PACKAGES="python3,python3-venv"
+APT_PACKAGES=(podman runc mmdebstrap netavark aardvark-dns catatonit iptables)
+
+zenohd_version() {
+  "$PYTHON" -c 'from importlib.metadata import version; print(version("eclipse-zenoh"))'
+}
+
+export SUBCDM_IMAGE="${SUBCDM_IMAGE:-localhost/subcdm:latest}"
+export SUBCDM_ROUTER_IMAGE="${SUBCDM_ROUTER_IMAGE:-localhost/subcdm-zenohd:$(zenohd_version)}"
+export SUBCDM_PROJECT="${SUBCDM_PROJECT:-subcdm}"
+export SUBCDM_SECRETS="${SUBCDM_SECRETS:-$HERE/secrets}"
+export SUBCDM_RESULTS="${SUBCDM_RESULTS:-$HERE/results}"
+
+log() { echo "containers.sh: $*" >&2; }
+die() { echo "containers.sh: $*" >&2; exit 2; }
+# podman has nothing to do with a user's other settings: always our config
+pm() { podman "$@"; }
+
+key() { printf '%s' "$*" | sha256sum | cut -c1-12; }
+
+base_image() { echo "localhost/subcdm-base:$SUITE-$(key "$SUITE minbase $BASE_PACKAGES")"; }
+
+# -- deps ----------------------------------------------------------------------
+cmd_deps() {
+  local missing=()
+  for p in "${APT_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  if ((${#missing[@]} == 0)); then
+    return 0
+  fi
+  command -v apt-get >/dev/null || die "needs apt-get (Debian 12) to install: ${missing[*]}"
+  [[ $(id -u) == 0 ]] || die "run as root to install: ${missing[*]} (or: sudo apt-get install ${missing[*]})"
+  log "apt-get install ${missing[*]}"
+  DEBIAN_FRONTEND=noninteractive apt-get update -q >&2
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${missing[@]}" >&2
+}
+
+# -- build -----------------------------------------------------------------------
+build_base() {
+  local image tar
+  image="$(base_image)"
+  if pm image exists "$image"; then
+    return 0
+  fi
+  tar="$CACHE/images/$(basename "${image/:/-}").tar"
+  mkdir -p "$CACHE/images"
+  exec 8>"$CACHE/images/.lock"
+  flock 8
+  if [[ ! -s "$tar" ]]; then
+    local t0=$SECONDS
+    log "base image: mmdebstrap --variant=minbase --include=$BASE_PACKAGES $SUITE (several minutes, once) ..."
+    mmdebstrap --quiet --format=tar --variant=minbase --include="$BASE_PACKAGES" \
+      --dpkgopt='path-exclude=/usr/share/doc/*' --dpkgopt='path-exclude=/usr/share/man/*' \
+      --dpkgopt='path-exclude=/usr/share/locale/*' \
+      --customize-hook='rm -rf "$1"/var/lib/apt/lists/* "$1"/var/cache/apt/*' \
+      "$SUITE" "$tar.partial" >&2
+    mv "$tar.partial" "$tar"
+    log "base image: root file system in $((SECONDS - t0)) s: $tar"
+  fi
+  pm import --quiet --change 'ENV PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin' \
+    "$tar" "$image" >/dev/null
+  flock -u 8
+}
+
+# The wheels of the project's dependencies for the image's Python (Debian's
+# 3.11 on x86_64, glibc 2.36), and setuptools to build the project itself.
+requirements() {
+  "$PYTHON" - "$ROOT/pyproject.toml" <<'PY'
+import sys, tomllib
+project = tomllib.load(open(sys.argv[1], "rb"))
+print("\n".join(project["project"]["dependencies"] + project["build-system"]["requires"] + ["wheel"]))
+PY
+}
+
+build_wheels() {
+  local reqs dir
+  reqs="$(requirements)"
+  dir="$CACHE/wheels-$(key "$reqs cp311 manylinux_2_36_x86_64")"
+  if [[ ! -f "$dir/.complete" ]]; then
+    local t0=$SECONDS
+    log "wheels: pip download into $dir ..."
+    rm -rf "$dir.partial"
+    mkdir -p "$dir.partial"
+    printf '%s\n' "$reqs" > "$dir.partial/requirements.txt"
+    # pip takes the platform tags literally: every manylinux one glibc 2.36 runs
+    local platforms=() v
+    for v in $(seq 36 -1 17); do platforms+=(--platform "manylinux_2_${v}_x86_64"); done
+    platforms+=(--platform manylinux2014_x86_64 --platform manylinux2010_x86_64 --platform manylinux1_x86_64)
+    "$PYTHON" -m pip download --quiet --dest "$dir.partial" --only-binary=:all: \
+      --python-version 3.11 --implementation cp --abi cp311 "${platforms[@]}" \
+      -r "$dir.partial/requirements.txt" >&2
+    touch "$dir.partial/.complete"
+    rm -rf "$dir"
+    mv "$dir.partial" "$dir"
+    log "wheels: $(ls "$dir" | grep -c '\.whl$') in $((SECONDS - t0)) s"
+  fi
+  WHEELS="$dir"
+}
+
+build_image() {
+  local t0=$SECONDS
+  log "image $SUBCDM_IMAGE (podman build; cached layers are reused) ..."
+  pm build --quiet --pull=never -f "$HERE/Dockerfile" -t "$SUBCDM_IMAGE" \
+    --build-arg BASE="$(base_image)" --build-arg PIP_NO_INDEX=1 --build-arg PIP_FIND_LINKS=/wheels \
+    --volume "$WHEELS:/wheels:ro" "$ROOT" >/dev/null
+  log "image $SUBCDM_IMAGE in $((SECONDS - t0)) s"
+}
+
+build_router_image() {
+  local bin ctx
+  [[ "$SUBCDM_ROUTER_IMAGE" == localhost/subcdm-zenohd:* ]] || return 0
+  bin="$(PYTHON="$PYTHON" "$HERE/build-zenohd.sh" | tail -n 1)"
+  ctx="$(mktemp -d)"
+  cp "$bin" "$ctx/zenohd"
+  pm build --quiet --pull=never -f "$HERE/zenohd.Dockerfile" -t "$SUBCDM_ROUTER_IMAGE" \
+    --build-arg BASE="$(base_image)" "$ctx" >/dev/null
+  rm -rf "$ctx"
+  log "router image $SUBCDM_ROUTER_IMAGE ($bin)"
+}
+
+cmd_build() {
+  cmd_deps
+  build_base
+  build_wheels
+  build_image
+  build_router_image
+}
+
+# -- up / down -------------------------------------------------------------------
+compose() {
+  local pc
+  pc="$(command -v podman-compose || true)"
+  [[ -n "$pc" ]] || pc="$ROOT/.venv/bin/podman-compose"
+  [[ -x "$pc" ]] || die "podman-compose not found (pip install podman-compose)"
+  "$pc" --no-ansi -p "$SUBCDM_PROJECT" -f "$HERE/compose.yaml" "$@"
+}
+
+secrets() {
+  if [[ ! -f "$SUBCDM_SECRETS/router.txt" ]]; then
+    local robots="${SUBCDM_ROBOTS:-100}"
+    if (( robots < 100 )); then robots=100; fi   # the committed router config's robots
+    (cd "$ROOT" && "$PYTHON" -m orchestrator.deployment.acl secrets --robots "$robots" --out "$SUBCDM_SECRETS")
+  fi
+}
+
+cmd_up() {
+  pm image exists "$SUBCDM_IMAGE" || cmd_build
+  secrets
+  mkdir -p "$SUBCDM_RESULTS"
+  compose up -d "$@"
+}
+
+# Every container, network and volume of the project, by podman-compose's label.
+leftovers() {
+  local label="io.podman.compose.project=$SUBCDM_PROJECT"
+  pm ps -a --filter "label=$label" --format '{{.Names}}'
+  pm network ls --filter "label=$label" --format '{{.Name}}'
+  pm volume ls --filter "label=$label" --format '{{.Name}}'
+}
+
+cmd_down() {
+  compose down -v --timeout 5 "$@" >&2 || true
+  local left
+  left="$(leftovers)"
+  if [[ -n "$left" ]]; then
+    log "down: left behind: $left"
+    return 1
+  fi
+}
+# -- main ------------------------------------------------------------------------
+main() {
+  local cmd="${1:-help}"
+  [[ $# -gt 0 ]] && shift
+  case "$cmd" in
+    deps) cmd_deps ;;
+    build) cmd_build "$@" ;;
+    up) cmd_up "$@" ;;
+    down) cmd_down "$@" ;;
+    status) compose ps "$@" ;;
+    logs) compose logs "$@" ;;
+    compose) compose "$@" ;;
+    test) cd "$ROOT" && exec "$PYTHON" -m pytest -q -s tests/test_deploy_containers.py "$@" ;;
+    help|-h|--help) sed -n '2,9p' "$0" ;;
+    *) die "unknown command $cmd (deps|build|up|test|down|status|logs|compose)" ;;
+  esac
+}
+
+main "$@"
