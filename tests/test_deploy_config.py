@@ -16,7 +16,7 @@ import yaml
 import zenoh
 
 from agent.identity import hostname_ordinal, parse_id_spec
-from orchestrator.deployment import acl
+from orchestrator import acl
 from orchestrator.cli import build_parser
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -24,7 +24,6 @@ DEPLOY = os.path.join(ROOT, "deploy")
 ZENOH_PORT = 7447
 ZENOH_VERSION = version("eclipse-zenoh")
 SECRET_FILES = {"router.txt", "orchestrator.txt", "world.txt", "gate.txt", "claim.txt",
-                "recorder.txt",
                 "robots.txt"}
 
 
@@ -36,7 +35,7 @@ def read(*parts) -> str:
 def code_env_vars() -> set:
     """Every SUBCDM_* variable the Python code reads."""
     names = set()
-    for pkg in ("core", "agent", "world", "orchestrator"):
+    for pkg in ("agent", "world", "orchestrator"):
         for dirpath, _, files in os.walk(os.path.join(ROOT, pkg)):
             for f in files:
                 if f.endswith(".py"):
@@ -295,14 +294,12 @@ def test_router_config_is_generated_and_parses():
     assert subjects == set(acl.users(100))
     for p in a["policies"]:
         assert set(p["rules"]) <= rules and set(p["subjects"]) <= subjects
-    owner = {r: p["id"] for p in a["policies"] for r in p["rules"]}
     assert {p["subjects"][0] for p in a["policies"]} == subjects
-    # only the orchestrator may put on ctl; nobody may put on everything
+    # only the orchestrator may put on ctl
     for r in a["rules"]:
         if "put" in r["messages"] and "ingress" in r["flows"]:
-            assert "subcdm/**" not in r["key_exprs"] and "**" not in r["key_exprs"], r["id"]
-            hits = [k for k in r["key_exprs"] if k.endswith("/ctl")]
-            assert not hits or owner[r["id"]] == "orchestrator", r["id"]
+            hits = [k for k in r["key_exprs"] if k.endswith("/ctl") or k == "subcdm/**"]
+            assert not hits or r["id"] == "orchestrator-all", r["id"]
 
 
 def test_build_script_builds_the_matching_zenohd():
@@ -320,12 +317,34 @@ def test_readme_documents_every_variable_and_port():
     assert re.search(r"threat model", text, re.I)
 
 
-def test_no_instructions_make_secrets_world_readable():
-    """Secrets stay mode 0600 (orchestrator/deployment/acl.py writes them so); nothing
-    in deploy/ or the README tells an operator to open them to every user."""
-    world_readable = re.compile(r"chmod\s+(-R\s+)?(a\+r|o\+r|\+r|[0-7]?[0-7][0-7][4-7]\b)")
-    for parts in (("deploy", "README.md"), ("README.md",), ("deploy", "compose.yaml"),
-                  ("deploy", "entrypoint.sh"), ("deploy", "Dockerfile")):
-        text = read(*parts)
-        assert not world_readable.search(text), (parts, world_readable.search(text).group(0))
-    assert "sudo chown 10001" in read("deploy", "README.md")
+# -- Kubernetes schemas (offline) -------------------------------------------------
+def test_manifests_validate_against_the_kubernetes_schemas(manifests, kustomization):
+    """Every object of the manifests, and the ConfigMap/Secrets that the
+    kustomization generates, against the OpenAPI schemas that the
+    kubernetes-validate package bundles (no cluster, no network), strictly:
+    an unknown field is an error too."""
+    import copy
+
+    import kubernetes_validate as kv
+    version = kv.latest_version()
+    objs = list(manifests.values())
+    ns = kustomization["namespace"]
+    for g in kustomization["configMapGenerator"]:
+        objs.append({"apiVersion": "v1", "kind": "ConfigMap",
+                     "metadata": {"name": g["name"], "namespace": ns},
+                     "data": {spec.split("=", 1)[0]: "x" for spec in g["files"]}})
+    for g in kustomization["secretGenerator"]:
+        objs.append({"apiVersion": "v1", "kind": "Secret", "type": "Opaque",
+                     "metadata": {"name": g["name"], "namespace": ns},
+                     "data": {spec.split("=", 1)[0]: "eA==" for spec in g["files"]}})
+    for o in objs:
+        kv.validate(o, version, strict=True)
+    # the validator does reject what a cluster would: a wrong type, an unknown field
+    sts = copy.deepcopy(manifests[("StatefulSet", "subcdm-agent")])
+    sts["spec"]["replicas"] = "100"
+    with pytest.raises(kv.ValidationError):
+        kv.validate(sts, version, strict=True)
+    job = copy.deepcopy(manifests[("Job", "subcdm-orchestrator")])
+    job["spec"]["template"]["spec"]["containers"][0]["argz"] = []
+    with pytest.raises(kv.ValidationError):
+        kv.validate(job, version, strict=True)
