@@ -18,28 +18,29 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PATH=/opt/subcdm/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
 
 WORKDIR /opt/subcdm
-# the dependencies first, in a layer of their own: it stays cached while only
-# the code changes
+RUN useradd --uid 10001 --user-group --home-dir /home/subcdm --create-home subcdm \
+ && mkdir -p /results && chown subcdm:subcdm /results
+# The dependencies (and what builds the project) first, in a layer of their
+# own: it stays cached while only the code changes.
 COPY pyproject.toml ./
 RUN python3 -m venv /opt/subcdm/venv \
- && python3 -c 'import tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["dependencies"]))' > requirements.txt \
+ && python3 -c 'import tomllib; p = tomllib.load(open("pyproject.toml", "rb")); print("\n".join(p["project"]["dependencies"] + p["build-system"]["requires"] + ["wheel"]))' > requirements.txt \
  && pip install -r requirements.txt
 COPY README.md ./
 COPY core ./core
 COPY agent ./agent
 COPY world ./world
 COPY orchestrator ./orchestrator
-RUN pip install --no-deps . \
- && useradd --uid 10001 --user-group --home-dir /home/subcdm --create-home subcdm \
- && mkdir -p /results && chown subcdm:subcdm /results
+RUN pip install --no-deps --no-build-isolation .
 COPY deploy/entrypoint.sh /usr/local/bin/subcdm-entrypoint
 
 # The entrypoint starts as root only to hand the process its credential file
 # (a compose secret is a bind mount of a 0600 file the host owns), then runs it
 # as uid 10001 (deploy/entrypoint.sh). Kubernetes runs it as 10001 from the start.
 WORKDIR /home/subcdm
-# the orchestrator writes its results here
-VOLUME ["/results"]
+# The orchestrator writes its results to /results: compose and Kubernetes mount
+# a directory there. (No VOLUME: each container of the image would leave an
+# anonymous volume behind after `down`.)
 # the router role (python -m orchestrator.deployment.router) listens here
 EXPOSE 7447
 ENTRYPOINT ["subcdm-entrypoint"]

@@ -267,7 +267,7 @@ def test_dockerfile_installs_the_packages_and_the_entrypoint():
         assert re.search(rf"^COPY {pkg.rstrip('*')} ", text, re.M), pkg
     # the dependencies in a layer of their own, then the project without them
     assert re.search(r"^ && pip install -r requirements.txt$", text, re.M)
-    assert re.search(r"^RUN pip install --no-deps \.", text, re.M)
+    assert re.search(r"^RUN pip install --no-deps --no-build-isolation \.$", text, re.M)
     assert re.search(r"^COPY deploy/entrypoint.sh (\S+)", text, re.M).group(1) == \
         "/usr/local/bin/subcdm-entrypoint"
     assert 'ENTRYPOINT ["subcdm-entrypoint"]' in text
