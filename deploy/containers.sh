@@ -173,8 +173,10 @@ compose() {
   "$pc" --no-ansi -p "$SUBCDM_PROJECT" -f "$HERE/compose.yaml" "$@"
 }
 
+# Fresh credentials only where there are none at all: a robot-only machine
+# holds just claim.txt (deploy/README.md), and must not get a new set.
 secrets() {
-  if [[ ! -f "$SUBCDM_SECRETS/router.txt" ]]; then
+  if ! compgen -G "$SUBCDM_SECRETS/*.txt" >/dev/null; then
     local robots="${SUBCDM_ROBOTS:-100}"
     if (( robots < 100 )); then robots=100; fi   # the committed router config's robots
     (cd "$ROOT" && "$PYTHON" -m orchestrator.deployment.acl secrets --robots "$robots" --out "$SUBCDM_SECRETS")

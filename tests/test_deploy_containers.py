@@ -158,6 +158,16 @@ def config(tmp_path, name, **data):
     return str(path)
 
 
+def reachable(container, host, port) -> bool:
+    """Whether a TCP connection from inside ``container`` gets through."""
+    probe = ("import socket, sys\n"
+             f"s = socket.socket(); s.settimeout(2)\n"
+             f"sys.exit(s.connect_ex(({host!r}, {port})) != 0)")
+    r = subprocess.run(["podman", "exec", container, "python3", "-c", probe],
+                       capture_output=True, text=True, env=dict(os.environ, CONTAINERS_CONF=CONF))
+    return r.returncode == 0
+
+
 def result_of(results_dir, cfg) -> dict:
     from orchestrator.observing.results import run_name
     path = os.path.join(results_dir, f"{run_name(cfg)}.json")
@@ -240,19 +250,31 @@ def test_compose_run_in_containers(images, tmp_path):
                                     SUBCDM_AGENT_CONTAINERS="2", SUBCDM_RESULTS=str(results),
                                     SUBCDM_RUN_CONFIG=config(tmp_path, "kill", max_time=cfg2.max_time,
                                                              decision={"hold_s": 1.0e6})))
-        b = Project(f"{tag}d", dict(a.env, SUBCDM_AGENT_CONTAINERS="1"))
+        # machine 2 holds only the claim credential (copied, still 0600)
+        secrets_b = tmp_path / "secrets-b"
+        secrets_b.mkdir()
+        shutil.copy2(secrets_dir / "claim.txt", secrets_b / "claim.txt")
+        assert os.stat(secrets_b / "claim.txt").st_mode & 0o077 == 0
+        b = Project(f"{tag}d", dict(a.env, SUBCDM_AGENT_CONTAINERS="1",
+                                    SUBCDM_SECRETS=str(secrets_b)))
         projects += [a, b]
+        # two bridges isolated from each other (netavark drops traffic between
+        # isolated networks), each owned by its project as if compose made it;
+        # the router joins machine 2's too, and is all that machine 2 knows
+        for p in (a, b):
+            podman("network", "create", "--opt", "isolate=true",
+                   "--label", f"io.podman.compose.project={p.name}", f"{p.name}_default")
         a.up()
-        # machine 2's network: its own bridge, isolated from the others; the
-        # router joins it too and is all that machine 2 knows
         net_b = f"{b.name}_default"
-        podman("network", "create", "--opt", "isolate=true",
-               "--label", f"io.podman.compose.project={b.name}", net_b)
         podman("network", "connect", net_b, a.container("router"))
         info = json.loads(podman("inspect", a.container("router")))[0]
         router_b = info["NetworkSettings"]["Networks"][net_b]["IPAddress"]
         b.env["SUBCDM_ROUTER"] = f"tcp/{router_b}:7447"
         b.up("--no-deps", "agent")
+        # machine 2 reaches the router on its own network only, not machine 1's
+        router_a = info["NetworkSettings"]["Networks"][f"{a.name}_default"]["IPAddress"]
+        assert reachable(b.container("agent"), router_b, 7447)
+        assert not reachable(b.container("agent"), router_a, 7447)
         passwords = dict(line.rstrip("\n").split(":", 1)
                          for line in open(secrets_dir / "router.txt"))
         watch = Ticks(endpoint, run2, passwords["orchestrator"])
