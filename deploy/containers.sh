@@ -178,7 +178,7 @@ compose() {
 secrets() {
   if ! compgen -G "$SUBCDM_SECRETS/*.txt" >/dev/null; then
     local robots="${SUBCDM_ROBOTS:-100}"
-    if (( robots < 100 )); then robots=100; fi   # the committed router config's robots
+    if (( robots < 100 )); then robots=100; fi   # as many as the router config covers
     (cd "$ROOT" && "$PYTHON" -m orchestrator.deployment.acl secrets --robots "$robots" --out "$SUBCDM_SECRETS")
   fi
 }
@@ -186,6 +186,12 @@ secrets() {
 cmd_up() {
   pm image exists "$SUBCDM_IMAGE" || cmd_build
   secrets
+  # the committed router config covers robots 0..99; for more, one from orchestrator.deployment.acl
+  local robots="${SUBCDM_ROBOTS:-100}"
+  if (( robots > 100 )) && [[ -z "${SUBCDM_ROUTER_CONFIG:-}" ]]; then
+    export SUBCDM_ROUTER_CONFIG="$SUBCDM_SECRETS/router-$robots.json5"
+    (cd "$ROOT" && "$PYTHON" -m orchestrator.deployment.acl router-config --robots "$robots") > "$SUBCDM_ROUTER_CONFIG"
+  fi
   mkdir -p "$SUBCDM_RESULTS"
   compose up -d "$@"
 }

@@ -105,7 +105,7 @@ def test_compose_services_images_and_ports(compose):
     (published,) = router["ports"]
     assert interpolate(published) == f"{ZENOH_PORT}:{ZENOH_PORT}"
     conf = router["command"][router["command"].index("-c") + 1]
-    mounts = {v.split(":")[1]: v.split(":")[0] for v in router["volumes"]}
+    mounts = {interpolate(v).split(":")[1]: interpolate(v).split(":")[0] for v in router["volumes"]}
     assert mounts[conf] == "./zenoh/router.json5"
     # the router's dictionary is a secret, where the generated config reads it
     dictionary = acl.router_config()["transport"]["auth"]["usrpwd"]["dictionary_file"]
