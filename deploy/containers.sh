@@ -184,7 +184,10 @@ secrets() {
 }
 
 cmd_up() {
-  pm image exists "$SUBCDM_IMAGE" || cmd_build
+  if ! pm image exists "$SUBCDM_IMAGE" || { [[ "$SUBCDM_ROUTER_IMAGE" == localhost/* ]] \
+      && ! pm image exists "$SUBCDM_ROUTER_IMAGE"; }; then
+    cmd_build
+  fi
   secrets
   # the committed router config covers robots 0..99; for more, one from orchestrator.deployment.acl
   local robots="${SUBCDM_ROBOTS:-100}"
