@@ -43,7 +43,7 @@ zenohd_version() {
 }
 
 export SUBCDM_IMAGE="${SUBCDM_IMAGE:-localhost/subcdm:latest}"
-export SUBCDM_ROUTER_IMAGE="${SUBCDM_ROUTER_IMAGE:-localhost/subcdm-zenohd:$(zenohd_version)}"
+export SUBCDM_ROUTER_IMAGE="${SUBCDM_ROUTER_IMAGE:-localhost/subcdm-zenohd:$(zenohd_version 2>/dev/null || echo unknown)}"
 export SUBCDM_PROJECT="${SUBCDM_PROJECT:-subcdm}"
 export SUBCDM_SECRETS="${SUBCDM_SECRETS:-$HERE/secrets}"
 export SUBCDM_RESULTS="${SUBCDM_RESULTS:-$HERE/results}"
@@ -144,6 +144,11 @@ build_image() {
   log "image $SUBCDM_IMAGE in $((SECONDS - t0)) s"
 }
 
+need_python() {
+  "$PYTHON" -c 'import zenoh, orchestrator' 2>/dev/null \
+    || die "$PYTHON lacks the project (set up .venv: pip install -e '.[test]', or set PYTHON)"
+}
+
 build_router_image() {
   local bin ctx
   [[ "$SUBCDM_ROUTER_IMAGE" == localhost/subcdm-zenohd:* ]] || return 0
@@ -157,6 +162,7 @@ build_router_image() {
 }
 
 cmd_build() {
+  need_python
   cmd_deps
   build_base
   build_wheels
@@ -184,6 +190,7 @@ secrets() {
 }
 
 cmd_up() {
+  need_python
   if ! pm image exists "$SUBCDM_IMAGE" || { [[ "$SUBCDM_ROUTER_IMAGE" == localhost/* ]] \
       && ! pm image exists "$SUBCDM_ROUTER_IMAGE"; }; then
     cmd_build
