@@ -10,7 +10,7 @@
 #
 # Caches (outside the clone, reused by every run and by CI on the same machine),
 # under ${SUBCDM_CACHE:-~/.cache/subcdm}:
-#   images/base-<key>.tar   the Debian root file system of the base image (mmdebstrap;
+#   images/subcdm-base-<suite>-<key>.tar   the base image's Debian root file system (mmdebstrap;
 #                           the key hashes suite, variant and package list)
 #   wheels-<key>/           the wheels of the project's dependencies (the key hashes
 #                           pyproject.toml's dependencies and the image's Python)
@@ -50,7 +50,7 @@ export SUBCDM_RESULTS="${SUBCDM_RESULTS:-$HERE/results}"
 
 log() { echo "containers.sh: $*" >&2; }
 die() { echo "containers.sh: $*" >&2; exit 2; }
-# podman has nothing to do with a user's other settings: always our config
+# every podman call here runs with CONTAINERS_CONF (above)
 pm() { podman "$@"; }
 
 key() { printf '%s' "$*" | sha256sum | cut -c1-12; }
@@ -114,6 +114,9 @@ build_wheels() {
   local reqs dir
   reqs="$(requirements)"
   dir="$CACHE/wheels-$(key "$reqs cp311 manylinux_2_36_x86_64")"
+  mkdir -p "$CACHE"
+  exec 7>"$CACHE/wheels.lock"
+  flock 7
   if [[ ! -f "$dir/.complete" ]]; then
     local t0=$SECONDS
     log "wheels: pip download into $dir ..."
@@ -132,6 +135,7 @@ build_wheels() {
     mv "$dir.partial" "$dir"
     log "wheels: $(ls "$dir" | grep -c '\.whl$') in $((SECONDS - t0)) s"
   fi
+  flock -u 7
   WHEELS="$dir"
 }
 
