@@ -195,7 +195,10 @@ secrets() {
 
 cmd_up() {
   need_python
-  if ! pm image exists "$SUBCDM_IMAGE" || { [[ "$SUBCDM_ROUTER_IMAGE" == localhost/* ]] \
+  # (a robot-only machine, `up --no-deps agent`, needs no router image)
+  local router=1
+  [[ " $* " == *" --no-deps "* ]] && router=0
+  if ! pm image exists "$SUBCDM_IMAGE" || { ((router)) && [[ "$SUBCDM_ROUTER_IMAGE" == localhost/* ]] \
       && ! pm image exists "$SUBCDM_ROUTER_IMAGE"; }; then
     cmd_build
   fi

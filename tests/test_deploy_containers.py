@@ -158,6 +158,24 @@ def config(tmp_path, name, **data):
     return str(path)
 
 
+# run inside a container: its processes (uid, argv) and its credential copies
+PROCS = """
+import glob, json, os
+procs = []
+for d in glob.glob("/proc/[0-9]*"):
+    try:
+        argv = open(d + "/cmdline", "rb").read().decode().split("\\0")[:-1]
+        uid = int(open(d + "/status").read().split("Uid:")[1].split()[0])
+    except (OSError, IndexError, ValueError):
+        continue
+    if argv and (argv[0] == "python" or argv[0].endswith("/python")):   # not this python3
+        procs.append({"uid": uid, "argv": argv})
+creds = [{"uid": os.stat(f).st_uid, "mode": oct(os.stat(f).st_mode & 0o777)}
+         for f in glob.glob("/dev/shm/subcdm.*/credentials")]
+print(json.dumps({"procs": procs, "credentials": creds}))
+"""
+
+
 def reachable(container, host, port) -> bool:
     """Whether a TCP connection from inside ``container`` gets through."""
     probe = ("import socket, sys\n"
@@ -275,6 +293,14 @@ def test_compose_run_in_containers(images, tmp_path):
         router_a = info["NetworkSettings"]["Networks"][f"{a.name}_default"]["IPAddress"]
         assert reachable(b.container("agent"), router_b, 7447)
         assert not reachable(b.container("agent"), router_a, 7447)
+        # inside a robot container: the robots run as uid 10001, and read their
+        # credential from a private 0600 copy that the entrypoint made as root
+        inside = json.loads(podman("exec", a.container("agent"), "python3", "-c", PROCS))
+        robots_inside = [p for p in inside["procs"] if "agent" in p["argv"][2:3]]
+        assert len(robots_inside) == PER_CONTAINER, inside
+        assert {p["uid"] for p in inside["procs"] if p["argv"][1:2] == ["-m"]} == {10001}, inside
+        assert inside["credentials"] and all(
+            c == {"uid": 10001, "mode": "0o600"} for c in inside["credentials"]), inside
         passwords = dict(line.rstrip("\n").split(":", 1)
                          for line in open(secrets_dir / "router.txt"))
         watch = Ticks(endpoint, run2, passwords["orchestrator"])
