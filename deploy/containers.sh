@@ -156,6 +156,10 @@ need_python() {
 build_router_image() {
   local bin ctx
   [[ "$SUBCDM_ROUTER_IMAGE" == localhost/subcdm-zenohd:* ]] || return 0
+  if ! command -v cargo >/dev/null && [[ ! -x "$HOME/.cargo/bin/cargo" ]] \
+      && ! PYTHON="$PYTHON" "$HERE/build-zenohd.sh" --check >/dev/null 2>&1; then
+    die "no cargo to build zenohd: install Rust, or use the Python router of the subcdm image: SUBCDM_ROUTER_IMAGE=$SUBCDM_IMAGE"
+  fi
   bin="$(PYTHON="$PYTHON" "$HERE/build-zenohd.sh" | tail -n 1)"
   ctx="$(mktemp -d)"
   cp "$bin" "$ctx/zenohd"

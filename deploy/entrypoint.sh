@@ -8,6 +8,7 @@
 #   agents ARGS        python -m agent.launcher ARGS  (--ids 0-49 | --claim K)
 #   router ARGS        python -m orchestrator.deployment.router ARGS  (a router without zenohd;
 #                      as root, like the eclipse/zenoh image, to read its dictionary)
+#   -c CONFIG ...      the same router, given zenohd's arguments (a router image)
 #   acl ARGS           python -m orchestrator.deployment.acl ARGS     (router config, credentials)
 #   anything else      run as a command
 # Every role reads SUBCDM_CONNECT (router endpoint) and SUBCDM_CREDENTIALS /
@@ -80,8 +81,12 @@ case "$role" in
     exec python -m orchestrator.deployment.router "$@" ;;
   acl)
     exec python -m orchestrator.deployment.acl "$@" ;;
+  -*)
+    # zenohd's arguments (-c CONFIG ...), as compose.yaml gives the router image:
+    # this image stands in for a router image with the Python router
+    exec python -m orchestrator.deployment.router "$role" "$@" ;;
   help|-h|--help)
-    sed -n '2,14p' "$0"
+    sed -n '2,15p' "$0"
     exit 0 ;;
   *)
     exec "$role" "$@" ;;
