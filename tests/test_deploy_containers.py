@@ -31,8 +31,7 @@ import pytest
 
 from core import protocol as P
 from core.zenoh_session import open_session
-from deploy_support import DEPLOY, free_port, measured
-from deploy_support import zenohd  # noqa: F401  (fixture)
+from deploy_support import DEPLOY, free_port, measured, zenohd_path
 from core.config import build
 from orchestrator.running.inprocess import InProcessEngine
 
@@ -195,12 +194,19 @@ def result_of(results_dir, cfg) -> dict:
 
 
 @pytest.fixture(scope="module")
-def images(zenohd, tmp_path_factory):   # noqa: F811  (zenohd: the fixture, built once)
+def images():
     """deploy/containers.sh build: from nothing on a fresh machine, else from
     the caches. The image keeps its tag: podman's layer cache lives on it
-    (removing it drops the cached dependency layer too)."""
+    (removing it drops the cached dependency layer too). The router is the
+    zenohd image; on a machine without cargo, the Python router of the subcdm
+    image (its entrypoint takes zenohd's arguments)."""
     tag = "localhost/subcdm:test"
     env = dict(os.environ, PYTHON=sys.executable, SUBCDM_IMAGE=tag)
+    try:
+        zenohd_path()           # built once, shared with the other deploy tests
+    except pytest.skip.Exception as why:
+        env["SUBCDM_ROUTER_IMAGE"] = tag
+        measured("router", f"the Python router of {tag} ({why})")
     t0 = time.monotonic()
     r = subprocess.run([SCRIPT, "build"], env=env, capture_output=True, text=True, timeout=3600)
     assert r.returncode == 0, f"containers.sh build failed:\n{r.stderr[-4000:]}"
@@ -250,7 +256,8 @@ def test_compose_run_in_containers(images, tmp_path):
             "orchestrator_1": 0, "world_1": 0, "gate_1": 0,
             "agent_1": 0, "agent_2": 0, "agent_3": 0}, codes
         rate = result["ticks"] / max(result["wall_time_s"] - result["timings"]["startup_s"], 1e-3)
-        measured("compose run, 3 robot containers x 4 robots, 300 ticks (zenohd + ACL)",
+        router = "Python router" if "SUBCDM_ROUTER_IMAGE" in images else "zenohd"
+        measured(f"compose run, 3 robot containers x 4 robots, 300 ticks ({router} + ACL)",
                  f"{wall1:.1f} s from up to the result, start-up {result['timings']['startup_s']} s, "
                  f"{rate:.0f} ticks/s")
         t0 = time.monotonic()
