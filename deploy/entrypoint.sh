@@ -81,13 +81,13 @@ case "$role" in
     exec python -m orchestrator.deployment.router "$@" ;;
   acl)
     exec python -m orchestrator.deployment.acl "$@" ;;
+  help|-h|--help)
+    sed -n '2,15p' "$0"
+    exit 0 ;;
   -*)
     # zenohd's arguments (-c CONFIG ...), as compose.yaml gives the router image:
     # this image stands in for a router image with the Python router
     exec python -m orchestrator.deployment.router "$role" "$@" ;;
-  help|-h|--help)
-    sed -n '2,15p' "$0"
-    exit 0 ;;
   *)
     exec "$role" "$@" ;;
 esac
