@@ -73,6 +73,10 @@ case "$role" in
     exec python -m world.gate_node --run "$SUBCDM_RUN" "$@" ;;
   agent)
     need_run; need_connect
+    # one robot per container: the container is the claimant, so a restarted
+    # container claims its own id again (orchestrator/deployment/claims.py)
+    SUBCDM_CLAIM_NONCE="${SUBCDM_CLAIM_NONCE:-claimant-${HOSTNAME:-$(hostname)}}"
+    export SUBCDM_CLAIM_NONCE
     exec python -m agent "$@" ;;
   agents)
     need_run; need_connect

@@ -16,7 +16,7 @@ import yaml
 import zenoh
 
 from agent.identity import hostname_ordinal, parse_id_spec
-from orchestrator import acl
+from orchestrator.deployment import acl
 from orchestrator.cli import build_parser
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -24,7 +24,7 @@ DEPLOY = os.path.join(ROOT, "deploy")
 ZENOH_PORT = 7447
 ZENOH_VERSION = version("eclipse-zenoh")
 SECRET_FILES = {"router.txt", "orchestrator.txt", "world.txt", "gate.txt", "claim.txt",
-                "robots.txt"}
+                "recorder.txt", "robots.txt"}
 
 
 def read(*parts) -> str:
@@ -35,7 +35,7 @@ def read(*parts) -> str:
 def code_env_vars() -> set:
     """Every SUBCDM_* variable the Python code reads."""
     names = set()
-    for pkg in ("agent", "world", "orchestrator"):
+    for pkg in ("core", "agent", "world", "orchestrator"):
         for dirpath, _, files in os.walk(os.path.join(ROOT, pkg)):
             for f in files:
                 if f.endswith(".py"):
@@ -295,11 +295,13 @@ def test_router_config_is_generated_and_parses():
     for p in a["policies"]:
         assert set(p["rules"]) <= rules and set(p["subjects"]) <= subjects
     assert {p["subjects"][0] for p in a["policies"]} == subjects
-    # only the orchestrator may put on ctl
+    owner = {r: p["id"] for p in a["policies"] for r in p["rules"]}
+    # only the orchestrator may put on ctl; nobody may put on everything
     for r in a["rules"]:
         if "put" in r["messages"] and "ingress" in r["flows"]:
-            hits = [k for k in r["key_exprs"] if k.endswith("/ctl") or k == "subcdm/**"]
-            assert not hits or r["id"] == "orchestrator-all", r["id"]
+            assert "subcdm/**" not in r["key_exprs"] and "**" not in r["key_exprs"], r["id"]
+            hits = [k for k in r["key_exprs"] if k.endswith("/ctl")]
+            assert not hits or owner[r["id"]] == "orchestrator", r["id"]
 
 
 def test_build_script_builds_the_matching_zenohd():
@@ -348,3 +350,14 @@ def test_manifests_validate_against_the_kubernetes_schemas(manifests, kustomizat
     job["spec"]["template"]["spec"]["containers"][0]["argz"] = []
     with pytest.raises(kv.ValidationError):
         kv.validate(job, version, strict=True)
+
+
+def test_no_instructions_make_secrets_world_readable():
+    """Secrets stay mode 0600 (orchestrator/deployment/acl.py writes them so); nothing
+    in deploy/ or the README tells an operator to open them to every user."""
+    world_readable = re.compile(r"chmod\s+(-R\s+)?(a\+r|o\+r|\+r|[0-7]?[0-7][0-7][4-7]\b)")
+    for parts in (("deploy", "README.md"), ("README.md",), ("deploy", "compose.yaml"),
+                  ("deploy", "entrypoint.sh"), ("deploy", "Dockerfile")):
+        text = read(*parts)
+        assert not world_readable.search(text), (parts, world_readable.search(text).group(0))
+    assert "sudo chown 10001" in read("deploy", "README.md")
