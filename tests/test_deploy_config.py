@@ -360,4 +360,6 @@ def test_no_instructions_make_secrets_world_readable():
                   ("deploy", "entrypoint.sh"), ("deploy", "Dockerfile")):
         text = read(*parts)
         assert not world_readable.search(text), (parts, world_readable.search(text).group(0))
-    assert "sudo chown 10001" in read("deploy", "README.md")
+    # the entrypoint hands each container a private 0600 copy (tests/test_deploy_containers.py
+    # checks it inside a real container); the README says the files stay 0600
+    assert "0600" in read("deploy", "README.md")

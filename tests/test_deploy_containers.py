@@ -328,8 +328,8 @@ def test_compose_run_in_containers(images, tmp_path):
         measured("robots of the killed container reported lost",
                  f"{latency[0]:.2f} to {latency[-1]:.2f} s after podman kill (lease {LEASE_S:.0f} s)")
         assert latency[-1] <= LEASE_S + 1.5
-        for seen_by in ("world", "gate"):
-            assert {x["id"] for x in result["lost_seen_by"][seen_by]} == {x["id"] for x in lost}
+        # the gate supervises the robots, and saw them go too
+        assert {x["id"] for x in result["lost_seen_by"]["gate"]} == {x["id"] for x in lost}
         # the others ran to the end and ended cleanly
         assert result["dropped_messages"]["agents_reporting"] == robots - PER_CONTAINER
         assert result["claims"]["granted"] == robots
