@@ -166,9 +166,12 @@ def test_a_fault_outside_the_schedule_is_noticed_and_survived(sig):
     assert result["robots_down_per_s"][-1] == 1
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13.3, the lead's part (new world loop): a loss "
-                   "out of the schedule is not yet an event; remove this mark with it")
 def test_a_fault_outside_the_schedule_is_an_event():
     cfg, result, victim, at = _unscheduled_fault("SIGSTOP")
     texts = [e["text"] for e in result["events"] if e["tick"] >= at]
     assert any(f"robot {victim}" in t and "lost" in t for t in texts), texts
+    # late first (frozen: its link lives until its lease ends), then lost
+    late = [e["tick"] for e in result["events"] if e["text"] == f"robot {victim} late "
+            "(no output by the deadline)"]
+    lost = [e["tick"] for e in result["events"] if f"robot {victim} lost" in e["text"]]
+    assert late and lost and late[0] <= lost[0], result["events"]

@@ -84,6 +84,8 @@ class Emulator:
         self.statuses = {}
         self.alive = {"world": set(), "gate": set(), "agent": set()}
         self.lost = []             # robots seen gone mid-run: {"id", "tick", "exit_code"}
+        self._noticed = []         # events seen by Zenoh's threads, for the main loop
+        self._late = frozenset()   # robots late in the last state seen
         self.stopping = False      # set once the run is over: agents leaving are not lost
         self.stop_time = None      # wall clock (time.time) when it was set
         self.agent_reports = {}    # robot id -> messages its process dropped (sent at stop)
@@ -199,6 +201,9 @@ class Emulator:
                         for t in (self.tick, self.tick + 1)):
                     self.lost.append({"id": int(ident), "tick": max(self.tick, 0),
                                       "seen_at": time.time()})
+                    # an event of the run, logged by the main loop in tick order
+                    self._noticed.append(f"robot {ident} lost (its Zenoh link ended, out of "
+                                         f"the fault schedule)")
             else:
                 self.alive[kind].add(ident)
 
@@ -455,6 +460,15 @@ class Emulator:
         tick = msg["tick"]
         with self.lock:
             self.tick = tick
+            noticed, self._noticed = self._noticed, []
+        # faults from outside the schedule, as the transport shows them: late
+        # (no output by the deadline: frozen, overloaded), then lost (link gone)
+        late = frozenset(msg["late"])
+        for rid in sorted(late - self._late):
+            self.event(tick, f"robot {rid} late (no output by the deadline)")
+        self._late = late
+        for text in noticed:
+            self.event(tick, text)
         self.injector.on_tick(tick)     # faults due now, before the observers log the tick
         before = len(self.monitor.events)
         self.observer.observe(tick, poses, telemetry)
