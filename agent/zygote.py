@@ -32,13 +32,17 @@ from core.zenoh_session import die_with_parent
 def _child(log: str, argv: list, env: dict, fds: tuple):
     os.setsid()                      # no terminal signals: the orchestrator stops us
     die_with_parent()
-    for fd in fds:
-        os.close(fd)
+    # The log and /dev/null first, then onto 0, 1 and 2 (which replaces the
+    # zygote's pipes there). Closing the pipes first had let the log take fd 0,
+    # where /dev/null (read-only) then replaced it: every robot's output was
+    # lost and a print failed (exit code 120 at the final flush).
     out = os.open(os.devnull if log == "-" else log, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)
     os.dup2(out, 1)
     os.dup2(out, 2)
+    for fd in {out, null, *fds} - {0, 1, 2}:
+        os.close(fd)
     sys.stdin = open(0)
     sys.stdout = open(1, "w", buffering=1)
     sys.stderr = open(2, "w", buffering=1)

@@ -211,9 +211,9 @@ NAN, INF = float("nan"), float("inf")
     dict(m=[[4, 0.5, 0.1, {}], [5, 0.5, 0.1]]),            # one bad item spoils the inbox
 ], ids=repr)
 def test_check_in_rejects(over):
-    msg = decoded("in", **over)
+    # NaN / Infinity are not JSON: refused by decode already, the rest by the check
     with pytest.raises(P.ProtocolError):
-        P.check_in(msg)
+        P.check_in(decoded("in", **over))
 
 
 @pytest.mark.parametrize("over", [
@@ -234,9 +234,9 @@ def test_check_in_rejects(over):
     dict(b=[1, 2]), dict(b="hello"), dict(b=5), dict(b=True),
 ], ids=repr)
 def test_check_out_rejects(over):
-    msg = decoded("out", **over)
+    # NaN / Infinity are not JSON: refused by decode already, the rest by the check
     with pytest.raises(P.ProtocolError):
-        P.check_out(msg, 3)
+        P.check_out(decoded("out", **over), 3)
 
 
 @pytest.mark.parametrize("over", [
@@ -250,9 +250,9 @@ def test_check_out_rejects(over):
     dict(down=[[0]]),
 ], ids=repr)
 def test_check_frame_rejects(over):
-    msg = decoded("frame", **over)
+    # NaN / Infinity are not JSON: refused by decode already, the rest by the check
     with pytest.raises(P.ProtocolError):
-        P.check_frame(msg, 2)
+        P.check_frame(decoded("frame", **over), 2)
 
 
 @pytest.mark.parametrize("over", [
@@ -262,9 +262,9 @@ def test_check_frame_rejects(over):
     dict(tel=[[5, 1, 1, 0.5, None], None]), dict(late=["1"]), dict(late=[2]),
 ], ids=repr)
 def test_check_commands_rejects(over):
-    msg = decoded("commands", **over)
+    # NaN / Infinity are not JSON: refused by decode already, the rest by the check
     with pytest.raises(P.ProtocolError):
-        P.check_commands(msg, 2)
+        P.check_commands(decoded("commands", **over), 2)
 
 
 @pytest.mark.parametrize("over", [
@@ -275,9 +275,9 @@ def test_check_commands_rejects(over):
     dict(late=["1"]), dict(late=[2]), dict(late=[None]),
 ], ids=repr)
 def test_check_state_rejects(over):
-    msg = decoded("state", **over)
+    # NaN / Infinity are not JSON: refused by decode already, the rest by the check
     with pytest.raises(P.ProtocolError):
-        P.check_state(msg, 2)
+        P.check_state(decoded("state", **over), 2)
 
 
 def test_check_state_accepts_valid_messages():
