@@ -26,12 +26,9 @@ import time
 import uuid
 
 from core import protocol as P
+from core.zenoh_session import robot_user  # noqa: F401  (re-exported)
 
 CLAIM_USER = "claim"
-
-
-def robot_user(robot_id: int) -> str:
-    return f"robot-{robot_id}"
 
 
 def hostname_ordinal(hostname=None) -> int:

@@ -24,7 +24,8 @@ import time
 import uuid
 
 from agent.identity import parse_ids
-from core.zenoh_session import AGENT_ZENOH_RUNTIME, add_zenoh_flags, die_with_parent
+from core.processes import die_with_parent, stop_all
+from core.zenoh_session import AGENT_ZENOH_RUNTIME, add_zenoh_flags
 
 
 
@@ -113,20 +114,7 @@ class Launcher:
         return 1 if bad else 0
 
     def shutdown(self, grace_s: float = 3.0):
-        live = [(s, p) for s, p in self.procs.items() if p.poll() is None]
-        for _, p in live:
-            for sig in (signal.SIGCONT, signal.SIGTERM):
-                try:
-                    p.send_signal(sig)
-                except ProcessLookupError:
-                    pass
-        end = time.monotonic() + grace_s
-        for s, p in live:
-            try:
-                p.wait(max(0.0, end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(2.0)
+        stop_all(self.procs.values(), grace_s)
         for s, p in self.procs.items():
             # stopped by us (or by the same Ctrl-C): a clean end, whatever the
             # signal did to the code

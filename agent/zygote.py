@@ -24,7 +24,7 @@ import signal
 import sys
 
 import agent.node  # noqa: F401  (pre-loaded for the children)
-from core.zenoh_session import die_with_parent
+from core.processes import die_with_parent
 
 
 

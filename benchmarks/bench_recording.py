@@ -86,8 +86,8 @@ def child(args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         rec = None
         if args.record:
-            from orchestrator.observing.rerun_log import Recording
-            rec = Recording(cfg, args.engine, rrd_path=os.path.join(tmp, "run.rrd"),
+            from orchestrator.observing.rerun_log import RerunStream
+            rec = RerunStream(cfg, args.engine, rrd_path=os.path.join(tmp, "run.rrd"),
                             links=args.links)
         clock = Clock()
         spent = [0.0]

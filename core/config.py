@@ -263,20 +263,26 @@ def check(cfg: Config, source: str = "command line") -> Config:
     return cfg
 
 
+def read_toml(path: str, what: str = "config file") -> dict:
+    """A TOML file as a dict; a missing, unreadable or invalid file is a
+    ConfigError naming it (config files, scenario files, sweep files)."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{what} not found: {path}") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
 def load(path: Optional[str] = None, overrides: Optional[dict] = None,
          partial: bool = False) -> Config:
     """Profile defaults, then the TOML file, then flag overrides."""
     cfg = None
     if path:
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ConfigError(f"config file not found: {path}") from None
-        except OSError as exc:
-            raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        data = read_toml(path)
         if overrides and "profile" in overrides:
             data["profile"] = overrides["profile"]
         cfg = build(data, path, partial=partial or bool(overrides))

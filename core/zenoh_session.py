@@ -31,15 +31,10 @@ AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1), rx: (handover: app), tx: (han
                        "acc: (handover: app), net: (handover: app))")
 
 
-def die_with_parent():
-    """In a child between fork and exec (or right after a fork): if the parent
-    dies, even by SIGKILL, the kernel sends this process SIGKILL."""
-    import ctypes
-    import signal
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
-    except Exception:
-        pass   # a frozen or unplugged peer is seen gone after ~1 s
+def robot_user(robot_id: int) -> str:
+    """Robot k's Zenoh user: every process's user is fixed by its role
+    (orchestrator, world, gate, recorder, claim, robot-<k>)."""
+    return f"robot-{robot_id}"
 
 
 def add_zenoh_flags(parser, config_flag: str = "--config"):
@@ -79,9 +74,16 @@ def add_auth(conf: zenoh.Config, user=None, password=None) -> None:
 
 def make_config(mode="client", connect=(), listen=(), config_file=None,
                 lease_ms=DEFAULT_LEASE_MS, user=None, password=None) -> zenoh.Config:
-    config_file = config_file or os.environ.get("SUBCDM_ZENOH_CONFIG") or None
+    """The one way every process builds its Zenoh config: the file's (if any),
+    then mode, endpoints, no scouting, the lease (None: the file's) and, for a
+    client, its credentials. A router ignores $SUBCDM_CONNECT and
+    $SUBCDM_ZENOH_CONFIG (the clients' variables)."""
+    router = mode == "router"
+    if not router:
+        config_file = config_file or os.environ.get("SUBCDM_ZENOH_CONFIG") or None
     conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    connect = list(connect) or [e for e in os.environ.get("SUBCDM_CONNECT", "").split(",") if e]
+    connect = list(connect) or ([] if router else
+                                [e for e in os.environ.get("SUBCDM_CONNECT", "").split(",") if e])
     conf.insert_json5("mode", json.dumps(mode))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
@@ -92,9 +94,10 @@ def make_config(mode="client", connect=(), listen=(), config_file=None,
     if not config_file:
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("scouting/gossip/enabled", "false")
-    conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
-    conf.insert_json5("transport/link/tx/keep_alive", "4")
-    if mode != "router":
+    if lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+        conf.insert_json5("transport/link/tx/keep_alive", "4")
+    if not router:
         add_auth(conf, user, password)
     return conf
 

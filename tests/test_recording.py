@@ -19,7 +19,7 @@ from core.config import build
 from orchestrator.running.emulator import Emulator
 from orchestrator.running.inprocess import InProcessEngine
 from orchestrator.observing.detectors import RunMonitor
-from orchestrator.observing.rerun_log import Recorder, Recording, floor_of, recording_id
+from orchestrator.observing.rerun_log import RerunLogger, RerunStream, floor_of, recording_id
 from world.world import World
 
 RERUN = os.path.join(os.path.dirname(sys.executable), "rerun")
@@ -51,7 +51,7 @@ def rerun_cli(*args, check=True):
 
 def record(cfg, path, engine="in-process", **kw):
     """One in-process run saved to ``path``; returns the run's result."""
-    rec = Recording(cfg, engine, rrd_path=str(path), **kw)
+    rec = RerunStream(cfg, engine, rrd_path=str(path), **kw)
     result = InProcessEngine(cfg, observers=[rec.observer]).run()
     rec.close()
     return result
@@ -175,7 +175,7 @@ def test_events_from_telemetry_changes(tmp_path):
     rises, a new leader is elected; the monitor's own events come through."""
     cfg = cfg_for("leader", robots=4)
     path = tmp_path / "ev.rrd"
-    rec = Recording(cfg, "in-process", rrd_path=str(path), batch_ticks=7)
+    rec = RerunStream(cfg, "in-process", rrd_path=str(path), batch_ticks=7)
     monitor = RunMonitor(cfg)
     poses = np.array([[1.0, 1.0, 0.0], [2.0, 1.0, 0.0], [3.0, 1.0, 0.0], [4.0, 1.0, 0.0]])
 
@@ -220,7 +220,7 @@ def test_emulator_run_with_recording(tmp_path):
     cfg = cfg_for("distributed", robots=20, max_time=20.0)
     reference = InProcessEngine(cfg).run()
     path = tmp_path / "em.rrd"
-    rec = Recording(cfg, "emulator", rrd_path=str(path))
+    rec = RerunStream(cfg, "emulator", rrd_path=str(path))
     result = Emulator(cfg, observers=[rec.observer]).run()
     rec.close()
     assert result["status"] == "complete", result.get("error")
@@ -333,7 +333,7 @@ def test_serve_web_listens_on_loopback_unless_told_otherwise(bind):
     import urllib.request
     web, grpc = _free_port(), _free_port()
     kw = {} if bind is None else {"web_bind": bind}
-    rec = Recording(cfg_for(), "in-process", serve_web=True, web_port=web, grpc_port=grpc, **kw)
+    rec = RerunStream(cfg_for(), "in-process", serve_web=True, web_port=web, grpc_port=grpc, **kw)
     try:
         want = {ANY} if bind == "0.0.0.0" else {LOOPBACK}
         assert _listening(grpc) == want, "the run's gRPC server"
@@ -369,6 +369,6 @@ def test_serve_web_on_a_taken_port_is_bad_input(tmp_path):
         taken.listen()
         port = taken.getsockname()[1]
         with pytest.raises(ConfigError, match=f"127.0.0.1:{port}"):
-            Recording(cfg_for(), "in-process", serve_web=True, web_port=port,
+            RerunStream(cfg_for(), "in-process", serve_web=True, web_port=port,
                       grpc_port=_free_port(), rrd_path=str(tmp_path / "x.rrd"))
     assert not (tmp_path / "x.rrd").exists(), "nothing written before the check"

@@ -42,6 +42,7 @@ import secrets
 import sys
 
 from core import protocol as P
+from core.zenoh_session import robot_user
 
 MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
             "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
@@ -49,10 +50,6 @@ MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable",
 # may receive everything of the run and publish nothing
 ROLE_USERS = ("orchestrator", "world", "gate", "claim", "recorder")
 DICTIONARY = "/etc/zenoh/credentials.txt"   # where the router image reads its dictionary
-
-
-def robot_user(i: int) -> str:
-    return f"robot-{i}"
 
 
 def users(robots: int) -> list:

@@ -21,19 +21,16 @@ import threading
 
 import zenoh
 
+from core.zenoh_session import make_config
+
 
 def router_config(config_file=None, listen=(), dictionary=None, lease_ms=None) -> zenoh.Config:
-    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    if not config_file:
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("scouting/gossip/enabled", "false")
-    if listen:
-        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    """The Zenoh config of this router: the file's (if any), router mode, and
+    the given listen endpoints, usrpwd dictionary and lease on top."""
+    conf = make_config(mode="router", listen=listen, config_file=config_file,
+                       lease_ms=lease_ms or None)
     if dictionary:
         conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(dictionary))
-    if lease_ms:
-        conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     return conf
 
 

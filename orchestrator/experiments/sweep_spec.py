@@ -39,10 +39,9 @@ import itertools
 import json
 import math
 import re
-import tomllib
 from typing import Optional
 
-from core.config import SECTIONS, TOP_LEVEL, Config, ConfigError, build
+from core.config import SECTIONS, TOP_LEVEL, Config, ConfigError, build, read_toml
 
 SPECIAL = ("scenario", "fixed_s")
 SWEEP_OPTIONS = {"reps": 1, "seed0": 1, "seeds": None, "coverage": False,
@@ -197,13 +196,7 @@ def load_spec(path: Optional[str] = None, overrides: Optional[dict] = None,
     and flag options (reps, seed0, ...) on top."""
     data = {}
     if path:
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ConfigError(f"sweep file not found: {path}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        data = read_toml(path, "sweep file")
     opts = dict(SWEEP_OPTIONS)
     sweep_table = data.pop("sweep", {}) or {}
     for k, v in sweep_table.items():

@@ -150,7 +150,7 @@ def blueprint(cfg):
         rrb.TimePanel(state="collapsed", timeline="sim_time", play_state="following"))
 
 
-class Recorder:
+class RerunLogger:
     """Engine observer that logs a run to a ``rerun.RecordingStream``."""
 
     def __init__(self, cfg, rec, *, links: bool = False, batch_ticks: int = 500,
@@ -463,7 +463,7 @@ def _level(text: str) -> str:
 WEB_BIND = "127.0.0.1"     # --serve-web listens here unless --web-bind says otherwise
 
 
-class Recording:
+class RerunStream:
     """A RecordingStream with its sinks, plus the recorder observer."""
 
     def __init__(self, cfg, engine: str, *, rrd_path=None, spawn=False, connect_url=None,
@@ -512,7 +512,7 @@ class Recording:
             self.web_url = f"http://{host}:{port}/?url={self.grpc_uri}"
         self.rec.send_recording_name(f"{cfg.strategy} b{cfg.black:.2f} n{cfg.robots} s{cfg.seed}")
         live = spawn or bool(connect_url) or serve_web
-        self.recorder = Recorder(cfg, self.rec, links=links, batch_ticks=batch_ticks,
+        self.recorder = RerunLogger(cfg, self.rec, links=links, batch_ticks=batch_ticks,
                                  live_flush_s=live_flush_s if live else None)
 
     @property
@@ -581,7 +581,7 @@ def _serve_web_viewer(bind: str, port: int, grpc_uri: str):
     Given the gRPC URL it serves only the page; it dies with this process."""
     import socket
     import subprocess
-    from core.zenoh_session import die_with_parent
+    from core.processes import die_with_parent
     proc = subprocess.Popen([_rerun_binary(), "--serve-web",
                              "--bind", bind, "--web-viewer-port", str(port), grpc_uri],
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
@@ -618,10 +618,10 @@ class RecordingOptions:
 
 
 def open_recording(opts: RecordingOptions, cfg, engine: str):
-    """The run's Recording as ``opts`` ask, or None if nothing is to be recorded."""
+    """The run's RerunStream as ``opts`` ask, or None if nothing is to be recorded."""
     if not opts.anything:
         return None
-    r = Recording(cfg, engine, rrd_path=opts.rrd, spawn=opts.spawn, connect_url=opts.connect_url,
+    r = RerunStream(cfg, engine, rrd_path=opts.rrd, spawn=opts.spawn, connect_url=opts.connect_url,
                   serve_web=opts.serve_web, links=opts.links, web_bind=opts.web_bind)
     if r.web_url:
         print(f"Rerun web viewer: {r.web_url}", file=sys.stderr)

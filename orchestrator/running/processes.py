@@ -10,7 +10,7 @@ import sys
 import threading
 import time
 
-from core.zenoh_session import die_with_parent
+from core.processes import die_with_parent, stop_all
 
 # Memory a run needs on this host (measured: benchmarks/bench_emulator.py,
 # README "Speed and memory"): each robot process ~5.5 MB PSS (forked from the
@@ -224,27 +224,7 @@ class ProcessGroup:
         child, wait up to ``grace_s``, then SIGKILL what is left; reap all.
         (The run's stop budget is 3 s from Ctrl-C to the last process gone:
         up to 1 s waiting for the final reports, this grace, then the kill.)"""
-        live = [p for p in self.procs.values() if p.poll() is None]
-        for p in live:
-            for sig in (signal.SIGCONT, signal.SIGTERM):
-                try:
-                    os.kill(p.pid, sig)
-                except ProcessLookupError:
-                    pass
-        end = time.monotonic() + grace_s
-        for p in live:
-            try:
-                p.wait(max(0.0, end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-        for p in live:
-            if p.poll() is None:
-                p.kill()
-        for p in live:
-            try:
-                p.wait(2.0)
-            except subprocess.TimeoutExpired:
-                pass
+        stop_all(self.procs.values(), grace_s)
         for fh in self._logs:
             fh.close()
         self._logs = []

@@ -3,9 +3,8 @@ file). Built-in ones live beside this module; a path to a file works too."""
 from __future__ import annotations
 
 import os
-import tomllib
 
-from core.config import ConfigError, build
+from core.config import ConfigError, build, read_toml
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -33,12 +32,7 @@ def path_of(name_or_path: str) -> str:
 
 
 def load_scenario(name_or_path: str) -> dict:
-    path = path_of(name_or_path)
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return read_toml(path_of(name_or_path), "scenario file")
 
 
 def apply_scenario(cfg, name_or_path: str, partial: bool = False):

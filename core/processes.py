@@ -1,0 +1,47 @@
+"""Child processes of the run's programs (the orchestrator's, the launcher's):
+tied to their parent's life, and stopped the one way.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+
+
+def die_with_parent():
+    """In a child between fork and exec (or right after a fork): if the parent
+    dies, even by SIGKILL, the kernel sends this process SIGKILL."""
+    import ctypes
+    import signal
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except Exception:
+        pass   # a frozen or unplugged peer is seen gone after ~1 s
+
+
+def stop_all(procs, grace_s: float) -> None:
+    """SIGCONT (a frozen child cannot act on SIGTERM) and SIGTERM every live
+    child of ``procs`` (Popen-like: pid, poll, wait, kill), wait up to
+    ``grace_s`` in all, then SIGKILL what is left; reap all."""
+    live = [p for p in procs if p.poll() is None]
+    for p in live:
+        for sig in (signal.SIGCONT, signal.SIGTERM):
+            try:
+                os.kill(p.pid, sig)
+            except ProcessLookupError:
+                pass
+    end = time.monotonic() + grace_s
+    for p in live:
+        try:
+            p.wait(max(0.0, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+    for p in live:
+        if p.poll() is None:
+            p.kill()
+    for p in live:
+        try:
+            p.wait(2.0)
+        except subprocess.TimeoutExpired:
+            pass
