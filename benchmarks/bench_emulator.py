@@ -119,6 +119,24 @@ def run_emulator(cfg, router: str) -> dict:
             "late": res["late_robot_ticks"], "mem": probe.mem}
 
 
+def realtime(cfg, router: str, speeds: list, reps: int) -> None:
+    """The real-time clock at each speed: late robot-ticks (a robot that missed
+    its tick's wall-clock slot stands still for it) and the pace kept."""
+    import dataclasses
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores, load average "
+          f"{os.getloadavg()[0]:.1f}; {cfg.robots} robots, {cfg.max_ticks} ticks, router {router}")
+    for speed in speeds:
+        for _ in range(reps):
+            c = dataclasses.replace(cfg, emulator=dataclasses.replace(
+                cfg.emulator, clock="realtime", speed=speed))
+            x = run_emulator(c, router)
+            late = x["late"]["gate"] or 0
+            print(f"  speed {speed:g} ({10 * speed:g} ticks/s): {x['rate']:6.1f} ticks/s kept, "
+                  f"late robot-ticks {late} of {cfg.robots * cfg.max_ticks} "
+                  f"({100 * late / (cfg.robots * cfg.max_ticks):.2f} %), [{x['status']}], "
+                  f"load {os.getloadavg()[0]:.1f}", flush=True)
+
+
 def floor(robots: int, ticks: int) -> str:
     out = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "bench_zenoh_floor.py"),
                           "--robots", str(robots), "--in", "1", "--out", "1", "--ticks", str(ticks)],
@@ -136,6 +154,8 @@ def main():
     ap.add_argument("--router", default="gate", choices=("orchestrator", "gate", "both"),
                     help="where the run's Zenoh router lives (both: alternate the two)")
     ap.add_argument("--reps", type=int, default=1, help="repetitions (median)")
+    ap.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
+    ap.add_argument("--speed", default="1", help="realtime: multiples of 10 ticks/s, e.g. 1,2,4")
     ap.add_argument("--floor", action="store_true", help="also the Zenoh floor, 1 in + 1 out")
     ap.add_argument("--no-inprocess", action="store_true")
     args = ap.parse_args()
@@ -145,6 +165,8 @@ def main():
                       "max_time": args.seconds, "black": 0.44,
                       "decision": {"hold_s": 1e6}})   # no early stop: a fixed length
     routers = ("orchestrator", "gate") if args.router == "both" else (args.router,)
+    if args.clock == "realtime":
+        return realtime(cfg, routers[0], [float(s) for s in args.speed.split(",")], args.reps)
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.1f} at start")
     print(f"config: {args.strategy}, {cfg.robots} robots, {cfg.max_ticks} ticks, lock-step, "

@@ -106,9 +106,12 @@ def test_lockstep_parity_with_the_in_process_engine(strategy, tmp_path):
 # -- 100 robot processes ------------------------------------------------------------
 @pytest.fixture(scope="module")
 def run_of_100(tmp_path_factory):
-    """One 100-robot run (5 simulated seconds), shared by the tests below."""
+    """One 100-robot run, 300 ticks, under the faulty-robots scenario (robots
+    frozen and resumed by real signals all along), shared by the tests below."""
     log_dir = tmp_path_factory.mktemp("run100")
-    cfg = cfg_for("distributed", robots=100, max_time=5.0)
+    from orchestrator.experiments.scenarios import apply_scenario
+    cfg = apply_scenario(cfg_for("distributed", robots=100, max_time=30.0,
+                                 decision={"hold_s": 1000.0}), "faulty-robots")
     em = Emulator(cfg, log_dir=str(log_dir))
     census = ProcessCensus(em, at_tick=0)
     first = {}
@@ -122,18 +125,22 @@ def run_of_100(tmp_path_factory):
     wall = time.perf_counter() - t0
     t = result["timings"]
     measured("100 robots: timings", t)
-    measured("100 robots: wall time of the 50-tick run incl. start and stop, s", round(wall, 2))
+    measured("100 robots: wall time of the 300-tick run incl. start and stop, s", round(wall, 2))
     return em, census, first, result, log_dir
 
 
 def test_100_robot_processes_start_answer_and_leave_nothing(run_of_100):
     em, census, first, result, log_dir = run_of_100
     assert result["status"] == "complete", explain(result, log_dir)
-    assert result["ticks"] == 50
-    # every robot answered tick 0 itself (a missing cmd would show as "down")
-    assert ROLE_DOWN not in first["roles"]
+    assert result["ticks"] == 300
+    # every robot up at tick 0 answered it itself (a missing output shows as "down")
+    down0 = {r for r, ivs in em.schedule["down"].items() if any(a <= 0 < b for a, b in ivs)}
+    assert [r for r, role in enumerate(first["roles"]) if role == ROLE_DOWN] == sorted(down0)
+    spells = sum(1 for ivs in em.schedule["down"].values() for a, b in ivs if a < 300)
+    assert spells >= 20, "the faults were exercised"
     assert result["late_robot_ticks"]["world"] == 0
-    # a 100-robot run is still the in-process engine's run, tick by tick
+    assert result["lost_robots"] == []
+    # a 100-robot run under faults is still the in-process engine's run, tick by tick
     assert result["trace_sha256"] == InProcessEngine(em.cfg).run()["trace_sha256"]
     assert_no_process_left(em, census)
     # from the last robot spawned to every robot alive and the first tick
@@ -419,3 +426,26 @@ def test_garbage_on_every_key_is_dropped_counted_and_changes_nothing(tmp_path):
     assert result["lost_robots"] == []
     assert result["lost_seen_by"] == {"gate": []}
     assert_no_process_left(em, census)
+
+
+# -- the real-time clock ----------------------------------------------------------------
+def test_realtime_clock_at_speed_1_with_100_robots(tmp_path):
+    """10 ticks/s of wall time with 100 robot processes: paced (the run takes
+    its simulated time), and next to no robot misses its slot (late robot-ticks
+    are counted; lock-step runs several times faster, so speed 1 leaves room).
+    Faster speeds: benchmarks/bench_emulator.py --clock realtime --speed N."""
+    cfg = build({"emulator": {"clock": "realtime", "speed": 1.0}},
+                base=cfg_for("distributed", robots=100, max_time=15.0,
+                             decision={"hold_s": 1000.0}))
+    t0 = time.perf_counter()
+    result = Emulator(cfg, log_dir=str(tmp_path)).run()
+    wall = time.perf_counter() - t0
+    assert result["status"] == "complete", explain(result, tmp_path)
+    assert result["ticks"] == cfg.max_ticks
+    run_s = result["wall_time_s"] - result["timings"]["startup_s"]
+    late = result["late_robot_ticks"]["gate"]
+    measured("real time, speed 1, 100 robots, 150 ticks",
+             {"wall_s": round(wall, 2), "late_robot_ticks": late,
+              "load": round(os.getloadavg()[0], 1)})
+    assert run_s >= 0.95 * cfg.max_time, "paced by the wall clock, not faster"
+    assert late <= 0.005 * cfg.robots * cfg.max_ticks, f"{late} late robot-ticks"
