@@ -6,6 +6,8 @@
     python benchmarks/bench_engine.py --robots 100 --profile --cprofile 25
     python benchmarks/bench_engine.py --baseline /tmp/old    # before/after, same load
                         # (/tmp/old: ``git archive <commit> | tar -x -C /tmp/old``)
+    python benchmarks/bench_engine.py --instructions --robots 100 --seconds 10 --baseline /tmp/old
+                        # instructions per tick under callgrind: deterministic, load-proof
 
 For each robot count and strategy it runs ``--seconds`` simulated seconds
 ``--reps`` times and prints the median real-time factor (simulated s / wall s),
@@ -33,6 +35,14 @@ robot-ticks per second, milliseconds per tick and peak RSS, plus the spread
   gate) is counted in sense. Phases are CPU time (``time.process_time``), so
   other load on the machine inflates them less. ``--cprofile N`` additionally
   prints the N functions with the most own time, from one extra run per cell.
+- ``--instructions`` counts instructions (valgrind's callgrind) instead of
+  timing: each cell runs twice under callgrind, for ``--warm`` and for
+  ``--warm`` + ``--seconds`` simulated seconds, and the difference divided by
+  the ticks is the instructions per tick of stepping (start-up, imports and
+  set-up cancel out). The count does not depend on other load on the machine
+  and is the same in every repetition, so one suffices; it ignores cache
+  misses and the like, so it is the figure for before/after ratios, not a
+  speed. Callgrind runs ~50x slower than the real thing: keep --seconds small.
 """
 from __future__ import annotations
 
@@ -108,7 +118,10 @@ def instrument(engine, bucket: dict) -> None:
     w.step = _timed(w.step, bucket, "physics")
     engine.trace.record = _timed(engine.trace.record, bucket, "trace")
     engine.monitor.observe = _timed(engine.monitor.observe, bucket, "monitor")
-    # the range gate is a module-level function the engine looks up at each call
+    # the range gate's routing runs in deliver (an older tree: a module-level
+    # function the engine looks up at each call)
+    if hasattr(engine, "gate"):
+        engine.gate.deliver = _timed(engine.gate.deliver, bucket, "route")
     for name in ("route_with_pairs", "route"):
         if hasattr(eng_mod, name):
             setattr(eng_mod, name, _timed(getattr(eng_mod, name), bucket, "route"))
@@ -191,6 +204,61 @@ def run_one(spec: dict, tree: str = ROOT) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def count_instructions(spec: dict, tree: str = ROOT):
+    """(instructions (callgrind's Ir), the child's result) of one child
+    process of ``spec``."""
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[var] = "1"
+    env["PYTHONPATH"] = os.pathsep.join([tree] + [p for p in [env.get("PYTHONPATH")] if p])
+    proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+                           sys.executable, os.path.abspath(__file__), "--child", json.dumps(spec)],
+                          capture_output=True, text=True, env=env, cwd=tree)
+    found = [line for line in proc.stderr.splitlines() if "Collected :" in line]
+    if proc.returncode != 0 or not found:
+        sys.stderr.write(proc.stderr[-4000:])
+        raise SystemExit(f"callgrind run failed for {spec}")
+    return int(found[-1].split(":")[-1].strip()), json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def instructions_per_tick(spec: dict, warm: float, tree: str = ROOT) -> dict:
+    """Instructions per tick of ``spec``'s stepping between simulated seconds
+    ``warm`` and ``warm + spec['seconds']`` (two callgrind runs, subtracted)."""
+    short, r0 = count_instructions(dict(spec, seconds=warm), tree)
+    full, r1 = count_instructions(dict(spec, seconds=warm + spec["seconds"]), tree)
+    ticks = r1["ticks"] - r0["ticks"]
+    return {"instructions_per_tick": (full - short) / ticks, "ticks": ticks,
+            "short_ir": short, "full_ir": full, "trace_sha256": r1["trace_sha256"]}
+
+
+def run_instructions(args, trees) -> list:
+    print(f"instructions per tick (callgrind Ir) between simulated s {args.warm:g} and "
+          f"{args.warm + args.seconds:g}, seed {args.seed}, black {args.black}")
+    header = f"{'robots':>6} {'strategy':<11} {'code':<6} {'M instr/tick':>12} {'k instr/robot-tick':>18}"
+    print(header)
+    print("-" * len(header))
+    rows = []
+    for n in args.robots:
+        size = arena_size(n, args.fixed_arena)
+        for strategy in args.strategies:
+            spec = {"robots": n, "strategy": strategy, "seconds": args.seconds,
+                    "seed": args.seed, "black": args.black, "arena": size}
+            cell = {}
+            for label, tree in trees:
+                r = instructions_per_tick(spec, args.warm, tree)
+                r.update(robots=n, strategy=strategy, code=label or "current", tree=tree)
+                rows.append(r)
+                cell[label] = r["instructions_per_tick"]
+                print(f"{n:>6} {strategy:<11} {label:<6} {r['instructions_per_tick'] / 1e6:>12.3f} "
+                      f"{r['instructions_per_tick'] / n / 1e3:>18.1f}", flush=True)
+            if args.baseline:
+                same = len({r["trace_sha256"] for r in rows[-2:]}) == 1
+                print(f"{'':>6} {'':<11} instructions after / before: "
+                      f"{cell['after'] / cell['before']:.3f}; traces "
+                      f"{'equal' if same else 'DIFFER'}")
+    return rows
+
+
 def int_list(text: str) -> list:
     return [int(x) for x in text.split(",") if x.strip()]
 
@@ -225,6 +293,11 @@ def main(argv=None) -> int:
                    help="also measure the engine of another source tree (e.g. an older commit: "
                         "git archive <commit> | tar -x -C DIR), alternating repetitions with "
                         "this one, and print the speed-up")
+    p.add_argument("--instructions", action="store_true",
+                   help="count instructions per tick under valgrind's callgrind instead of timing "
+                        "(deterministic; see the module's docstring)")
+    p.add_argument("--warm", type=float, default=2.0,
+                   help="with --instructions: simulated seconds run before the counted window")
     p.add_argument("--json", metavar="PATH", help="also write all measurements as JSON")
     p.add_argument("--child", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -245,6 +318,14 @@ def main(argv=None) -> int:
         trees = [("before", os.path.abspath(args.baseline)), ("after", ROOT)]
         print(f"before = {trees[0][1]}, after = {ROOT}; their repetitions alternate, so both "
               f"see the same load")
+    if args.instructions:
+        rows = run_instructions(args, trees)
+        print(f"load average {os.getloadavg()[0]:.2f} at end (does not affect the counts)")
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump({"machine": info, "args": {k: v for k, v in vars(args).items()
+                                                     if k != "child"}, "rows": rows}, fh, indent=1)
+        return 0
     print("RTF = simulated s / wall s (median, min..max over reps); RTF-cpu = simulated s / CPU s\n"
           "of the run's process (less sensitive to other load); robot-ticks/s and ms/tick from wall.")
     header = (f"{'robots':>6} {'arena m':>7} {'strategy':<11} {'code':<6} {'RTF x':>7} "
