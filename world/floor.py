@@ -23,6 +23,7 @@ class Floor:
         # it every tick, and one flat take is cheaper than a 2-D fancy index
         # followed by ``~`` and a float conversion.
         self._white_flat = (~flat).astype(np.float64)
+        self._white_bits = (~flat).astype(np.intp)
 
     @property
     def black_fraction(self) -> float:
@@ -43,6 +44,10 @@ class Floor:
         """1.0 where the tile under a point (x, y in the last axis) is white,
         0.0 where black: a new float64 array of the points' leading shape."""
         return self._white_flat[self._cell_index(xy)]
+
+    def white_bits(self, xy: np.ndarray) -> np.ndarray:
+        """``white_values`` as integers: 1 white, 0 black."""
+        return self._white_bits[self._cell_index(xy)]
 
     def image(self) -> np.ndarray:
         """uint8 image, row 0 at the top (max y), for viewers."""

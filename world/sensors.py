@@ -32,10 +32,33 @@ def ground(poses: np.ndarray, floor) -> np.ndarray:
     # computed for x and y at once on (N, 4, 2) arrays (x, y in the last axis):
     # (p + cs * ox) + sc * (-oy, +oy), which is the same IEEE arithmetic as the
     # two formulas (a - b == a + (-b) and -(s * o) == s * (-o) exactly).
+    return floor.white_values(_sensor_xy(poses))
+
+
+def _sensor_xy(poses: np.ndarray) -> np.ndarray:
+    """(N, 4, 2) positions of the ground sensors (the formulas in ``ground``)."""
     cs = np.concatenate((np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])), axis=1)[:, None, :]
     sc = cs[..., ::-1]
-    gxy = (poses[:, None, 0:2] + cs * _GROUND_OX) + sc * _GROUND_OY
-    return floor.white_values(gxy)
+    return (poses[:, None, 0:2] + cs * _GROUND_OX) + sc * _GROUND_OY
+
+
+# Every ground reading is 0.0 or 1.0, so a robot's four readings are one of 16
+# patterns: code = 8 w0 + 4 w1 + 2 w2 + w3 (w_k = 1 for white). The robots'
+# readings are shared tuples of this table, found by code: converting an
+# (N, 4) array to lists element by element costs more than the whole lookup.
+GROUND_PATTERNS = tuple(tuple(float((c >> (3 - k)) & 1) for k in range(4)) for c in range(16))
+_CODE_WEIGHTS = np.array([8, 4, 2, 1], dtype=np.intp)
+
+
+def ground_readings(poses: np.ndarray, floor, p: float, rng: np.random.Generator) -> list:
+    """``apply_noise(ground(poses, floor), p, rng)`` as a list of one tuple of
+    4 readings per robot: the same values and the same draws."""
+    codes = floor.white_bits(_sensor_xy(poses)) @ _CODE_WEIGHTS
+    if p > 0.0:
+        # inverting all four readings (1.0 - x) is code 15 - code
+        flip = rng.random(len(codes)) < p
+        codes[flip] = 15 - codes[flip]
+    return list(map(GROUND_PATTERNS.__getitem__, codes.tolist()))
 
 
 def apply_noise(readings: np.ndarray, p: float, rng: np.random.Generator) -> np.ndarray:

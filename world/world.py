@@ -13,7 +13,7 @@ import numpy as np
 
 from core.geometry import PLACEMENT_GAP, placement_capacity  # noqa: F401  (re-exported)
 from core.messages import Sense
-from core.params import ArenaParams, BodyParams, NoiseParams
+from core.params import PROXIMITY_ANGLES, ArenaParams, BodyParams, NoiseParams
 from core.seeding import derive_seed
 from world import sensors
 from world.floor import Floor
@@ -24,6 +24,7 @@ from world.spatial import NeighbourList
 NEIGHBOUR_SKIN = 0.4
 
 
+_NOTHING = (0.0,) * len(PROXIMITY_ANGLES)   # the proximity of a robot that sees nothing
 _new_sense = partial(tuple.__new__, Sense)   # Sense from one (tick, ground, proximity) tuple
 
 
@@ -111,21 +112,22 @@ class World:
         return self._pairs
 
     def _readings(self):
-        """Ground readings (n x 4 list, noise drawn here), all proximity rows
-        (n lists of 24, a fresh list of zeros for a robot seeing nothing) and
-        the (robot, row) pairs of the robots that may see something."""
+        """Ground readings (one tuple of 4 per robot, noise drawn here), all
+        proximity rows (one sequence of 24 per robot) and the (robot, row)
+        pairs of the robots that may see something. Readings are read, never
+        written: robots that see nothing share one tuple of zeros, and robots
+        with the same ground readings one tuple of them."""
         poses = self._poses
-        g = sensors.apply_noise(sensors.ground(poses, self.floor), self.noise, self.noise_rng)
+        g = sensors.ground_readings(poses, self.floor, self.noise, self.noise_rng)
         prox, candidates = sensors.proximity_rows(poses, self.radius, self.body.proximity_range,
                                                   self.arena.size, self.neighbours())
         # Most robots see nothing: converting only the rows that may see
-        # something (and a fresh list of zeros for the others) beats
-        # ``prox.tolist()``.
-        rows = list(map(list, repeat((0.0,) * prox.shape[1], len(prox))))
+        # something beats ``prox.tolist()``.
+        rows = [_NOTHING] * len(prox)
         near = list(zip(candidates.tolist(), prox[candidates].tolist()))
         for k, row in near:
             rows[k] = row
-        return g.tolist(), rows, near
+        return g, rows, near
 
     def sense(self, tick: int) -> list:
         """Senses of every robot at ``tick`` (perception noise drawn here)."""
