@@ -9,9 +9,10 @@ replaced by an election (``LeaderController``).
 """
 from __future__ import annotations
 
-from agent.controllers.base import Controller, disseminated
+from agent.controllers.base import Controller, disseminated, make_output, make_telemetry
+from agent.controllers.dmvd import DISSEMINATE, ground_colour
 from agent.controllers.walk import exp_ticks
-from core.messages import Output, Telemetry
+from core.messages import Output
 from core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
 
 
@@ -152,6 +153,10 @@ class LeaderController(Controller):
             self.beat += 1
             self.age += 1
         live = self.election_timeout
+        timeout = self.timeout
+        # attributes read for every message, as locals (follow() changes
+        # leader_id and is_leader: they are read again after it)
+        leader_id, is_leader = self.leader_id, self.is_leader
         best = None
         for m in inbox:
             pl = m[3]
@@ -159,24 +164,28 @@ class LeaderController(Controller):
             if leader is None:
                 continue
             beat = pl["b"] + 1
-            if leader != self.leader_id:
+            if leader != leader_id:
                 if beat > live:
                     continue              # dead news
-                if self.is_leader:
+                if is_leader:
                     if leader < self.id:
                         continue          # a lower-valued leader: it will follow us
-                elif not (self.leader_id is None or self.lost or leader > self.leader_id):
+                elif not (leader_id is None or self.lost or leader > leader_id):
                     continue              # ours is live and higher-valued
                 self.follow(leader, beat, pl["s"])
+                leader_id, is_leader = self.leader_id, self.is_leader
                 best = None               # routes heard so far were the old leader's
             elif beat < self.beat:
                 self.beat = beat
-            if self.is_leader:
+            if is_leader:
                 continue
             h = pl.get("h")
-            if h is None or pl["a"] >= self.timeout:
+            if h is None:
                 continue
-            route = (h + 1, pl["a"] + 1, pl["s"])
+            a = pl["a"]
+            if a >= timeout:
+                continue
+            route = (h + 1, a + 1, pl["s"])
             if best is None or route < best:
                 best = route
         if self.is_leader:
@@ -240,11 +249,15 @@ class LeaderController(Controller):
                 self.dmvd.start()
         diss = False
         if self.member:
-            heard = disseminated(inbox)
+            dmvd = self.dmvd
+            # DMVD listens only while disseminating and the leader's evaluation
+            # always: the inbox is not scanned for an exploring follower
+            heard = (disseminated(inbox) if self.evaluation is not None
+                     or dmvd.state == DISSEMINATE else ())
             # (before this tick's DMVD step, as the authors' code reads its
             # packets before it updates its state)
-            collecting = not self.lp.collect_while_disseminating or self.dmvd.disseminating
-            diss = self.dmvd.step(self.colour(sense), heard)
+            collecting = not self.lp.collect_while_disseminating or dmvd.state == DISSEMINATE
+            diss = dmvd.step(ground_colour(sense.ground, self.rng), heard)   # = self.colour(sense)
             if self.evaluation is not None:
                 self.evaluation.step(self.dmvd.opinion, heard if collecting else ())
                 self.s = self.evaluation.s
@@ -265,4 +278,5 @@ class LeaderController(Controller):
             broadcast["d"] = 1
         role = ROLE_LEADER if self.is_leader else (ROLE_DM if self.member else ROLE_IDLE)
         final = self.evaluation.final if self.evaluation is not None else None
-        return Output(command, broadcast or None, Telemetry(op, role, self.s, None, final))
+        return make_output((command, broadcast or None,
+                            make_telemetry((op, role, self.s, None, final))))
