@@ -12,10 +12,14 @@ Zenoh. Tick t:
 """
 from __future__ import annotations
 
+from operator import itemgetter
+
 from core.initial import initial_opinions
 from core.messages import Telemetry
 from core.params import ROLE_DOWN
 from world.world import World
+
+_opinion = itemgetter(0)    # of a Telemetry
 
 
 class WorldStepper:
@@ -70,13 +74,15 @@ class WorldStepper:
         """Step physics with ``wheels[k]`` ((left, right) or None: stand
         still) and return every robot's telemetry of the tick: ``reported[k]``
         (a Telemetry), or for None the down telemetry of robot k."""
-        last = self.last_opinion
-        telemetry = reported
         if None in reported:
+            last = self.last_opinion
             telemetry = [Telemetry(last[k], ROLE_DOWN, 0, None) if t is None else t
                          for k, t in enumerate(reported)]
-        for k, t in enumerate(reported):
-            if t is not None:
-                last[k] = t[0]
+            for k, t in enumerate(reported):
+                if t is not None:
+                    last[k] = t[0]
+        else:   # everyone reported: the opinions in one C-level pass
+            telemetry = reported
+            self.last_opinion = list(map(_opinion, reported))
         self.world.step(wheels)
         return telemetry

@@ -12,9 +12,12 @@ The primary detector ends the run.
 from __future__ import annotations
 
 from collections import Counter
+from itertools import compress
 from statistics import median
 
-from core.params import DM_ROLES, ROLE_DOWN, ROLE_LEADER
+from core.params import DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_LEADER
+
+_IS_DM = frozenset(DM_ROLES).__contains__
 
 PRIMARY = {"swarm": "subset", "distributed": "subset", "leader": "subset"}
 
@@ -77,14 +80,20 @@ class RunMonitor:
         self.ticks = 0
         self.events = []   # (tick, text) for logs and recordings
 
-    def observe(self, tick: int, telemetry: list) -> bool:
-        """Feed one tick; True once the primary detector has fired."""
+    def observe(self, tick: int, telemetry: list, columns=None) -> bool:
+        """Feed one tick; True once the primary detector has fired.
+        ``columns``: ``tuple(zip(*telemetry))`` if the caller has it."""
         self.ticks = tick + 1
         self.last = telemetry
         # columns of the telemetry tuples in one C-level transposition (this
         # runs every tick over every robot)
-        all_ops, roles, _, _, finals = zip(*telemetry) if telemetry else ((),) * 5
-        dm_ops = [op for op, role in zip(all_ops, roles) if role in DM_ROLES]
+        if columns is None:
+            columns = zip(*telemetry) if telemetry else ((),) * 5
+        all_ops, roles, _, _, finals = columns
+        if roles.count(ROLE_DM) == len(roles):      # the whole swarm decides
+            dm_ops = all_ops
+        else:
+            dm_ops = list(compress(all_ops, map(_IS_DM, roles)))
         self.down_robot_ticks += roles.count(ROLE_DOWN)
         if self.swarm.observe(tick, all_ops) and self.swarm.tick == tick:
             self.events.append((tick, f"whole swarm decided {self.swarm.decision}"))
@@ -108,7 +117,10 @@ class RunMonitor:
     def _follow_leaders(self, tick: int, roles):
         """Count the robots that take the lead after the start (a recording
         shows each change as an event, derived from the same telemetry)."""
-        now = {i for i, r in enumerate(roles) if r == ROLE_LEADER}
+        if roles.count(ROLE_LEADER) == 1:           # the usual case: one leader
+            now = {roles.index(ROLE_LEADER)}
+        else:
+            now = {i for i, r in enumerate(roles) if r == ROLE_LEADER}
         now.update(i for i in self.leaders if roles[i] == ROLE_DOWN)
         if now != self.leaders:
             if tick > 0:

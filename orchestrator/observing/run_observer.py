@@ -33,8 +33,10 @@ class RunObserver:
     def observe(self, tick: int, poses, telemetry: list) -> bool:
         """One finished tick (poses at its start, every robot's telemetry);
         True once the run's decision is reached."""
-        self.trace.record(tick, poses, telemetry)
-        done = self.monitor.observe(tick, telemetry)
+        # the telemetry's columns, transposed once for the trace and the monitor
+        columns = tuple(zip(*telemetry)) if telemetry else ((),) * 5
+        self.trace.record(tick, poses, telemetry, columns)
+        done = self.monitor.observe(tick, telemetry, columns)
         for obs in self.observers:
             obs(tick, poses, telemetry, self.monitor)
         self.ticks = tick + 1
