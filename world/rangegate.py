@@ -47,12 +47,13 @@ def route(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommPara
 
 def route_with_pairs(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommParams,
                      rng: np.random.Generator, muted=frozenset(), pairs=None,
-                     pairs_range: float = 0.0) -> dict:
+                     pairs_range: float = 0.0, by_index=None) -> dict:
     """``route``, optionally with the neighbour pairs of ``poses`` already
     known: ``pairs`` = (a, b, d) as ``pairs_within(poses[:, :2], pairs_range)``
     gives them (in any order), with pairs_range >= comm.range (the in-process
     engine reuses the World's, computed for the proximity sensors). Same
-    result as ``route``: deliveries are put in order here."""
+    result as ``route``: deliveries are put in order here. ``by_index``:
+    whether ``ids`` is 0..n-1, if the caller knows (else it is checked)."""
     if muted:
         inboxes = {rid: [] for rid in ids if rid not in muted}
     else:
@@ -94,7 +95,8 @@ def route_with_pairs(send_tick: int, ids, poses: np.ndarray, outboxes: dict, com
         return inboxes
     # Ids are usually the indices themselves (0..n-1): then the id lookups are
     # skipped. Otherwise sort keys and senders come from the ids.
-    by_index = list(ids) == _indices(n)
+    if by_index is None:
+        by_index = list(ids) == _indices(n)
     if by_index:
         src_id, dst_id, lo, span = src, dst, 0, n
     else:
@@ -121,8 +123,9 @@ def route_with_pairs(send_tick: int, ids, poses: np.ndarray, outboxes: dict, com
     # plain tuples shaped like Received: building NamedTuples is the hot spot
     items = list(zip(senders, dist.tolist(), bearing.tolist(), map(outboxes.__getitem__, senders)))
     cuts = ((dst_id[1:] != dst_id[:-1]).nonzero()[0] + 1).tolist()
-    receivers = dst_id[[0] + cuts].tolist()
-    for r, first, last in zip(receivers, [0] + cuts, cuts + [len(items)]):
+    starts = [0] + cuts
+    receivers = dst_id[starts].tolist()
+    for r, first, last in zip(receivers, starts, cuts + [len(items)]):
         inboxes[r] = items[first:last]
     return inboxes
 
@@ -141,6 +144,7 @@ class RangeGate:
 
     def __init__(self, ids, comm: CommParams, rng: np.random.Generator):
         self.ids, self.comm, self.rng = list(ids), comm, rng
+        self._by_index = self.ids == _indices(len(self.ids))
         self._sent = None
 
     def send(self, tick: int, poses: np.ndarray, outboxes: dict, muted=frozenset(),
@@ -161,4 +165,4 @@ class RangeGate:
             return {}
         t, poses, outboxes, muted, pairs, pairs_range = sent
         return route_with_pairs(t, self.ids, poses, outboxes, self.comm, self.rng, muted,
-                                pairs, pairs_range)
+                                pairs, pairs_range, self._by_index)
