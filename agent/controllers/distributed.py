@@ -119,6 +119,10 @@ class DistributedController(Controller):
         per_tick, seen = self.per_tick, self.seen
         for m in inbox:
             pl = m[3]
+            r = pl.get("r")
+            if r is not None:       # a relay's table (a relay never disseminates)
+                relayed += r
+                continue
             bout = pl.get("d")
             if bout is not None:
                 op = pl["o"]
@@ -128,9 +132,6 @@ class DistributedController(Controller):
                 elif seen.get(m[0]) != (bout, op):   # a new bout, or a changed opinion
                     seen[m[0]] = (bout, op)
                     observed.append(op)
-            r = pl.get("r")
-            if r:
-                relayed.extend(r)
         # Convergence confidence from disseminating members heard directly.
         confidence = self.confidence
         if observed or not confidence.settled:
