@@ -65,35 +65,61 @@ class Confidence:
 
 
 class RelayTable:
-    """Up to ``slots`` freshest (id, opinion, age) entries of decision-makers."""
+    """Up to ``slots`` freshest (id, opinion, age) entries of decision-makers.
 
-    __slots__ = ("slots", "max_age", "entries")
+    An entry is kept as (stamp, id, opinion) with stamp = age - now, ``now``
+    counting the updates: a kept entry ages by one per update while its
+    stamp stays put, so an update copies the table instead of rebuilding
+    every entry (this runs for every relay every tick), and the tuples sort
+    by (age, id) as they are. ``entries`` shows it as id -> (opinion, age).
+    """
+
+    __slots__ = ("slots", "max_age", "now", "table")
 
     def __init__(self, slots: int, max_age: int):
         self.slots, self.max_age = slots, max_age
-        self.entries = {}   # id -> (opinion, age)
+        self.now = 0
+        self.table = {}     # id -> (stamp, id, opinion), in (age, id) order
+
+    @property
+    def entries(self) -> dict:
+        """id -> (opinion, age)."""
+        now = self.now
+        return {rid: (op, stamp + now) for stamp, rid, op in self.table.values()}
+
+    @entries.setter
+    def entries(self, value: dict) -> None:
+        now = self.now
+        self.table = {rid: (age - now, rid, op) for rid, (op, age) in value.items()}
 
     def update(self, own_id: int, direct, relayed) -> None:
-        if not (direct or relayed or self.entries):
+        now = self.now = self.now + 1
+        table = self.table
+        if not (direct or relayed or table):
             return
-        # rid -> (age, rid, op), ready to sort by (age, rid): this runs for
-        # every relay every tick, so the candidates are built sortable once.
-        merged = {rid: (age + 1, rid, op) for rid, (op, age) in self.entries.items()}
+        # rid -> (stamp, rid, op): kept entries are one tick older by the new
+        # ``now`` alone; a relayed entry is one hop older than it was sent
+        merged = dict(table)
         get = merged.get
+        hop = 1 - now
         for rid, op, age in relayed:
-            age += 1
+            stamp = age + hop
             old = get(rid)
-            if (old is None or age < old[0]) and rid != own_id:
-                merged[rid] = (age, rid, op)
+            if (old is None or stamp < old[0]) and rid != own_id:
+                merged[rid] = (stamp, rid, op)
+        stamp = -now
         for rid, op in direct:
-            merged[rid] = (0, rid, op)
+            merged[rid] = (stamp, rid, op)
         # the freshest ``slots``; entries older than max_age sort last
-        max_age = self.max_age
-        self.entries = {rid: (op, age) for age, rid, op in sorted(merged.values())[:self.slots]
-                        if age <= max_age}
+        top = sorted(merged.values())[:self.slots]
+        oldest = self.max_age - now
+        while top and top[-1][0] > oldest:
+            top.pop()
+        self.table = {t[1]: t for t in top}
 
     def payload(self) -> list:
-        return [[rid, op, age] for rid, (op, age) in self.entries.items()]
+        now = self.now
+        return [[rid, op, stamp + now] for stamp, rid, op in self.table.values()]
 
 
 class DistributedController(Controller):
