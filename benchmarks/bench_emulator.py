@@ -4,6 +4,7 @@ and the in-process engine, in one run; robot memory (PSS/USS).
 
     python benchmarks/bench_emulator.py --robots 100 --seconds 30
     python benchmarks/bench_emulator.py --router both --reps 3     # router placements, alternating
+    python benchmarks/bench_emulator.py --security both --reps 3   # auth + ACL on against off
 
 Prints the machine and its load, then per configuration the median ticks/s
 over the run (the first 10 ticks excluded: start-up), the real-time factor,
@@ -104,10 +105,10 @@ class Probe:
                     self.mem[rid] = m
 
 
-def run_emulator(cfg, router: str) -> dict:
+def run_emulator(cfg, router: str, secure: bool = True) -> dict:
     from orchestrator.running.emulator import Emulator
     probe = Probe(cfg)
-    em = Emulator(cfg, observers=[probe], router=router)
+    em = Emulator(cfg, observers=[probe], router=router, secure=secure)
     probe.em = em
     res = em.run()
     s = probe.stamps[10:]
@@ -119,7 +120,7 @@ def run_emulator(cfg, router: str) -> dict:
             "late": res["late_robot_ticks"], "mem": probe.mem}
 
 
-def realtime(cfg, router: str, speeds: list, reps: int) -> None:
+def realtime(cfg, router: str, speeds: list, reps: int, secure: bool = True) -> None:
     """The real-time clock at each speed: late robot-ticks (a robot that missed
     its tick's wall-clock slot stands still for it) and the pace kept."""
     import dataclasses
@@ -129,7 +130,7 @@ def realtime(cfg, router: str, speeds: list, reps: int) -> None:
         for _ in range(reps):
             c = dataclasses.replace(cfg, emulator=dataclasses.replace(
                 cfg.emulator, clock="realtime", speed=speed))
-            x = run_emulator(c, router)
+            x = run_emulator(c, router, secure)
             late = x["late"]["gate"] or 0
             print(f"  speed {speed:g} ({10 * speed:g} ticks/s): {x['rate']:6.1f} ticks/s kept, "
                   f"late robot-ticks {late} of {cfg.robots * cfg.max_ticks} "
@@ -153,6 +154,8 @@ def main():
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--router", default="gate", choices=("orchestrator", "gate", "both"),
                     help="where the run's Zenoh router lives (both: alternate the two)")
+    ap.add_argument("--security", default="on", choices=("on", "off", "both"),
+                    help="authentication and ACL on the run's router (both: alternate on/off)")
     ap.add_argument("--reps", type=int, default=1, help="repetitions (median)")
     ap.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
     ap.add_argument("--speed", default="1", help="realtime: multiples of 10 ticks/s, e.g. 1,2,4")
@@ -165,25 +168,30 @@ def main():
                       "max_time": args.seconds, "black": 0.44,
                       "decision": {"hold_s": 1e6}})   # no early stop: a fixed length
     routers = ("orchestrator", "gate") if args.router == "both" else (args.router,)
+    secure = args.security != "off"
     if args.clock == "realtime":
-        return realtime(cfg, routers[0], [float(s) for s in args.speed.split(",")], args.reps)
+        return realtime(cfg, routers[0], [float(s) for s in args.speed.split(",")], args.reps,
+                        secure)
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.1f} at start")
     print(f"config: {args.strategy}, {cfg.robots} robots, {cfg.max_ticks} ticks, lock-step, "
           f"{args.reps} rep(s), routers {', '.join(routers)}")
-    runs = {r: [] for r in routers}
+    secures = {"on": (True,), "off": (False,), "both": (True, False)}[args.security]
+    # Alternate the configurations within each repetition, so a change in the
+    # machine's load falls on all of them alike.
+    runs = {(r, sec): [] for r in routers for sec in secures}
     for _ in range(args.reps):
-        for r in routers:
-            runs[r].append(run_emulator(cfg, r))
-            x = runs[r][-1]
-            print(f"  {r:12s} {x['rate']:7.1f} ticks/s  [{x['status']}]  load "
-                  f"{os.getloadavg()[0]:.1f}", flush=True)
-    for r, xs in runs.items():
+        for r, sec in runs:
+            runs[r, sec].append(run_emulator(cfg, r, sec))
+            x = runs[r, sec][-1]
+            print(f"  {r:12s} auth {'on ' if sec else 'off'} {x['rate']:7.1f} ticks/s  "
+                  f"[{x['status']}]  load {os.getloadavg()[0]:.1f}", flush=True)
+    for (r, sec), xs in runs.items():
         rate = statistics.median(x["rate"] for x in xs)
         roles = xs[0]["cpu_ms"].keys()
         cpu = {k: statistics.median(x["cpu_ms"][k] for x in xs) for k in roles}
         cpu_txt = ", ".join(f"{k} {v:.2f}" for k, v in cpu.items())
-        print(f"emulator, router in {r}: {rate:7.1f} ticks/s ({rate / cfg.tick_rate:5.2f}x real "
+        print(f"emulator, router in {r}, auth+ACL {'on' if sec else 'off'}: {rate:7.1f} ticks/s ({rate / cfg.tick_rate:5.2f}x real "
               f"time, median of {len(xs)}); CPU ms/tick: {cpu_txt} (total "
               f"{sum(cpu.values()):.1f}); spawn to first tick {xs[0]['spawn_s']} s; late "
               f"robot-ticks {xs[0]['late']}")
