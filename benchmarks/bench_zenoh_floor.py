@@ -50,12 +50,18 @@ def main():
     ap.add_argument("--runtime", default="(app: (worker_threads: 1), rx: (handover: app), "
                     "tx: (handover: app), acc: (handover: app), net: (handover: app))",
                     help="ZENOH_RUNTIME for the echo processes ('' for Zenoh's default)")
+    ap.add_argument("--transport", default="tcp", choices=("tcp", "unix"),
+                    help="the router's endpoint: TCP on loopback or a Unix socket")
     args = ap.parse_args()
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     sys.path.insert(0, root)
     from core.zenoh_session import blocking_publisher, open_session
     from orchestrator.running.emulator import free_port
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    if args.transport == "unix":
+        import tempfile
+        ep = f"unixsock-stream/{tempfile.mkdtemp(prefix='floor-')}/router.sock"
+    else:
+        ep = f"tcp/127.0.0.1:{free_port()}"
     s = open_session(mode="router", listen=[ep])
     n = args.robots
     alive = set()
@@ -105,7 +111,7 @@ def main():
         echo_ms = 1000 * (sum(cpu(p.pid) for p in procs) - e0) / args.ticks
         hub_ms = 1000 * (time.process_time() - r0) / args.ticks
         print(f"{platform.processor() or platform.machine()} cores={os.cpu_count()} "
-              f"robots={n} in={args.nin} out={args.nout} start={start_s:.2f}s "
+              f"{args.transport} robots={n} in={args.nin} out={args.nout} start={start_s:.2f}s "
               f"ticks/s={rate:.1f} cpu ms/tick: echoes {echo_ms:.1f}, driver+router "
               f"{hub_ms:.1f}; load {os.getloadavg()[0]:.1f}")
     finally:
