@@ -204,3 +204,21 @@ def test_fidelity_says_what_it_could_not_measure():
     rows = [claim_row(i, "swarm", 0.34, i, 100) for i in range(3)]
     verdicts, _ = fidelity_of(rows)
     assert all(v.startswith("not measured") for v in verdicts.values()), verdicts
+
+
+def test_report_readme_flag_replaces_only_the_table(tmp_path):
+    from orchestrator.reports.fidelity import README_BEGIN, README_END, readme_table
+    rows = paper_like_rows()
+    path = tmp_path / "rows.jsonl"
+    path.write_text("".join(json.dumps(r, default=int) + "\n" for r in rows))
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# top\n\n{README_BEGIN}\n| old |\n{README_END}\n\nbottom\n")
+    assert main(["report", str(path), "--out", str(tmp_path / "rep"), "--figures",
+                 "accuracy_vs_ratio", "--readme", str(readme)]) == 0
+    text = readme.read_text()
+    assert text.startswith("# top\n\n") and text.endswith("\n\nbottom\n")
+    table = readme_table(text)
+    assert table.startswith("| claim | the paper | measured | verdict |") and "| old |" not in table
+    (tmp_path / "plain.md").write_text("no markers\n")
+    assert main(["report", str(path), "--out", str(tmp_path / "rep"), "--figures",
+                 "accuracy_vs_ratio", "--readme", str(tmp_path / "plain.md")]) == 2

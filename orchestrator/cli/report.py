@@ -13,6 +13,15 @@ def cmd_report(args) -> int:
     except (FileNotFoundError, ValueError) as exc:
         print(f"subcdm report: {exc}", file=sys.stderr)
         return 2
+    if args.readme:
+        from orchestrator.reports.fidelity import embed_in_readme
+        try:
+            with open(summary["fidelity"], encoding="utf-8") as fh:
+                embed_in_readme(args.readme, fh.read())
+        except (OSError, ValueError) as exc:
+            print(f"subcdm report: --readme: {exc}", file=sys.stderr)
+            return 2
+        print(f"{args.readme}: fidelity table replaced")
     for f in summary["figures"]:
         print(f)
     print(summary["markdown"])
@@ -25,4 +34,6 @@ def register(sub):
     p.add_argument("results", nargs="+", help="results JSONL file(s) written by `subcdm sweep`")
     p.add_argument("--out", default="report", help="output directory (default: report/)")
     p.add_argument("--figures", help=f"only these figures, comma separated: {', '.join(FIGURES)}")
+    p.add_argument("--readme", metavar="FILE",
+                   help="also put fidelity.md's claims table into FILE, between its fidelity markers")
     p.set_defaults(func=cmd_report)

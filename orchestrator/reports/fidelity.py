@@ -320,3 +320,37 @@ def fidelity_markdown(ratio_rows, all_rows, sources) -> str:
         if detail:
             out += [f"## {names[key]}", "", *detail, ""]
     return "\n".join(out)
+
+
+README_BEGIN = "<!-- fidelity table: written by `subcdm report --readme`, do not edit -->"
+README_END = "<!-- end of fidelity table -->"
+
+
+def claims_table(fidelity_md: str) -> str:
+    """The claims table (header to its last row) of a fidelity.md."""
+    lines = fidelity_md.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| claim |"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return "\n".join(lines[start:end])
+
+
+def readme_table(readme_text: str, path: str = "README.md") -> str:
+    """The fidelity table embedded in a README between the markers."""
+    try:
+        begin = readme_text.index(README_BEGIN) + len(README_BEGIN)
+        end = readme_text.index(README_END, begin)
+    except ValueError:
+        raise ValueError(f"{path}: no fidelity table markers ({README_BEGIN!r} ... "
+                         f"{README_END!r})") from None
+    return readme_text[begin:end].strip("\n")
+
+
+def embed_in_readme(path: str, fidelity_md: str) -> None:
+    """Replace the table between the README's markers with this fidelity.md's."""
+    with open(path, encoding="utf-8") as fh:
+        text = fh.read()
+    old = readme_table(text, path)
+    text = text.replace(README_BEGIN + "\n" + old + "\n" + README_END,
+                        README_BEGIN + "\n" + claims_table(fidelity_md) + "\n" + README_END, 1)
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
