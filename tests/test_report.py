@@ -222,3 +222,21 @@ def test_report_readme_flag_replaces_only_the_table(tmp_path):
     (tmp_path / "plain.md").write_text("no markers\n")
     assert main(["report", str(path), "--out", str(tmp_path / "rep"), "--figures",
                  "accuracy_vs_ratio", "--readme", str(tmp_path / "plain.md")]) == 2
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PAPER_SWEEPS = [os.path.join(ROOT, "docs", "sweep", f) for f in ("ratio.jsonl.gz", "fixed-s.jsonl.gz")]
+
+
+def test_readme_fidelity_table_is_the_committed_sweeps():
+    """The README's fidelity table is what `subcdm report` computes from the sweeps
+    checked in under docs/sweep/ (issue 9): regenerated here, compared line by line."""
+    from orchestrator.reports.figures import ratio_rows
+    from orchestrator.reports.fidelity import claims_table, fidelity_markdown, readme_table
+    rows = load_rows(PAPER_SWEEPS)
+    sources = [os.path.relpath(p, ROOT) for p in PAPER_SWEEPS]
+    table = claims_table(fidelity_markdown(ratio_rows(rows), rows, sources))
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
+        assert readme_table(fh.read()) == table
+    # and at 20 repetitions per ratio point every claim is measured, none only indicative
+    assert "not measured" not in table and "indicative" not in table

@@ -113,7 +113,8 @@ def _group(rows, key):
 def _runs_note(rows, points) -> str:
     seeds = sorted({r.get("seed") for r in rows})
     per = [len(v) for v in points.values()] if points else [0]
-    return f"{len(rows)} runs, {min(per)}-{max(per)} per point, {len(seeds)} seeds"
+    span = str(min(per)) if min(per) == max(per) else f"{min(per)}-{max(per)}"
+    return f"{len(rows)} runs, {span} per point, {len(seeds)} seeds"
 
 
 def _indicative(points) -> str:
