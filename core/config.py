@@ -43,8 +43,10 @@ class EmulatorParams:
     start_timeout_s: float = 60.0
     lease_ms: int = 1000         # Zenoh link lease: a frozen peer is seen gone after ~this
     # where the run's Zenoh router lives when none is given (--connect):
-    # "orchestrator" (embedded there) or "gate" (the range-gate process hosts it)
-    router: str = "orchestrator"
+    # "gate" (the range-gate process hosts it: one hop for every robot message;
+    # measured faster, benchmarks/bench_emulator.py --router both) or
+    # "orchestrator" (embedded there)
+    router: str = "gate"
 
 
 @dataclass(frozen=True)

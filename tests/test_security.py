@@ -193,4 +193,4 @@ def test_insecure_run_says_so(tmp_path):
     result = Emulator(cfg, secure=False).run()
     assert result["status"] == "complete"
     assert result["security"] == {"authentication": False, "access_control": False,
-                                  "router": "orchestrator"}
+                                  "router": "gate"}     # the default placement

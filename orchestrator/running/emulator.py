@@ -2,9 +2,10 @@
 OS process per robot; it supervises them and feeds the same run observer as
 the in-process engine with the world's per-tick state.
 
-Router: embedded in this process by default (``router = "orchestrator"``), or
-hosted by the range-gate process (``router = "gate"``), which then sends each
-robot its input and takes its output without a hop through another process;
+Router: hosted by the range-gate process by default (``router = "gate"``),
+which then sends each robot its input and takes its output without a hop
+through another process, or embedded in this process (``router =
+"orchestrator"``);
 with ``connect`` an external router (zenohd, or orchestrator.deployment.router).
 """
 from __future__ import annotations
