@@ -17,11 +17,10 @@ from agent.identity import open_robot_session
 from core import protocol as P
 from core.config import from_dict
 from core.initial import initial_opinions
-from core.messages import Sense
+from core.messages import NOTHING_NEAR, Sense
 from core.node_main import ends_at_once_on_signals, node_parser, parse_conf, serve, undeclare_all
 from core.zenoh_session import blocking_publisher
 
-_NOTHING = (0.0,) * 24     # the proximity of a robot that sees nothing
 
 
 class RobotNode:
@@ -65,7 +64,7 @@ class RobotNode:
             self.dropped += 1              # stale, repeated or beyond the run
             return
         self.last_tick = tick
-        out = self.controller.step(Sense(tick, msg["g"], msg["p"] or _NOTHING), inbox)
+        out = self.controller.step(Sense(tick, msg["g"], msg["p"] or NOTHING_NEAR), inbox)
         self.out_pub.put(P.encode("out", self.run, tick, id=self.id, w=list(out.command),
                                   tel=list(out.telemetry), b=out.broadcast))
 

@@ -7,6 +7,13 @@ from __future__ import annotations
 
 from typing import NamedTuple, Optional
 
+from core.params import PROXIMITY_COUNT
+
+# The proximity readings of a robot that sees nothing, one shared tuple: the
+# world hands it to every such robot, and a controller that finds this very
+# object knows without looking at 24 readings that nothing is near.
+NOTHING_NEAR = (0.0,) * PROXIMITY_COUNT
+
 
 class Sense(NamedTuple):
     tick: int

@@ -12,8 +12,8 @@ from itertools import repeat
 import numpy as np
 
 from core.geometry import PLACEMENT_GAP, placement_capacity  # noqa: F401  (re-exported)
-from core.messages import Sense
-from core.params import PROXIMITY_ANGLES, ArenaParams, BodyParams, NoiseParams
+from core.messages import NOTHING_NEAR, Sense
+from core.params import ArenaParams, BodyParams, NoiseParams
 from core.seeding import derive_seed
 from world import sensors
 from world.floor import Floor
@@ -24,7 +24,6 @@ from world.spatial import NeighbourList
 NEIGHBOUR_SKIN = 0.4
 
 
-_NOTHING = (0.0,) * len(PROXIMITY_ANGLES)   # the proximity of a robot that sees nothing
 _new_sense = partial(tuple.__new__, Sense)   # Sense from one (tick, ground, proximity) tuple
 
 
@@ -123,7 +122,7 @@ class World:
                                                   self.arena.size, self.neighbours())
         # Most robots see nothing: converting only the rows that may see
         # something beats ``prox.tolist()``.
-        rows = [_NOTHING] * len(prox)
+        rows = [NOTHING_NEAR] * len(prox)
         near = list(zip(candidates.tolist(), prox[candidates].tolist()))
         for k, row in near:
             rows[k] = row

@@ -92,11 +92,13 @@ class RelayTable:
         now = self.now
         self.table = {rid: (age - now, rid, op) for rid, (op, age) in value.items()}
 
-    def update(self, own_id: int, direct, relayed) -> None:
+    def update(self, own_id: int, direct, relayed) -> list:
+        """Merge one tick's news; returns the new payload (as ``payload()``),
+        built from the kept entries at once: this runs for every relay every tick."""
         now = self.now = self.now + 1
         table = self.table
         if not (direct or relayed or table):
-            return
+            return []
         # rid -> (stamp, rid, op): kept entries are one tick older by the new
         # ``now`` alone; a relayed entry is one hop older than it was sent
         merged = dict(table)
@@ -116,6 +118,7 @@ class RelayTable:
         while top and top[-1][0] > oldest:
             top.pop()
         self.table = {t[1]: t for t in top}
+        return [[rid, op, stamp + now] for stamp, rid, op in top]
 
     def payload(self) -> list:
         now = self.now
@@ -195,8 +198,7 @@ class DistributedController(Controller):
             broadcast = {"m": 1, "o": self.dmvd.opinion, "d": dmvd.bouts} if diss else {"m": 1}
             role = ROLE_DM
         else:
-            self.relay.update(self.id, direct, relayed)
-            broadcast = {"m": 0, "r": self.relay.payload()}
+            broadcast = {"m": 0, "r": self.relay.update(self.id, direct, relayed)}
             role = ROLE_RELAY
         command = self.walk.step(sense.proximity)
         c = self.confidence

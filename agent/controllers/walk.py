@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 from itertools import compress
 
+from core.messages import NOTHING_NEAR
 from core.params import PROXIMITY_ANGLES, WalkParams
 
 _COS = tuple(math.cos(a) for a in PROXIMITY_ANGLES)
@@ -51,7 +52,7 @@ class RandomWalk:
                 self.state, self.remaining = ROTATE, rot
             else:
                 self._go_straight()
-        if not any(proximity):
+        if proximity is NOTHING_NEAR or not any(proximity):
             self.turn = NO_TURN
             return self._ahead
         # Sum over the rays that see something only (compress skips zero
