@@ -156,7 +156,8 @@ def run_child(spec: dict) -> dict:
     # baseline tree without it steps under the default collector)
     import orchestrator.running.inprocess as engine_module
     quiet_gc = getattr(engine_module, "quiet_gc", contextlib.nullcontext)
-    with quiet_gc():
+    threshold = getattr(engine_module, "gc_threshold", None)
+    with (quiet_gc(threshold(spec["robots"])) if threshold else quiet_gc()):
         if profiler:
             profiler.enable()
         t0, c0 = time.perf_counter(), time.process_time()

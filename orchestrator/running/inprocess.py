@@ -27,6 +27,15 @@ from world.rangegate import RangeGate
 from world.stepper import WorldStepper
 
 
+def gc_threshold(robots: int) -> int:
+    """quiet_gc's generation-0 threshold for a swarm: above the containers one
+    tick keeps alive at once (~10 per robot: senses, inboxes, broadcasts,
+    outputs), else the collector runs, and scans them all, about every tick
+    (1000 robots at 10000: 1.1 collections a tick, 13 % of the CPU time; at
+    100 per robot: 0.2 %)."""
+    return max(10000, 100 * robots)
+
+
 @contextmanager
 def quiet_gc(threshold: int = 10000):
     """Run the body with rare cyclic garbage collection.
@@ -134,7 +143,7 @@ class InProcessEngine:
         start = time.perf_counter()
         status = "complete"
         try:
-            with quiet_gc():
+            with quiet_gc(gc_threshold(cfg.robots)):
                 while self.tick < cfg.max_ticks:
                     if self.step():
                         break
