@@ -8,7 +8,7 @@ import time
 from core import protocol as P
 from core.config import ConfigError, build
 from orchestrator.cli.run_flags import (add_run_flags, config_from_args, make_out_dir,
-                                        print_summary, progress_line, recording_options)
+                                        progress_line, recording_options, save_result)
 from orchestrator.observing import rerun_log as recorder
 
 INSECURE_WARNING = (
@@ -49,7 +49,7 @@ def emulator_config(args):
 
 def cmd_run(args) -> int:
     from orchestrator.deployment.external import make_emulator
-    from orchestrator.observing.results import run_name, write_json
+    from orchestrator.observing.results import run_name
     check_flags(args)
     cfg = emulator_config(args)
     if not args.external_agents:
@@ -80,11 +80,7 @@ def cmd_run(args) -> int:
                        log_dir=args.log_dir, trace_path=trace,
                        observers=recorder.observers_of(recording))
     result = em.run()
-    result["run"] = name
-    recorder.end_recording(recording, result)
-    path = write_json(os.path.join(args.out, f"{name}.json"), result)
-    print_summary(result, path)
-    recorder.serve_recording(recording)
+    save_result(result, name, args.out, recording)
     if result["status"] == "failed":
         print(f"subcdm run: {result.get('error')}", file=sys.stderr)
         return 1

@@ -7,6 +7,7 @@ import os
 import sys
 
 from core.config import PROFILES, STRATEGIES, ConfigError, build, check, load
+from orchestrator.observing import rerun_log
 from orchestrator.observing.rerun_log import RecordingOptions
 
 RUN_FLAGS = (  # flag -> config key
@@ -79,6 +80,18 @@ def print_summary(result, path):
           f"simulated: {result['sim_time_s']} s in {result['wall_time_s']} s wall  "
           f"[{result['status']}]")
     print(path)
+
+
+def save_result(result, name: str, out_dir: str, recording) -> None:
+    """The end of `run` and `simulate`: the result named, the recording closed
+    with it, ``<out_dir>/<name>.json`` written, the summary printed and the
+    recording served if asked."""
+    from orchestrator.observing.results import write_json
+    result["run"] = name
+    rerun_log.end_recording(recording, result)
+    path = write_json(os.path.join(out_dir, f"{name}.json"), result)
+    print_summary(result, path)
+    rerun_log.serve_recording(recording)
 
 
 

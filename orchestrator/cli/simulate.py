@@ -6,13 +6,13 @@ import os
 import time
 
 from orchestrator.cli.run_flags import (add_run_flags, config_from_args, make_out_dir,
-                                        print_summary, progress_line, recording_options)
+                                        progress_line, recording_options, save_result)
 from orchestrator.observing import rerun_log as recorder
 
 
 def cmd_simulate(args) -> int:
     from orchestrator.running.inprocess import InProcessEngine
-    from orchestrator.observing.results import run_name, write_json
+    from orchestrator.observing.results import run_name
     cfg = config_from_args(args)
     name = args.name or run_name(cfg)
     make_out_dir(args.out)
@@ -30,11 +30,7 @@ def cmd_simulate(args) -> int:
     engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress,
                              observers=recorder.observers_of(recording))
     result = engine.run()
-    result["run"] = name
-    recorder.end_recording(recording, result)
-    path = write_json(os.path.join(args.out, f"{name}.json"), result)
-    print_summary(result, path)
-    recorder.serve_recording(recording)
+    save_result(result, name, args.out, recording)
     return 130 if result["status"] == "interrupted" else 0
 
 
