@@ -120,3 +120,18 @@ def run_flags() -> list:
     p = build_parser()
     run = p._subparsers._group_actions[0].choices["run"]
     return ["--no-rrd"] if "--no-rrd" in run._option_string_actions else []
+
+
+def refused(endpoint, user=None, password=None) -> bool:
+    """Whether a Zenoh client with these credentials (none: anonymous) is
+    refused at connect by the router at ``endpoint``."""
+    import zenoh
+    from core.zenoh_session import make_config
+    conf = make_config(mode="client", connect=[endpoint], user=user, password=password)
+    conf.insert_json5("connect/timeout_ms", "1500")
+    try:
+        s = zenoh.open(conf)
+    except Exception:
+        return True
+    s.close()
+    return False

@@ -20,11 +20,10 @@ import threading
 import time
 
 import pytest
-import zenoh
 
 from core import protocol as P
-from core.zenoh_session import make_config, open_session
-from deploy_support import (credentials, free_port, measured, router_argv, stop,
+from core.zenoh_session import open_session
+from deploy_support import (credentials, free_port, measured, refused, router_argv, stop,
                             wait_listening)
 from deploy_support import zenohd  # noqa: F401  (fixture)
 from core.config import build
@@ -165,17 +164,6 @@ class Attack:
                 pass
         for s in (self.witness, self.attacker_s, self.claimer):
             s.close()
-
-
-def refused(endpoint, user=None, password=None) -> bool:
-    conf = make_config(mode="client", connect=[endpoint], user=user, password=password)
-    conf.insert_json5("connect/timeout_ms", "1500")
-    try:
-        s = zenoh.open(conf)
-    except Exception:
-        return True
-    s.close()
-    return False
 
 
 def start_external(endpoint, run_id, creds, robots, tmp_path) -> dict:

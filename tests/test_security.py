@@ -21,26 +21,16 @@ import threading
 import time
 
 import pytest
-import zenoh
 
 from core import protocol as P
 from core.config import build
-from core.zenoh_session import make_config, open_session
+from core.zenoh_session import open_session
 from orchestrator.running.emulator import Emulator
 from orchestrator.running.inprocess import InProcessEngine
 
+from deploy_support import refused
+
 MARK = b'"x":"attack"'
-
-
-def refused(endpoint, user=None, password=None) -> bool:
-    conf = make_config(mode="client", connect=[endpoint], user=user, password=password)
-    conf.insert_json5("connect/timeout_ms", "1500")
-    try:
-        s = zenoh.open(conf)
-    except Exception:
-        return True
-    s.close()
-    return False
 
 
 class Attack:
