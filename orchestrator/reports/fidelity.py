@@ -335,23 +335,28 @@ def claims_table(fidelity_md: str) -> str:
     return "\n".join(lines[start:end])
 
 
-def readme_table(readme_text: str, path: str = "README.md") -> str:
-    """The fidelity table embedded in a README between the markers."""
+def _table_span(readme_text: str, path: str):
+    """(start, end) of the text between the README's fidelity markers."""
     try:
         begin = readme_text.index(README_BEGIN) + len(README_BEGIN)
         end = readme_text.index(README_END, begin)
     except ValueError:
         raise ValueError(f"{path}: no fidelity table markers ({README_BEGIN!r} ... "
                          f"{README_END!r})") from None
+    return begin, end
+
+
+def readme_table(readme_text: str, path: str = "README.md") -> str:
+    """The fidelity table embedded in a README between the markers."""
+    begin, end = _table_span(readme_text, path)
     return readme_text[begin:end].strip("\n")
 
 
 def embed_in_readme(path: str, fidelity_md: str) -> None:
-    """Replace the table between the README's markers with this fidelity.md's."""
+    """Replace what stands between the README's markers with this fidelity.md's table."""
     with open(path, encoding="utf-8") as fh:
         text = fh.read()
-    old = readme_table(text, path)
-    text = text.replace(README_BEGIN + "\n" + old + "\n" + README_END,
-                        README_BEGIN + "\n" + claims_table(fidelity_md) + "\n" + README_END, 1)
+    begin, end = _table_span(text, path)
+    text = text[:begin] + "\n" + claims_table(fidelity_md) + "\n" + text[end:]
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
