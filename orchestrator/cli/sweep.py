@@ -5,6 +5,7 @@ import os
 import sys
 
 from core.config import ConfigError
+from orchestrator.experiments.sweep_cluster import ClusterError, resolve_target
 from orchestrator.experiments.sweep_runner import default_jobs, run_sweep
 from orchestrator.experiments.sweep_spec import ENGINES, SweepSpec, expand, load_spec, validate
 
@@ -41,11 +42,19 @@ def cmd_sweep(args) -> int:
                   + "  ".join(f"{k}={v}" for k, v in t["point"].items()))
         print(f"{len(tasks)} runs", file=sys.stderr)
         return 0
-    summary = run_sweep(spec, args.out, args.csv, args.jobs, args.quiet)
+    cluster = resolve_target(args.cluster)
+    if cluster is not None and args.jobs is not None:
+        raise ConfigError("--jobs sizes the local process pool; on a cluster the workers' "
+                          "threads do (--cluster local:N for N local worker processes)")
+    try:
+        summary = run_sweep(spec, args.out, args.csv, args.jobs, args.quiet, cluster=cluster)
+    except ClusterError as exc:          # before any run started: nothing written
+        print(f"subcdm: cluster error: {exc}", file=sys.stderr)
+        return 2
     print(summary["csv"])
     if summary["interrupted"]:
         return 130
-    return 1 if summary["failed"] else 0
+    return 1 if summary["failed"] or summary["cluster_error"] else 0
 
 
 def register(sub):
@@ -73,8 +82,14 @@ def register(sub):
     p.add_argument("--coverage-cells", dest="coverage_cells", type=int, help="grid cells per side (40)")
     p.add_argument("--coverage-window", dest="coverage_window", type=float,
                    help="coverage over the first this many seconds (500)")
-    p.add_argument("--engine", choices=ENGINES, help="in-process (default, parallel) or emulator (sequential)")
+    p.add_argument("--engine", choices=ENGINES,
+                   help="in-process (default, parallel) or emulator (sequential; on a cluster "
+                        "one run at a time per worker with the resource emulator=1)")
     p.add_argument("--jobs", "-j", type=int, help=f"worker processes (default: cores, here {default_jobs()})")
+    p.add_argument("--cluster", metavar="ADDR|local[:N]",
+                   help="run on a Dask cluster (pip install 'subcdm[cluster]'): a scheduler address "
+                        "(tcp://HOST:8786), or local[:N] for N worker processes here; default "
+                        "$SUBCDM_CLUSTER, unset or empty: the local process pool")
     p.add_argument("--out", default=os.path.join("results", "sweep.jsonl"),
                    help="results JSONL, appended run by run (default results/sweep.jsonl)")
     p.add_argument("--csv", help="summary CSV (default: the JSONL's path with .csv)")

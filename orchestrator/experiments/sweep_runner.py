@@ -11,19 +11,38 @@ import time
 import traceback
 from typing import Optional
 
+from orchestrator.experiments.sweep_cluster import ClusterError  # no Dask import until used
 from orchestrator.experiments.sweep_spec import SweepSpec, config_for, expand, fixed_s_of, validate
 from orchestrator.experiments.sweep_store import JsonlWriter, read_rows, write_csv
+
+
+def _head(task: dict) -> dict:
+    head = {k: task[k] for k in ("key", "rep", "root_seed")}
+    head["scenario"] = task["point"].get("scenario")
+    head["axes"] = task["axes"]
+    head["point"] = task["point"]
+    return head
+
+
+def failed_row(task: dict, error: str, tb: str = "") -> dict:
+    """The row of a run that failed (reported, not recorded: a rerun retries it)."""
+    row = _head(task)
+    row.update({"status": "failed", "error": error, "traceback": tb, "seed": task["seed"]})
+    return row
 
 
 def run_task(task: dict) -> dict:
     """One run (in a worker): the result dict with the sweep's fields, or a
     row with status "failed" and the error."""
-    head = {k: task[k] for k in ("key", "rep", "root_seed")}
-    head["scenario"] = task["point"].get("scenario")
-    head["axes"] = task["axes"]
-    head["point"] = task["point"]
+    head = _head(task)
     try:
         cfg = config_for(task)
+        if task["engine"] == "emulator":
+            # on the host that runs it (a cluster worker may not be the host that
+            # validated the sweep); it also raises this process's open-file limit
+            # to what the embedded router needs
+            from orchestrator.running.processes import check_room_for_robots
+            check_room_for_robots(cfg.robots)
         observers = []
         acc = None
         if task.get("coverage"):
@@ -49,10 +68,7 @@ def run_task(task: dict) -> dict:
     except KeyboardInterrupt:
         raise
     except Exception as exc:   # a failed run is reported, not recorded: a rerun retries it
-        row = dict(head)
-        row.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}",
-                    "traceback": traceback.format_exc(), "seed": task["seed"]})
-        return row
+        return failed_row(task, f"{type(exc).__name__}: {exc}", traceback.format_exc())
 
 
 # --------------------------------------------------------------------- progress
@@ -152,32 +168,51 @@ def default_jobs() -> int:
 
 
 def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
-              jobs: Optional[int] = None, quiet: bool = False, stream=None) -> dict:
+              jobs: Optional[int] = None, quiet: bool = False, stream=None,
+              cluster: Optional[str] = None) -> dict:
     """Run every pending run of the sweep; returns counts (``interrupted`` is
-    True after Ctrl-C or SIGTERM: the finished runs are saved, the CSV written)."""
+    True after Ctrl-C or SIGTERM: the finished runs are saved, the CSV written).
+    ``cluster``: a Dask scheduler address or ``local[:N]`` instead of the local
+    process pool (orchestrator/experiments/sweep_cluster.py); ``cluster_error``
+    then says why the cluster stopped running it, if it did (the scheduler lost)."""
     stream = stream or sys.stderr
     tasks = expand(spec)
-    validate(tasks)
+    validate(tasks, this_host=cluster is None)
     existing = read_rows(out, repair=True)
     done_keys = {r.get("key") for r in existing if r.get("status") == "complete"}
     wanted = {t["key"] for t in tasks}
     pending = [t for t in tasks if t["key"] not in done_keys]
-    jobs = jobs or spec.jobs or default_jobs()
-    if spec.engine == "emulator":
-        jobs = 1
-    jobs = max(1, min(jobs, len(pending) or 1))
     already = len(tasks) - len(pending)
+    runner = None
+    if cluster is not None and pending:
+        # connect (or start the local cluster) before anything is written: no
+        # scheduler, no worker or no emulator worker is a ClusterError here
+        from orchestrator.experiments.sweep_cluster import ClusterRunner
+        runner = ClusterRunner(cluster, spec.engine, stream, quiet).__enter__()
+        try:
+            jobs = runner.threads()
+            where = f"on {runner.describe()}"
+        except BaseException:
+            runner.close()
+            raise
+    else:
+        jobs = jobs or spec.jobs or default_jobs()
+        if spec.engine == "emulator":
+            jobs = 1
+        jobs = max(1, min(jobs, len(pending) or 1))
+        where = f"on {jobs} {'process' if jobs == 1 else 'processes'}"
     if not quiet:
         stream.write(f"sweep: {len(tasks)} runs ({len(spec.settings)} settings, axes: "
                      f"{', '.join(spec.axes) or 'none'}; {spec.n_reps} reps), "
-                     f"{already} already in {out}, {len(pending)} to run on {jobs} "
-                     f"{'process' if jobs == 1 else 'processes'} ({spec.engine})\n")
+                     f"{already} already in {out}, {len(pending)} to run {where} "
+                     f"({spec.engine})\n")
         stream.flush()
     progress = Progress(len(tasks), already, stream, quiet)
     writer = JsonlWriter(out)
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     failed = []
     interrupted = False
+    cluster_error = None
     start = time.perf_counter()
 
     def handle(row):
@@ -194,7 +229,9 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
     pool = None
     try:
         progress.show()
-        if jobs == 1:
+        if runner is not None:
+            runner.run(pending, handle)
+        elif jobs == 1:
             for task in pending:
                 handle(run_task(task))
         else:
@@ -207,10 +244,14 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
             pool = None
     except KeyboardInterrupt:
         interrupted = True
+    except ClusterError as exc:
+        cluster_error = str(exc)
     finally:
         if pool is not None:
             pool.terminate()
             pool.join()
+        if runner is not None:
+            runner.close()
         writer.close()
         progress.close()
         signal.signal(signal.SIGTERM, old_term)
@@ -221,12 +262,15 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
     summary = {"runs": len(tasks), "done": len({r['key'] for r in mine}),
                "ran": progress.done, "failed": len(failed), "skipped": already,
                "wall_time_s": round(time.perf_counter() - start, 2), "jsonl": out,
-               "csv": csv_path, "jobs": jobs, "interrupted": interrupted}
+               "csv": csv_path, "jobs": jobs, "interrupted": interrupted,
+               "cluster": cluster, "cluster_error": cluster_error}
     if not quiet:
         stream.write(f"sweep: {summary['ran']} run, {summary['skipped']} skipped (done before), "
                      f"{summary['failed']} failed; {summary['done']}/{summary['runs']} in {out}; "
                      f"{summary['wall_time_s']} s wall; summary {csv_path}\n")
         if interrupted:
             stream.write("sweep: interrupted; rerun the same command to resume\n")
-        stream.flush()
+    if cluster_error:                   # said even when quiet: the sweep did not finish
+        stream.write(f"sweep: {cluster_error}\n")
+    stream.flush()
     return summary
