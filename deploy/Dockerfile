@@ -21,10 +21,12 @@ WORKDIR /opt/subcdm
 RUN useradd --uid 10001 --user-group --home-dir /home/subcdm --create-home subcdm \
  && mkdir -p /results && chown subcdm:subcdm /results
 # The dependencies (and what builds the project) first, in a layer of their
-# own: it stays cached while only the code changes.
+# own: it stays cached while only the code changes. With the cluster extra
+# (Dask), so the image can also run `dask scheduler` and `dask worker` for
+# `subcdm sweep --cluster` (deploy/k8s/dask.yaml).
 COPY pyproject.toml ./
 RUN python3 -m venv /opt/subcdm/venv \
- && python3 -c 'import tomllib; p = tomllib.load(open("pyproject.toml", "rb")); print("\n".join(p["project"]["dependencies"] + p["build-system"]["requires"] + ["wheel"]))' > requirements.txt \
+ && python3 -c 'import tomllib; p = tomllib.load(open("pyproject.toml", "rb")); print("\n".join(p["project"]["dependencies"] + p["project"]["optional-dependencies"]["cluster"] + p["build-system"]["requires"] + ["wheel"]))' > requirements.txt \
  && pip install -r requirements.txt
 COPY README.md ./
 COPY core ./core
@@ -41,7 +43,8 @@ WORKDIR /home/subcdm
 # The orchestrator writes its results to /results: compose and Kubernetes mount
 # a directory there. (No VOLUME: each container of the image would leave an
 # anonymous volume behind after `down`.)
-# the router role (python -m orchestrator.deployment.router) listens here
-EXPOSE 7447
+# the router role (python -m orchestrator.deployment.router) listens here;
+# `dask scheduler` on 8786 (and its HTTP server on 8787)
+EXPOSE 7447 8786 8787
 ENTRYPOINT ["subcdm-entrypoint"]
 CMD ["help"]

@@ -101,12 +101,14 @@ build_base() {
 }
 
 # The wheels of the project's dependencies for the image's Python (Debian's
-# 3.11 on x86_64, glibc 2.36), and setuptools to build the project itself.
+# 3.11 on x86_64, glibc 2.36), with the cluster extra (Dask, as the Dockerfile
+# installs it), and setuptools to build the project itself.
 requirements() {
   "$PYTHON" - "$ROOT/pyproject.toml" <<'PY'
 import sys, tomllib
 project = tomllib.load(open(sys.argv[1], "rb"))
-print("\n".join(project["project"]["dependencies"] + project["build-system"]["requires"] + ["wheel"]))
+print("\n".join(project["project"]["dependencies"] + project["project"]["optional-dependencies"]["cluster"]
+                + project["build-system"]["requires"] + ["wheel"]))
 PY
 }
 

@@ -463,3 +463,49 @@ def test_cluster_flag_values_and_the_environment_variable(tmp_path):
                                  "--out", str(tmp_path / "s.jsonl")],
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 2 and "--jobs" in r.stderr, r.stderr
+
+
+def test_kubernetes_manifest_validates_and_its_dask_commands_parse():
+    """deploy/k8s/dask.yaml: every object against the Kubernetes schemas (strictly,
+    offline, as tests/test_deploy_config.py checks the other manifests), and every
+    container's `dask ...` command through Dask's own command-line parsers."""
+    import kubernetes_validate as kv
+    import yaml
+    from distributed.cli import dask_scheduler, dask_worker
+
+    with open(os.path.join(DEPLOY, "k8s", "dask.yaml")) as fh:
+        docs = [d for d in yaml.safe_load_all(fh) if d]
+    version = kv.latest_version()
+    for o in docs:
+        kv.validate(o, version, strict=True)
+    objs = {(o["kind"], o["metadata"]["name"]): o for o in docs}
+    with open(os.path.join(DEPLOY, "k8s", "namespace.yaml")) as fh:
+        ns = yaml.safe_load(fh)["metadata"]["name"]
+    with open(os.path.join(DEPLOY, "kustomization.yaml")) as fh:
+        image = yaml.safe_load(fh)["images"][0]["name"]
+    assert all(o["metadata"]["namespace"] == ns for o in docs)
+    svc = objs[("Service", "subcdm-dask-scheduler")]
+    (dask_port,) = [p for p in svc["spec"]["ports"] if p["name"] == "dask"]
+    address = f"tcp://{svc['metadata']['name']}:{dask_port['port']}"
+    deployments = [o for o in docs if o["kind"] == "Deployment"]
+    assert len(deployments) == 3
+    resources = {}
+    for d in deployments:
+        pod = d["spec"]["template"]
+        assert d["spec"]["selector"]["matchLabels"].items() <= pod["metadata"]["labels"].items()
+        assert pod["spec"]["securityContext"]["runAsUser"] == 10001
+        (c,) = pod["spec"]["containers"]
+        assert c["image"].split(":")[0] == image
+        args = c["args"]
+        assert args[0] == "dask", "the entrypoint runs any other first argument as a command"
+        if args[1] == "scheduler":
+            params = dask_scheduler.main.make_context("dask scheduler", list(args[2:])).params
+            assert int(params["port"]) == dask_port["targetPort"] == dask_port["port"]
+            assert svc["spec"]["selector"].items() <= pod["metadata"]["labels"].items()
+        else:
+            assert args[1] == "worker"
+            params = dask_worker.main.make_context("dask worker", list(args[2:])).params
+            assert params["scheduler"] == address
+            assert params["nthreads"] == 1 and params["n_workers"] == "1"
+            resources[d["metadata"]["name"]] = params["resources"]
+    assert resources == {"subcdm-dask-worker": None, "subcdm-dask-emulator": "emulator=1"}
