@@ -17,10 +17,13 @@ each into a fresh store, and prints runs/s for both, the machine (cores, load
 average) and the cluster's overhead per run (scheduling, transfer of the row):
 all CPU time the cluster spent (this client, the scheduler, the workers)
 beyond the runs' own cpu_time_s, as a % of a run's CPU time; the same for the
-pool; and the wall-time difference, which the machine's load makes noisy:
+pool; and the wall-time difference, which the machine's load makes noisy.
+Then --tiny-runs N runs of 6 robots for 1 s on the cluster give the cost of one
+task alone (the rest of the overhead is the cluster's cost per second of being
+up, which a longer run pays more of):
 
     python benchmarks/bench_sweep.py --cluster local:2 --strategy leader,distributed \
-        --black 0.44,0.48 --reps 2          # 8 runs each, 100 robots, the paper's run length
+        --black 0.34,0.44 --reps 2          # 8 runs each, 100 robots, the paper's run length
 """
 from __future__ import annotations
 
@@ -72,6 +75,8 @@ def main(argv=None) -> int:
                         "simulated second of each strategy (for rows of --out without cpu_time_s)")
     p.add_argument("--cluster", metavar="ADDR|local:N",
                    help="compare the local pool with this Dask cluster (same runs, same cores)")
+    p.add_argument("--tiny-runs", dest="tiny_runs", type=int, default=100,
+                   help="with --cluster: this many tiny runs after, for the cost of one task (0: none)")
     args = p.parse_args(argv)
     if args.cluster:
         return compare_with_cluster(args)
@@ -191,6 +196,29 @@ def _delta(before: dict, after: dict) -> float:
     return sum(after[p] - before[p] for p in after if p in before)
 
 
+def _timed_cluster_sweep(client, spec, out, address) -> dict:
+    """A sweep on the cluster with the CPU of every part: this process (the
+    client; with local:N also the scheduler and the nannies), the scheduler if
+    elsewhere, the workers."""
+    me = os.getpid()
+    p0 = _cluster_cpu(client, me)
+    load0 = os.getloadavg()
+    cpu0, t0 = _cpu_self(), time.perf_counter()
+    s = run_sweep(spec, out, quiet=True, cluster=address)
+    wall, client_cpu = time.perf_counter() - t0, _cpu_self() - cpu0
+    p1 = _cluster_cpu(client, me)
+    worker_pids = {w for w, _ in client.run(_process_cpu).values()}
+    rows, run_cpu, size = _rows_stats(out)
+    return {"summary": s, "rows": rows, "runs": s["ran"], "failed": s["failed"],
+            "wall_s": round(wall, 2), "runs_per_s": round(s["ran"] / wall, 4),
+            "client_cpu_s": round(client_cpu, 3),
+            "scheduler_cpu_s": round(_delta(p0, {p: c for p, c in p1.items()
+                                                 if p not in worker_pids}), 3),
+            "workers_cpu_s": round(_delta(p0, {p: c for p, c in p1.items() if p in worker_pids}), 3),
+            "run_cpu_s": round(run_cpu, 3), "loadavg_start": load0,
+            "loadavg_end": os.getloadavg(), "row_bytes_mean": round(size)}
+
+
 def compare_with_cluster(args) -> int:
     import logging
 
@@ -236,7 +264,6 @@ def compare_with_cluster(args) -> int:
         address = local.scheduler_address
     else:
         address = arg
-    me = os.getpid()
     client = distributed.Client(address, set_as_default=False)
     try:
         client.wait_for_workers(1, timeout=120)
@@ -245,65 +272,52 @@ def compare_with_cluster(args) -> int:
                     len({w["host"] for w in workers.values()}),
                     "cluster_threads": sum(w["nthreads"] for w in workers.values())})
         client.run(_warm)
-        # the cluster's cost of merely existing (heartbeats, the nannies' memory
-        # watch): CPU per second while idle, over IDLE_S
-        idle_s = 10.0
-        c0, p0, t0 = _cpu_self(), _cluster_cpu(client, me), time.perf_counter()
-        time.sleep(idle_s)
-        idle_rate = (_cpu_self() - c0 + _delta(p0, _cluster_cpu(client, me))) / (time.perf_counter() - t0)
-        out = os.path.join(tmp, "cluster.jsonl")
-        load0 = os.getloadavg()
-        p0 = _cluster_cpu(client, me)
-        cpu0, t0 = _cpu_self(), time.perf_counter()
-        s = run_sweep(spec, out, quiet=True, cluster=address)
-        wall, client_cpu = time.perf_counter() - t0, _cpu_self() - cpu0
-        others = _cluster_cpu(client, me)
-        worker_pids = {w for w, _ in client.run(_process_cpu).values()}
-        sched_cpu = _delta(p0, {p: c for p, c in others.items() if p not in worker_pids})
-        worker_cpu = _delta(p0, {p: c for p, c in others.items() if p in worker_pids})
-        rows_cl, run_cpu_cl, size_cl = _rows_stats(out)
-        res["cluster_run"] = {"runs": s["ran"], "failed": s["failed"], "wall_s": round(wall, 2),
-                              "runs_per_s": round(s["ran"] / wall, 4),
-                              "client_cpu_s": round(client_cpu, 2),
-                              "scheduler_cpu_s": round(sched_cpu, 2),
-                              "workers_cpu_s": round(worker_cpu, 2),
-                              "run_cpu_s": round(run_cpu_cl, 2), "loadavg_start": load0,
-                              "loadavg_end": os.getloadavg(), "row_bytes_mean": round(size_cl),
-                              "idle_cpu_per_s": round(idle_rate, 4)}
+        c = _timed_cluster_sweep(client, spec, os.path.join(tmp, "cluster.jsonl"), address)
+        rows_cl = c.pop("rows")
+        s = c.pop("summary")
+        res["cluster_run"] = c
         if s["cluster_error"] or s["ran"] != res["pool"]["runs"]:
             print(json.dumps(res, indent=1))
             print(f"the cluster did not run every run: {s['cluster_error'] or s}")
             return 1
+        # the cost of one task alone: many tiny runs (6 robots, 1 s), whose own
+        # CPU is a few ms, through the same path (submit, run, row back, fsync)
+        if args.tiny_runs:
+            tiny = load_spec(None, {"strategy": "swarm", "robots": "6", "max_time": "1"},
+                             {"reps": args.tiny_runs, "seed0": args.seed0})
+            t = _timed_cluster_sweep(client, tiny, os.path.join(tmp, "tiny.jsonl"), address)
+            t.pop("rows"), t.pop("summary")
+            res["tiny_runs"] = t
     finally:
         client.close()
         if local is not None:
             local.close()
 
     n = res["pool"]["runs"]
+    c = res["cluster_run"]
     same = ({r["key"]: r["trace_sha256"] for r in rows_pool}
             == {r["key"]: r["trace_sha256"] for r in rows_cl})
-    run_mean = run_cpu_cl / n
-    central = client_cpu + sched_cpu                    # serial: grows with the cluster's rate
-    on_workers = worker_cpu - run_cpu_cl                # per run, on each worker
-    over_cl = (central + on_workers) / n
-    idle_part = idle_rate * wall / n                    # grows with wall time, not with runs
+    run_mean = c["run_cpu_s"] / n
+    central = (c["client_cpu_s"] + c["scheduler_cpu_s"]) / n      # serial, in one place
+    on_workers = (c["workers_cpu_s"] - c["run_cpu_s"]) / n         # spread over the workers
+    over_cl = central + on_workers
     over_pool = (res["pool"]["cpu_s"] - res["pool"]["run_cpu_s"]) / n
-    wall_extra = (res["cluster_run"]["wall_s"] - res["pool"]["wall_s"]) * threads / n
+    wall_extra = (c["wall_s"] - res["pool"]["wall_s"]) * threads / n
     pct = lambda x: round(100 * x / run_mean, 2)  # noqa: E731
     res.update({"traces_equal": same, "run_cpu_mean_s": round(run_mean, 3),
-                "overhead_cpu_per_run_s": round(over_cl, 4),
-                "overhead_pct_of_run_cpu": pct(over_cl),
-                "of_which_idle_cpu_per_run_s": round(idle_part, 4),
-                "per_task_cpu_per_run_s": round(over_cl - idle_part, 4),
-                "per_task_pct_of_run_cpu": pct(over_cl - idle_part),
-                "central_cpu_per_run_s": round(central / n, 4),
-                "worker_overhead_cpu_per_run_s": round(on_workers / n, 4),
+                "overhead_cpu_per_run_s": round(over_cl, 4), "overhead_pct_of_run_cpu": pct(over_cl),
+                "central_cpu_per_run_s": round(central, 4),
+                "worker_overhead_cpu_per_run_s": round(on_workers, 4),
                 "pool_overhead_cpu_per_run_s": round(over_pool, 4),
                 "pool_overhead_pct_of_run_cpu": pct(over_pool),
                 "wall_overhead_per_run_core_s": round(wall_extra, 3),
                 "wall_overhead_pct_of_run_cpu": round(100 * wall_extra / run_mean, 1)})
+    if "tiny_runs" in res:
+        t = res["tiny_runs"]
+        res["per_task_central_cpu_s"] = round((t["client_cpu_s"] + t["scheduler_cpu_s"]) / t["runs"], 5)
+        res["per_task_worker_cpu_s"] = round((t["workers_cpu_s"] - t["run_cpu_s"]) / t["runs"], 5)
     print(json.dumps(res, indent=1))
-    la, lb = res["pool"]["loadavg_start"], res["cluster_run"]["loadavg_start"]
+    la, lb = res["pool"]["loadavg_start"], c["loadavg_start"]
     print(f"\nmachine: {default_jobs()} cores; load average (1/5/15 min) {la[0]:.2f} {la[1]:.2f} "
           f"{la[2]:.2f} at the pool's start, {lb[0]:.2f} {lb[1]:.2f} {lb[2]:.2f} at the cluster's; "
           f"{n} runs ({args.robots} robots, {run_mean:.2f} CPU s per run), trace hashes "
@@ -311,21 +325,24 @@ def compare_with_cluster(args) -> int:
     print(f"local pool, {res['pool']['jobs']} processes:  {res['pool']['runs_per_s']:.4f} runs/s "
           f"({res['pool']['wall_s']} s wall)")
     print(f"cluster {args.cluster} ({res['cluster_workers']} workers, {res['cluster_threads']} "
-          f"threads, {res['cluster_hosts']} host(s)): {res['cluster_run']['runs_per_s']:.4f} "
-          f"runs/s ({res['cluster_run']['wall_s']} s wall)")
+          f"threads, {res['cluster_hosts']} host(s)): {c['runs_per_s']:.4f} runs/s "
+          f"({c['wall_s']} s wall)")
     print(f"cluster overhead per run: {1000 * over_cl:.0f} ms CPU = {pct(over_cl):.2f} % of a "
-          f"run's CPU time (target < 5 %): client + scheduler {1000 * central / n:.0f} ms, on the "
-          f"workers {1000 * on_workers / n:.0f} ms; of it {1000 * idle_part:.0f} ms the cluster's "
-          f"idle cost ({1000 * idle_rate:.1f} ms CPU per s, heartbeats and the nannies' watch), "
-          f"{1000 * (over_cl - idle_part):.0f} ms ({pct(over_cl - idle_part):.2f} %) per task; "
-          f"row {res['cluster_run']['row_bytes_mean']} bytes. The pool's own: "
-          f"{1000 * over_pool:.0f} ms ({pct(over_pool):.2f} %).")
+          f"run's CPU time (target < 5 %): client + scheduler {1000 * central:.0f} ms (with "
+          f"local:N the nannies too), on the workers {1000 * on_workers:.0f} ms; row "
+          f"{c['row_bytes_mean']} bytes. The pool's own: {1000 * over_pool:.0f} ms "
+          f"({pct(over_pool):.2f} %).")
     print(f"wall-time difference: {wall_extra:+.2f} core-s per run "
           f"({res['wall_overhead_pct_of_run_cpu']:+.1f} %; load-dependent)")
-    if central > 0:
-        print(f"with hosts: the workers' part stays per run and per host; the client + scheduler "
-              f"part is serial, {1000 * central / n:.0f} ms per run here, so one core of theirs "
-              f"keeps up with ~{run_mean / (central / n):.0f} busy worker cores")
+    if "tiny_runs" in res:
+        t, per = res["tiny_runs"], res["per_task_central_cpu_s"]
+        print(f"one task alone ({t['runs']} tiny runs, {t['runs_per_s']:.1f} runs/s): client + "
+              f"scheduler {1000 * per:.1f} ms CPU, workers {1000 * res['per_task_worker_cpu_s']:.1f} "
+              f"ms. With hosts the workers' part stays per run on each host; the rest of the "
+              f"overhead above is the cluster's cost per second of being up (heartbeats, the "
+              f"nannies' memory watch), which a longer run pays more of; the per-task part is "
+              f"serial in the client and the scheduler: one core of theirs keeps up with "
+              f"~{run_mean / per:.0f} busy worker cores at {run_mean:.1f} CPU s per run.")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(res, fh, indent=1)
