@@ -75,6 +75,8 @@ def main(argv=None) -> int:
                         "simulated second of each strategy (for rows of --out without cpu_time_s)")
     p.add_argument("--cluster", metavar="ADDR|local:N",
                    help="compare the local pool with this Dask cluster (same runs, same cores)")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="with --cluster: pool, cluster, pool, cluster, ... (the load drifts)")
     p.add_argument("--tiny-runs", dest="tiny_runs", type=int, default=100,
                    help="with --cluster: this many tiny runs after, for the cost of one task (0: none)")
     args = p.parse_args(argv)
@@ -243,60 +245,71 @@ def compare_with_cluster(args) -> int:
     res = {"sweep": settings, "reps": args.reps, "seed0": args.seed0, "cores": default_jobs(),
            "cluster": args.cluster, "git": git_state()}
 
-    # 1. the local pool, before any cluster exists here (its CPU is all the pool's)
-    out = os.path.join(tmp, "pool.jsonl")
-    load0 = os.getloadavg()
-    cpu0, t0 = cpu_seconds(), time.perf_counter()
-    s = run_sweep(spec, out, jobs=threads, quiet=True)
-    wall, cpu = time.perf_counter() - t0, cpu_seconds() - cpu0
-    rows_pool, run_cpu, _ = _rows_stats(out)
-    res["pool"] = {"jobs": s["jobs"], "runs": s["ran"], "wall_s": round(wall, 2),
-                   "runs_per_s": round(s["ran"] / wall, 4), "cpu_s": round(cpu, 2),
-                   "run_cpu_s": round(run_cpu, 2), "loadavg_start": load0,
-                   "loadavg_end": os.getloadavg()}
+    pools, clusters, hashes = [], [], []
+    for k in range(args.rounds):
+        # 1. the local pool, while no cluster exists here (its CPU is all the pool's)
+        out = os.path.join(tmp, f"pool-{k}.jsonl")
+        load0 = os.getloadavg()
+        cpu0, t0 = cpu_seconds(), time.perf_counter()
+        s = run_sweep(spec, out, jobs=threads, quiet=True)
+        wall, cpu = time.perf_counter() - t0, cpu_seconds() - cpu0
+        rows, run_cpu, _ = _rows_stats(out)
+        hashes.append({r["key"]: r["trace_sha256"] for r in rows})
+        pools.append({"jobs": s["jobs"], "runs": s["ran"], "wall_s": round(wall, 2),
+                      "cpu_s": round(cpu, 3), "run_cpu_s": round(run_cpu, 3),
+                      "loadavg_start": load0, "loadavg_end": os.getloadavg()})
+        # 2. the cluster (started for the round: none runs during the pool's turn)
+        local = None
+        if kind == "local":
+            local = distributed.LocalCluster(n_workers=threads, threads_per_worker=1,
+                                             processes=True, dashboard_address=None,
+                                             silence_logs=logging.ERROR)
+            address = local.scheduler_address
+        else:
+            address = arg
+        client = distributed.Client(address, set_as_default=False)
+        try:
+            client.wait_for_workers(1, timeout=120)
+            workers = client.scheduler_info(n_workers=-1)["workers"]
+            res.update({"cluster_workers": len(workers), "cluster_hosts":
+                        len({w["host"] for w in workers.values()}),
+                        "cluster_threads": sum(w["nthreads"] for w in workers.values())})
+            client.run(_warm)
+            c = _timed_cluster_sweep(client, spec, os.path.join(tmp, f"cluster-{k}.jsonl"), address)
+            hashes.append({r["key"]: r["trace_sha256"] for r in c.pop("rows")})
+            s = c.pop("summary")
+            clusters.append(c)
+            if s["cluster_error"] or s["ran"] != pools[-1]["runs"]:
+                print(json.dumps({"pool": pools, "cluster": clusters}, indent=1))
+                print(f"the cluster did not run every run: {s['cluster_error'] or s}")
+                return 1
+            # the cost of one task alone: many tiny runs (6 robots, 1 s), whose own
+            # CPU is a few ms, through the same path (submit, run, row back, fsync)
+            if args.tiny_runs and k == args.rounds - 1:
+                tiny = load_spec(None, {"strategy": "swarm", "robots": "6", "max_time": "1"},
+                                 {"reps": args.tiny_runs, "seed0": args.seed0})
+                t = _timed_cluster_sweep(client, tiny, os.path.join(tmp, "tiny.jsonl"), address)
+                t.pop("rows"), t.pop("summary")
+                res["tiny_runs"] = t
+        finally:
+            client.close()
+            if local is not None:
+                local.close()
 
-    # 2. the cluster: CPU of this process (the client; with local:N also the
-    # scheduler and the nannies), of the scheduler if elsewhere, of the workers
-    local = None
-    if kind == "local":
-        local = distributed.LocalCluster(n_workers=threads, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=logging.ERROR)
-        address = local.scheduler_address
-    else:
-        address = arg
-    client = distributed.Client(address, set_as_default=False)
-    try:
-        client.wait_for_workers(1, timeout=120)
-        workers = client.scheduler_info(n_workers=-1)["workers"]
-        res.update({"cluster_workers": len(workers), "cluster_hosts":
-                    len({w["host"] for w in workers.values()}),
-                    "cluster_threads": sum(w["nthreads"] for w in workers.values())})
-        client.run(_warm)
-        c = _timed_cluster_sweep(client, spec, os.path.join(tmp, "cluster.jsonl"), address)
-        rows_cl = c.pop("rows")
-        s = c.pop("summary")
-        res["cluster_run"] = c
-        if s["cluster_error"] or s["ran"] != res["pool"]["runs"]:
-            print(json.dumps(res, indent=1))
-            print(f"the cluster did not run every run: {s['cluster_error'] or s}")
-            return 1
-        # the cost of one task alone: many tiny runs (6 robots, 1 s), whose own
-        # CPU is a few ms, through the same path (submit, run, row back, fsync)
-        if args.tiny_runs:
-            tiny = load_spec(None, {"strategy": "swarm", "robots": "6", "max_time": "1"},
-                             {"reps": args.tiny_runs, "seed0": args.seed0})
-            t = _timed_cluster_sweep(client, tiny, os.path.join(tmp, "tiny.jsonl"), address)
-            t.pop("rows"), t.pop("summary")
-            res["tiny_runs"] = t
-    finally:
-        client.close()
-        if local is not None:
-            local.close()
-
+    def total(rounds):
+        out = {f: round(sum(r[f] for r in rounds), 3) for f in rounds[0]
+               if isinstance(rounds[0][f], (int, float))}
+        out["runs_per_s"] = round(out["runs"] / out["wall_s"], 4)
+        if "row_bytes_mean" in out:                  # a mean, not a sum
+            out["row_bytes_mean"] = round(out["row_bytes_mean"] / len(rounds))
+        out["loadavg_start"] = [r["loadavg_start"] for r in rounds]
+        out["rounds"] = rounds
+        return out
+    res["pool"], res["cluster_run"] = total(pools), total(clusters)
+    res["pool"]["jobs"] = threads
+    same = all(h == hashes[0] for h in hashes)
     n = res["pool"]["runs"]
     c = res["cluster_run"]
-    same = ({r["key"]: r["trace_sha256"] for r in rows_pool}
-            == {r["key"]: r["trace_sha256"] for r in rows_cl})
     run_mean = c["run_cpu_s"] / n
     central = (c["client_cpu_s"] + c["scheduler_cpu_s"]) / n      # serial, in one place
     on_workers = (c["workers_cpu_s"] - c["run_cpu_s"]) / n         # spread over the workers
@@ -317,11 +330,12 @@ def compare_with_cluster(args) -> int:
         res["per_task_central_cpu_s"] = round((t["client_cpu_s"] + t["scheduler_cpu_s"]) / t["runs"], 5)
         res["per_task_worker_cpu_s"] = round((t["workers_cpu_s"] - t["run_cpu_s"]) / t["runs"], 5)
     print(json.dumps(res, indent=1))
-    la, lb = res["pool"]["loadavg_start"], c["loadavg_start"]
-    print(f"\nmachine: {default_jobs()} cores; load average (1/5/15 min) {la[0]:.2f} {la[1]:.2f} "
-          f"{la[2]:.2f} at the pool's start, {lb[0]:.2f} {lb[1]:.2f} {lb[2]:.2f} at the cluster's; "
-          f"{n} runs ({args.robots} robots, {run_mean:.2f} CPU s per run), trace hashes "
-          f"{'equal' if same else 'DIFFERENT'}")
+    loads = " / ".join(f"{a[0]:.2f} (pool), {b[0]:.2f} (cluster)"
+                       for a, b in zip(res["pool"]["loadavg_start"], c["loadavg_start"]))
+    print(f"\nmachine: {default_jobs()} cores; 1-min load average at each start, round by "
+          f"round: {loads}; {args.rounds} round(s) of {n // args.rounds} runs each ({args.robots} "
+          f"robots, {run_mean:.2f} CPU s per run), trace hashes "
+          f"{'equal' if same else 'DIFFERENT'} (pool and cluster, every round)")
     print(f"local pool, {res['pool']['jobs']} processes:  {res['pool']['runs_per_s']:.4f} runs/s "
           f"({res['pool']['wall_s']} s wall)")
     print(f"cluster {args.cluster} ({res['cluster_workers']} workers, {res['cluster_threads']} "
