@@ -509,3 +509,24 @@ def test_kubernetes_manifest_validates_and_its_dask_commands_parse():
             assert params["nthreads"] == 1 and params["n_workers"] == "1"
             resources[d["metadata"]["name"]] = params["resources"]
     assert resources == {"subcdm-dask-worker": None, "subcdm-dask-emulator": "emulator=1"}
+
+
+def test_a_failing_run_is_a_failed_row_once_not_retried(tmp_path):
+    """A run that fails for its own reasons (here a setting that only the run
+    itself gets to see: validation is skipped) comes back as a failed row with
+    its error, run once; the other runs are unaffected. On a local cluster
+    (local:1, a real scheduler and worker process started by the runner)."""
+    from orchestrator.experiments.sweep_cluster import ClusterRunner
+    from orchestrator.experiments.sweep_spec import expand
+    tasks = expand(load_spec(None, {"robots": "6", "max_time": "2"}, {"reps": 2}))
+    tasks[1] = dict(tasks[1], point=dict(tasks[1]["point"], robots=-3))
+    rows = []
+    with ClusterRunner("local:1", "in-process") as runner:
+        runner.run(tasks, rows.append)
+        started = runner.client.run(lambda dask_worker: dask_worker.state.executed_count)
+    by_key = {r["key"]: r for r in rows}
+    assert len(rows) == 2 and set(by_key) == {t["key"] for t in tasks}
+    assert by_key[tasks[0]["key"]]["status"] == "complete"
+    bad = by_key[tasks[1]["key"]]
+    assert bad["status"] == "failed" and "robots" in bad["error"] and bad["traceback"]
+    assert sum(started.values()) == 2, f"a run was retried: {started}"

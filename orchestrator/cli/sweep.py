@@ -89,7 +89,8 @@ def register(sub):
     p.add_argument("--cluster", metavar="ADDR|local[:N]",
                    help="run on a Dask cluster (pip install 'subcdm[cluster]'): a scheduler address "
                         "(tcp://HOST:8786), or local[:N] for N worker processes here; default "
-                        "$SUBCDM_CLUSTER, unset or empty: the local process pool")
+                        "$SUBCDM_CLUSTER, unset or empty: the local process pool (--cluster '' "
+                        "chooses the pool whatever the variable says)")
     p.add_argument("--out", default=os.path.join("results", "sweep.jsonl"),
                    help="results JSONL, appended run by run (default results/sweep.jsonl)")
     p.add_argument("--csv", help="summary CSV (default: the JSONL's path with .csv)")
