@@ -33,6 +33,15 @@ class DecisionParams:
     # members, still on their random initial opinions, cannot "decide" at 30 s
     min_subset: int = 10
     steady_window_s: float = 30.0  # DM robots at steady state: median over the run's last window
+    # when the run ends, so that its last window is a steady state:
+    # "leader-final": a leader-based run (adaptive s) goes on after the primary
+    # detector fires until its leader's own evaluation is final (k consistent
+    # decisions: s no longer changes) and one steady window after that, or
+    # max_time; "decision": every run ends when the primary detector fires
+    # (the leader's evaluation may still be raising s then)
+    steady: str = "leader-final"
+    # no run ends before this (a fixed coverage window for Moran's I)
+    min_time_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -120,6 +129,7 @@ CHOICES = {
     "emulator.router": ("orchestrator", "gate"),
     "leader.election": ("off", "fixed", "start"),
     "distributed.alpha_update": ("per-observation", "per-tick"),
+    "decision.steady": ("leader-final", "decision"),
 }
 PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold", "leader.r_op",
                  "faults.malfunction_prob",

@@ -170,8 +170,19 @@ def fidelity_of(rows):
     from orchestrator.reports.fidelity import fidelity_markdown
     from orchestrator.reports.figures import ratio_rows
     md = fidelity_markdown(ratio_rows(rows), rows, ["x.jsonl"])
-    table = [line for line in md.splitlines() if line.startswith("| ") and "|---" not in line]
-    return {line.split(" | ")[0][2:]: line.rsplit(" | ", 1)[1].rstrip(" |") for line in table[1:6]}, md
+    return verdicts_in(md), md
+
+
+def verdicts_in(md, profile="paper"):
+    """claim name -> full verdict, from the profile's table of a fidelity.md."""
+    lines = md.splitlines()
+    start = lines.index(f"## The `{profile}` profile") + 4
+    out = {}
+    for line in lines[start:]:
+        if not line.startswith("| "):
+            break
+        out[line.split(" | ")[0][2:]] = line.rsplit(" | ", 1)[1].rstrip(" |")
+    return out
 
 
 def test_fidelity_verdicts_follow_the_rows():
@@ -181,9 +192,10 @@ def test_fidelity_verdicts_follow_the_rows():
     assert verdicts["Leader-based, fixed s"].startswith("holds: grows with s, then plateaus")
     assert "(the paper's knee is around 9; here 3)" in verdicts["Leader-based, fixed s"]
     assert verdicts["Distributed, fixed s"].startswith("holds")
-    assert verdicts["Convergence time"].startswith("holds: at every point")
-    assert "indicative" not in md                 # 20 runs per point
+    assert verdicts["Convergence time"].startswith("holds: faster at every point")
+    assert "indicative only:" not in md            # 20 runs per point
     assert "| 0.48 (0.92) | distributed | 20 |" in md   # the per-point detail
+    assert "**Summary (generated from the verdicts):** `paper` profile: 5 of 5 measured" in md
     # the same claims fail when the data say otherwise
     verdicts, md = fidelity_of(paper_like_rows(reps=5, grows=False, swarm_faster=False))
     assert verdicts["DM robots vs difficulty"].startswith("does not hold")
@@ -202,8 +214,10 @@ def test_fidelity_verdicts_follow_the_rows():
 
 def test_fidelity_says_what_it_could_not_measure():
     rows = [claim_row(i, "swarm", 0.34, i, 100) for i in range(3)]
-    verdicts, _ = fidelity_of(rows)
+    verdicts, md = fidelity_of(rows)
+    assert len(verdicts) == 9
     assert all(v.startswith("not measured") for v in verdicts.values()), verdicts
+    assert "`paper` profile: 0 of 0 measured claims hold; not measured: Accuracy" in md
 
 
 def test_report_readme_flag_replaces_only_the_table(tmp_path):
@@ -218,14 +232,17 @@ def test_report_readme_flag_replaces_only_the_table(tmp_path):
     text = readme.read_text()
     assert text.startswith("# top\n\n") and text.endswith("\n\nbottom\n")
     table = readme_table(text)
-    assert table.startswith("| claim | the paper | measured | verdict |") and "| old |" not in table
+    assert table.startswith("**Summary (generated from the verdicts):**") and "| old |" not in table
+    assert "| claim | the paper | `paper` profile |" in table
     (tmp_path / "plain.md").write_text("no markers\n")
     assert main(["report", str(path), "--out", str(tmp_path / "rep"), "--figures",
                  "accuracy_vs_ratio", "--readme", str(tmp_path / "plain.md")]) == 2
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PAPER_SWEEPS = [os.path.join(ROOT, "docs", "sweep", f) for f in ("ratio.jsonl.gz", "fixed-s.jsonl.gz")]
+# the committed sweeps the README's fidelity table is computed from
+PAPER_SWEEPS = [os.path.join(ROOT, "docs", "sweep", f) for f in (
+    "ratio.jsonl.gz", "fixed-s.jsonl.gz", "disturbances.jsonl.gz")]
 
 
 def test_readme_fidelity_table_is_the_committed_sweeps():
@@ -238,5 +255,10 @@ def test_readme_fidelity_table_is_the_committed_sweeps():
     table = claims_table(fidelity_markdown(ratio_rows(rows), rows, sources))
     with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
         assert readme_table(fh.read()) == table
-    # and at 20 repetitions per ratio point every claim is measured, none only indicative
-    assert "not measured" not in table and "indicative" not in table
+    # at 20 repetitions per ratio point every baseline claim is measured, none only
+    # indicative, and the summary sentence above the table is the generated one
+    for claim in ("Accuracy", "DM robots vs difficulty", "Leader-based, fixed s",
+                  "Distributed, fixed s", "Convergence time"):
+        line = next(line for line in table.splitlines() if line.startswith(f"| {claim} |"))
+        assert "not measured" not in line and "indicative" not in line, line
+    assert table.startswith("**Summary (generated from the verdicts):**")

@@ -28,7 +28,8 @@ ELECTION = "controller.leader.election"   # every robustness scenario elects a l
 EXPECTED_CHANGES = {
     "baseline": set(),
     "noise-5": {"noise.ground", ELECTION}, "noise-10": {"noise.ground", ELECTION},
-    "noise-20": {"noise.ground", ELECTION},
+    "noise-20": {"noise.ground", ELECTION}, "noise-30": {"noise.ground", ELECTION},
+    "noise-40": {"noise.ground", ELECTION},
     "comm-drop-50": {"comm.drop", ELECTION}, "comm-period-10": {"comm.period", ELECTION},
     "comm-reduced": {"comm.drop", "comm.period", ELECTION},
     "faulty-robots": {"faults.malfunction_up_mean_s", "faults.malfunction_down_mean_s",

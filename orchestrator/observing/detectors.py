@@ -69,6 +69,12 @@ class RunMonitor:
         self.leader_decision = None
         self.leader_tick = None
         self.primary = PRIMARY[cfg.strategy]
+        # see DecisionParams.steady: a leader-based run with an evaluation
+        # ends one steady window after its leader's final decision
+        self.window = max(1, int(round(d.steady_window_s)))
+        self.after_leader = (cfg.strategy == "leader" and d.steady == "leader-final"
+                             and not cfg.controller.leader.fixed_s)
+        self.min_ticks = int(round(d.min_time_s * self.tick_rate))
         self.dm_per_s = []
         self.white_dm_per_s = []
         self.white_all_per_s = []
@@ -129,7 +135,14 @@ class RunMonitor:
 
     @property
     def done(self) -> bool:
-        return self.decision_tick is not None
+        """The run may end: its decision is in (and, see DecisionParams, the
+        leader's own one a steady window ago; the minimum time is over)."""
+        if self.decision_tick is None or self.ticks < self.min_ticks:
+            return False
+        if self.after_leader:
+            return (self.leader_tick is not None
+                    and self.ticks >= self.leader_tick + self.window * self.tick_rate)
+        return True
 
     @property
     def decision(self):
@@ -151,8 +164,14 @@ class RunMonitor:
         cfg = self.cfg
         correct_colour = None if cfg.black == 0.5 else (0 if cfg.black > 0.5 else 1)
         decision = self.decision
-        window = max(1, int(round(cfg.decision.steady_window_s)))
+        window = self.window
         tail = self.dm_per_s[-window:]
+        if self.decision_tick is None:
+            at_decision = None
+        else:                  # the window that ends at the primary decision
+            end = self.decision_tick // self.tick_rate + 1
+            at = self.dm_per_s[max(0, end - window):end]
+            at_decision = median(at) if at else None
         out = {
             "decision": decision,
             "correct": None if decision is None or correct_colour is None
@@ -160,6 +179,10 @@ class RunMonitor:
             "decision_time_s": None if self.decision_tick is None
             else (self.decision_tick + 1) / self.tick_rate,
             "dm_robots_steady": median(tail) if tail else None,
+            # the same median over the window that ends at the decision (for a
+            # leader-based run under decision.steady = "leader-final" the
+            # steady window is later, after its leader's final decision)
+            "dm_robots_at_decision": at_decision,
             "dm_robots_per_s": self.dm_per_s,
             "white_share_dm_per_s": self.white_dm_per_s,
             "white_share_all_per_s": self.white_all_per_s,

@@ -35,71 +35,13 @@ import numpy as np
 from orchestrator.observing.coverage import MORAN_WEIGHTS
 from orchestrator.observing.moran import moran_i
 from orchestrator.experiments.sweep_spec import fixed_s_of
-from orchestrator.experiments.sweep_store import black_white_ratio, read_rows
+from orchestrator.experiments.sweep_store import black_white_ratio
+from orchestrator.reports.rows import (STRATEGY_LABEL, STRATEGY_ORDER, accuracy, by,  # noqa: F401
+                                       common_blacks, load_rows, pct, ratio_rows, scenario_of,
+                                       strategies_in)
+from orchestrator.reports.stats import wilson  # noqa: F401  (re-exported for callers)
 
-STRATEGY_ORDER = ("leader", "distributed", "swarm")
-STRATEGY_LABEL = {"leader": "leader-based", "distributed": "distributed", "swarm": "whole swarm"}
 COLOURS = {"leader": "tab:blue", "distributed": "tab:orange", "swarm": "tab:green"}
-BASELINE = ("baseline", None, "", "none")
-
-
-def load_rows(paths) -> list:
-    """Complete rows of the given JSONL files; a run key seen twice counts once (last wins)."""
-    if isinstance(paths, str):
-        paths = [paths]
-    by_key = {}
-    for path in paths:
-        if not os.path.exists(path):
-            raise FileNotFoundError(f"no such results file: {path}")
-        for i, row in enumerate(read_rows(path)):
-            if row.get("status") != "complete":
-                continue
-            by_key[row.get("key") or f"{path}:{i}"] = row
-    return list(by_key.values())
-
-
-def scenario_of(row) -> str:
-    sc = row.get("scenario")
-    return "baseline" if sc in BASELINE else os.path.splitext(os.path.basename(str(sc)))[0]
-
-
-def strategies_in(rows) -> list:
-    present = {r["strategy"] for r in rows}
-    return [s for s in STRATEGY_ORDER if s in present] + sorted(present - set(STRATEGY_ORDER))
-
-
-def ratio_rows(rows) -> list:
-    adaptive = [r for r in rows if fixed_s_of(r) == 0]
-    base = [r for r in adaptive if scenario_of(r) == "baseline"]
-    return base or adaptive
-
-
-def pct(values, q):
-    v = [x for x in values if x is not None]
-    return float(np.percentile(v, q)) if v else math.nan
-
-
-def wilson(k: int, n: int, z: float = 1.96):
-    if n == 0:
-        return math.nan, math.nan
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
-
-
-def accuracy(rows):
-    n = len(rows)
-    k = sum(1 for r in rows if r.get("correct") is True)
-    return (k / n if n else math.nan), k, n
-
-
-def by(rows, *keys):
-    out = defaultdict(list)
-    for r in rows:
-        out[tuple(k(r) if callable(k) else r.get(k) for k in keys)].append(r)
-    return out
 
 
 # ------------------------------------------------------------------- figures
@@ -287,17 +229,6 @@ def _boxes(ax, groups, labels, strategies):
     ax.set_xticklabels(labels, fontsize=8, rotation=20 if len(labels) > 4 else 0)
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8)
-
-
-def common_blacks(rows) -> list:
-    """The adaptive runs at the black fractions every scenario has (so the
-    disturbances are compared on the same floors)."""
-    adaptive = [r for r in rows if fixed_s_of(r) == 0]
-    per = defaultdict(set)
-    for r in adaptive:
-        per[scenario_of(r)].add(r["black"])
-    common = set.intersection(*per.values()) if per else set()
-    return [r for r in adaptive if r["black"] in common] if common else adaptive
 
 
 def fig_disturbance(rows, path):

@@ -1,0 +1,101 @@
+"""Sweep rows as the report reads them: loading (one row per run), and the
+selections the figures and verdicts share (by scenario, profile, baseline)."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections import defaultdict
+
+import numpy as np
+
+from orchestrator.experiments.sweep_spec import fixed_s_of
+from orchestrator.experiments.sweep_store import read_rows
+
+STRATEGY_ORDER = ("leader", "distributed", "swarm")
+STRATEGY_LABEL = {"leader": "leader-based", "distributed": "distributed", "swarm": "whole swarm"}
+BASELINE = ("baseline", None, "", "none")
+
+
+def scenario_of(row) -> str:
+    sc = row.get("scenario")
+    return "baseline" if sc in BASELINE else os.path.splitext(os.path.basename(str(sc)))[0]
+
+
+def profile_of(row) -> str:
+    return row.get("profile") or (row.get("config") or {}).get("profile") or "paper"
+
+
+def _same_run(row):
+    """Rows of one run stored by two sweeps (the ratio sweep's baseline at 0.44
+    and the disturbance sweep's, say: same settings, same seed, so the same
+    trace) count once. The point is part of the identity so that two settings
+    which happen to give the same trace (an election that never fires) stay
+    two points."""
+    point = dict(row.get("point") or {})
+    point.setdefault("scenario", "baseline")
+    if point["scenario"] in BASELINE:
+        point["scenario"] = "baseline"
+    return row.get("trace_sha256"), json.dumps(point, sort_keys=True, default=str)
+
+
+def load_rows(paths) -> list:
+    """Complete rows of the given JSONL files; a run key seen twice counts
+    once (last wins), and so does a run stored by two sweeps (the row with
+    coverage wins)."""
+    if isinstance(paths, str):
+        paths = [paths]
+    by_key = {}
+    for path in paths:
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"no such results file: {path}")
+        for i, row in enumerate(read_rows(path)):
+            if row.get("status") != "complete":
+                continue
+            by_key[row.get("key") or f"{path}:{i}"] = row
+    by_run = {}
+    for key, row in by_key.items():
+        ident = _same_run(row) if row.get("trace_sha256") else key
+        if ident not in by_run or (row.get("coverage") and not by_run[ident].get("coverage")):
+            by_run[ident] = row
+    return list(by_run.values())
+
+
+def strategies_in(rows) -> list:
+    present = {r["strategy"] for r in rows}
+    return [s for s in STRATEGY_ORDER if s in present] + sorted(present - set(STRATEGY_ORDER))
+
+
+def ratio_rows(rows) -> list:
+    adaptive = [r for r in rows if fixed_s_of(r) == 0]
+    base = [r for r in adaptive if scenario_of(r) == "baseline"]
+    return base or adaptive
+
+
+def common_blacks(rows) -> list:
+    """The adaptive runs at the black fractions every scenario has (so the
+    disturbances are compared on the same floors)."""
+    adaptive = [r for r in rows if fixed_s_of(r) == 0]
+    per = defaultdict(set)
+    for r in adaptive:
+        per[scenario_of(r)].add(r["black"])
+    common = set.intersection(*per.values()) if per else set()
+    return [r for r in adaptive if r["black"] in common] if common else adaptive
+
+
+def pct(values, q):
+    v = [x for x in values if x is not None]
+    return float(np.percentile(v, q)) if v else math.nan
+
+
+def accuracy(rows):
+    n = len(rows)
+    k = sum(1 for r in rows if r.get("correct") is True)
+    return (k / n if n else math.nan), k, n
+
+
+def by(rows, *keys):
+    out = defaultdict(list)
+    for r in rows:
+        out[tuple(k(r) if callable(k) else r.get(k) for k in keys)].append(r)
+    return out
