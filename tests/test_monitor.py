@@ -83,7 +83,7 @@ def test_every_strategy_ends_on_the_subset_rule_and_records_the_leaders_decision
     """Issue 9: >= 80 % of the DM robots for >= 30 s is the final decision for
     all three strategies; the leader's own k = 2 decision is recorded."""
     cfg = build({"strategy": "leader", "robots": 5, "black": 0.34,
-                 "decision": {"hold_s": 1.0, "min_subset": 1}})
+                 "decision": {"hold_s": 1.0, "min_subset": 1, "steady": "decision"}})
     m = RunMonitor(cfg)
     members = [tel(1, ROLE_DM, 3)] * 2 + [tel(0, ROLE_IDLE, 3)] * 2
     assert not m.observe(0, [tel(1, ROLE_LEADER, 3)] + members)
@@ -118,7 +118,8 @@ def test_every_strategy_ends_on_the_subset_rule_and_records_the_leaders_decision
 def test_subset_rule_judges_ten_robots_or_more_by_default():
     """A leader and its first members agree by chance on their initial
     opinions: that is no decision (decision.min_subset = 10)."""
-    cfg = build({"strategy": "leader", "robots": 20, "black": 0.34})
+    cfg = build({"strategy": "leader", "robots": 20, "black": 0.34,
+                 "decision": {"steady": "decision"}})
     assert cfg.decision.min_subset == 10
     few = [tel(1, ROLE_LEADER, 1)] + [tel(1, ROLE_DM, 1)] * 8 + [tel(0, ROLE_IDLE, 1)] * 11
     m = RunMonitor(cfg)
@@ -159,3 +160,36 @@ def test_per_second_series_and_steady_state():
                        trace_sha256="0" * 64)
     assert all(k in res for k in REQUIRED_KEYS)
     assert res["sim_time_s"] == 6.0 and res["real_time_factor"] == 12.0
+
+
+def test_a_leader_based_run_ends_a_steady_window_after_its_leaders_final_decision():
+    """Issue 17: decision.steady = "leader-final" (default): the subset rule
+    fires while the leader is still raising s; the run goes on until the
+    leader's evaluation is final and one steady window (30 s) after it, so
+    dm_robots_steady is the final s's subset. dm_robots_at_decision keeps the
+    window that ends at the subset decision."""
+    cfg = build({"strategy": "leader", "robots": 20, "black": 0.34,
+                 "decision": {"hold_s": 1.0, "min_subset": 1}})
+    assert cfg.decision.steady == "leader-final"
+    m = RunMonitor(cfg)
+    small = [tel(1, ROLE_LEADER, 2)] + [tel(1, ROLE_DM, 2)] * 4 + [tel(0, ROLE_IDLE, 2)] * 15
+    done = [m.observe(k, small) for k in range(100)]
+    assert m.decision_tick == 9 and not any(done)      # decided, but the leader has not
+    big = [tel(1, ROLE_LEADER, 4, final=1)] + [tel(1, ROLE_DM, 4)] * 14 + [tel(0, ROLE_IDLE, 4)] * 5
+    done = [m.observe(k, big) for k in range(100, 500)]
+    assert m.leader_tick == 100
+    assert done.index(True) == 299                     # tick 399: 30 s after the leader's
+    out = m.summary()
+    assert out["decision_time_s"] == 1.0 and out["dm_robots_steady"] == 15
+    assert out["dm_robots_at_decision"] == 5
+    # fixed s: no evaluation, so nothing to wait for
+    fixed = build({"strategy": "leader", "robots": 20, "black": 0.34, "leader": {"fixed_s": 2},
+                   "decision": {"hold_s": 1.0, "min_subset": 1}})
+    m = RunMonitor(fixed)
+    assert [m.observe(k, small) for k in range(10)][-1] is True
+    # and no run ends before decision.min_time_s
+    late = build({"strategy": "swarm", "robots": 20, "black": 0.34,
+                  "decision": {"hold_s": 1.0, "min_time_s": 5.0}})
+    m = RunMonitor(late)
+    everyone = [tel(1, ROLE_DM, None)] * 20
+    assert [m.observe(k, everyone) for k in range(50)].index(True) == 49
