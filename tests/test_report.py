@@ -13,7 +13,7 @@ from orchestrator.experiments.sweep_spec import load_spec
 PNG = b"\x89PNG\r\n\x1a\n"
 RATIO_FIGS = ("accuracy_vs_ratio.png", "dm_robots_vs_ratio.png", "convergence_time_vs_ratio.png")
 ALL_FIGS = RATIO_FIGS + ("dm_over_time_per_s.png", "coverage_heatmaps.png", "moran_i.png",
-                         "dm_by_disturbance.png")
+                         "dm_by_disturbance.png", "robustness.png")
 
 
 def fake_row(i, strategy, black, rep, scenario=None, fixed_s=0, coverage=True, rng=None):

@@ -1,7 +1,7 @@
 """``subcdm report RESULTS.jsonl --out DIR``: the paper's measurements as PNG
 figures and a markdown table, from the rows of one or more sweep JSONL files,
 and ``fidelity.md``: each of the paper's qualitative claims against the rows
-(``orchestrator/fidelity.py``).
+(``orchestrator/reports/fidelity.py``).
 
 Figures (each written only when the rows hold what it needs):
 - ``accuracy_vs_ratio.png``: share of correct decisions vs the black-to-white
@@ -18,7 +18,9 @@ Figures (each written only when the rows hold what it needs):
   Moran's I (rook contiguity, row-standardised);
 - ``moran_i.png``: Moran's I of each run's coverage, box plots per strategy;
 - ``dm_by_disturbance.png``: DM robots at steady state per scenario, box plots
-  per strategy (the adaptive runs at the black fractions every scenario has).
+  per strategy (the adaptive runs at the black fractions every scenario has);
+- ``robustness.png``: per disturbance and black fraction, DM robots, accuracy
+  and decision time, each strategy (the paper's robustness figure).
 The ratio figures use the adaptive runs (fixed s = 0) of the baseline scenario
 (or of all scenarios if none is baseline).
 """
@@ -250,6 +252,64 @@ def fig_disturbance(rows, path):
     plt.close(fig)
 
 
+def _scenario_order(name: str):
+    """baseline first, then by family, noise levels in numeric order."""
+    family, _, level = name.rpartition("-")
+    return (name != "baseline", family if level.isdigit() else name,
+            int(level) if level.isdigit() else 0)
+
+
+def fig_robustness(rows, path):
+    """The paper's robustness figure: per disturbance, DM robots at steady
+    state and decision time (box plots; undecided runs at their limit) and
+    accuracy (95 % Wilson interval), each strategy, one column per black."""
+    from orchestrator.reports.robustness import decision_time
+    plt = _plt()
+    adaptive = common_blacks(rows)
+    blacks = sorted({r["black"] for r in adaptive})
+    labels = sorted({scenario_of(r) for r in adaptive}, key=_scenario_order)
+    strategies = strategies_in(adaptive)
+    fig, axes = plt.subplots(3, len(blacks), figsize=(max(6.4, 1.1 * len(labels) + 2) * len(blacks),
+                                                      9.6), squeeze=False)
+    width = 0.8 / max(1, len(strategies))
+    for col, black in enumerate(blacks):
+        rb = [r for r in adaptive if r["black"] == black]
+        dm_groups, t_groups = defaultdict(list), defaultdict(list)
+        for r in rb:
+            dm_groups[(scenario_of(r), r["strategy"])].append(r.get("dm_robots_steady"))
+            t_groups[(scenario_of(r), r["strategy"])].append(decision_time(r))
+        _boxes(axes[0][col], dm_groups, labels, strategies)
+        _boxes(axes[2][col], t_groups, labels, strategies)
+        ax = axes[1][col]
+        for j, st in enumerate(strategies):
+            xs, ys, lo, hi = [], [], [], []
+            for i, lab in enumerate(labels):
+                sr = [r for r in rb if r["strategy"] == st and scenario_of(r) == lab]
+                if not sr:
+                    continue
+                a, k, n = accuracy(sr)
+                w = wilson(k, n)
+                xs.append(i + (j - (len(strategies) - 1) / 2) * width)
+                ys.append(100 * a)
+                lo.append(100 * (a - w[0]))
+                hi.append(100 * (w[1] - a))
+            ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", ms=4, capsize=2,
+                        color=COLOURS.get(st, "grey"), label=STRATEGY_LABEL.get(st, st))
+        ax.set_xticks(range(len(labels)))
+        ax.set_xticklabels(labels, fontsize=8, rotation=20 if len(labels) > 4 else 0)
+        ax.set_ylim(0, 105)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
+        axes[0][col].set_title(f"black fraction {black:.2f}", fontsize=10)
+    axes[0][0].set_ylabel("DM robots at steady state")
+    axes[1][0].set_ylabel("correct decisions (%), 95 % Wilson")
+    axes[2][0].set_ylabel("decision time (s; undecided at the limit)")
+    fig.suptitle("Robustness: DM robots, accuracy and decision time per disturbance", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def fig_moran(rows, path):
     plt = _plt()
     cov = [r for r in rows if r.get("coverage") and r["coverage"].get("moran_i") is not None]
@@ -359,7 +419,8 @@ def markdown(rows, figures, sources) -> str:
 
 
 FIGURES = ("accuracy_vs_ratio", "dm_robots_vs_ratio", "convergence_time_vs_ratio",
-           "dm_over_time_per_s", "coverage_heatmaps", "moran_i", "dm_by_disturbance")
+           "dm_over_time_per_s", "coverage_heatmaps", "moran_i", "dm_by_disturbance",
+           "robustness")
 
 
 def write_report(paths, out_dir: str, only=None) -> dict:
@@ -397,6 +458,8 @@ def write_report(paths, out_dir: str, only=None) -> dict:
         emit("moran_i.png", fig_moran, cov)
     if any(fixed_s_of(r) == 0 for r in rows):
         emit("dm_by_disturbance.png", fig_disturbance, rows)
+    if len({scenario_of(r) for r in common_blacks(rows)}) > 1:
+        emit("robustness.png", fig_robustness, rows)
     sources = [paths] if isinstance(paths, str) else list(paths)
     md = markdown(rows, figures, sources)
     md_path = os.path.join(out_dir, "report.md")
