@@ -11,15 +11,14 @@ import time
 
 import pytest
 
+from conftest import measured
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEPLOY = os.path.join(ROOT, "deploy")
 ROUTER_CONFIG = os.path.join(DEPLOY, "zenoh", "router.json5")
 BUILD_SCRIPT = os.path.join(DEPLOY, "build-zenohd.sh")
 
 
-def measured(name, value):
-    """Numbers the issue asks for, visible with ``pytest -s``."""
-    print(f"\nMEASURED {name}: {value}")
 
 
 def zenohd_path() -> str:

@@ -183,7 +183,8 @@ def start_external(endpoint, run_id, creds, robots, tmp_path) -> dict:
 
 
 @pytest.mark.timeout(3600)   # a fresh machine first builds zenohd (~8-40 min)
-@pytest.mark.parametrize("kind,topology", [("zenohd", "spawned"), ("python", "external")])
+@pytest.mark.parametrize("kind,topology", [pytest.param("zenohd", "spawned", marks=pytest.mark.slow),
+                                           ("python", "external")])
 def test_robot_credentials_cannot_publish_on_other_keys(kind, topology, tmp_path, monkeypatch,
                                                          request):
     zenohd_bin = request.getfixturevalue("zenohd") if kind == "zenohd" else None

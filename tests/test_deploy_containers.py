@@ -52,7 +52,8 @@ def unavailable():
 
 
 REASON = unavailable()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f"containers: {REASON}")
+pytestmark = [pytest.mark.skipif(REASON is not None, reason=f"containers: {REASON}"),
+              pytest.mark.slow]
 
 
 def podman(*args, check=True) -> str:

@@ -25,12 +25,13 @@ import pytest
 import netns
 from deploy_support import credentials, measured, router_argv, run_flags, subset
 from deploy_support import zenohd  # noqa: F401  (fixture)
-from core.config import build
+from conftest import cfg_for
 from orchestrator.running.inprocess import InProcessEngine
 from proctable import processes_with
 
 REASON = netns.available()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f"network namespaces: {REASON}")
+pytestmark = [pytest.mark.skipif(REASON is not None, reason=f"network namespaces: {REASON}"),
+              pytest.mark.slow]
 
 PORT = 7447
 HOSTS = {"ha": range(0, 10), "hb": range(10, 20)}
@@ -123,11 +124,8 @@ def wait_launchers(procs, timeout_s=20.0):
     return codes
 
 
-def cfg_for(max_time, **extra):
-    data = {"strategy": "distributed", "robots": ROBOTS, "seed": 11, "black": 0.44,
-            "max_time": max_time}
-    data.update(extra)
-    return build(data)
+def cfg_of(max_time):
+    return cfg_for("distributed", seed=11, robots=ROBOTS, max_time=max_time)
 
 
 def cfg_flags(cfg) -> list:
@@ -164,7 +162,7 @@ def test_multihost_lockstep_parity_and_a_cut_robot_host(router_kind, network, tm
     run_ids = []
 
     # -- 1. parity: lock-step over three hosts == the in-process engine --------
-    cfg = cfg_for(30.0)
+    cfg = cfg_of(30.0)
     reference = InProcessEngine(cfg).run()
     run_id = f"mh-parity-{net.tag}"
     run_ids.append(run_id)
@@ -192,7 +190,7 @@ def test_multihost_lockstep_parity_and_a_cut_robot_host(router_kind, network, tm
     # long enough (at the pace just measured) to see the robots come back;
     # no decision ends the run early
     ticks = int(min(3000, max(600, rate * 24)))
-    cfg2 = cfg_for(ticks / 10.0)
+    cfg2 = cfg_of(ticks / 10.0)
     toml = tmp_path / "nodecision.toml"
     toml.write_text("[decision]\nhold_s = 1000000.0\n")
     run_id = f"mh-cut-{net.tag}"

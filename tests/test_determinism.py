@@ -11,18 +11,12 @@ import pytest
 
 from agent.controllers import STRATEGIES
 from core.seeding import derive_seed, stream
-from core.config import build
 from orchestrator.running.inprocess import InProcessEngine
+
+from conftest import cfg_for
 
 # Runs that change between identical runs by nature.
 VOLATILE = {"wall_time_s", "real_time_factor", "host"}
-
-
-def cfg_for(strategy, seed, **extra):
-    data = {"strategy": strategy, "robots": 20, "seed": seed, "black": 0.44,
-            "max_time": 60.0}
-    data.update(extra)
-    return build(data)
 
 
 def run(cfg, trace_path=None):

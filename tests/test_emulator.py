@@ -20,17 +20,11 @@ from core.zenoh_session import open_session
 from core.config import build
 from orchestrator.running.emulator import Emulator
 from orchestrator.running.inprocess import InProcessEngine
+from conftest import cfg_for, measured
 from proctable import processes_with, role_of, wait_gone
 
 # what differs between two runs of the same config by nature, or by engine
 VOLATILE = {"wall_time_s", "real_time_factor", "host", "engine"}
-
-
-def cfg_for(strategy="distributed", robots=20, max_time=60.0, seed=5, **extra):
-    data = {"strategy": strategy, "robots": robots, "seed": seed, "black": 0.44,
-            "max_time": max_time}
-    data.update(extra)
-    return build(data)
 
 
 def explain(result, log_dir) -> str:
@@ -42,11 +36,6 @@ def explain(result, log_dir) -> str:
         if text:
             lines.append(f"--- {name}:\n{text[-1500:]}")
     return "\n".join(lines)[-6000:]
-
-
-def measured(name, value):
-    """Numbers the issue asks for, visible with ``pytest -s``."""
-    print(f"\nMEASURED {name}: {value}")
 
 
 class ProcessCensus:
@@ -129,6 +118,7 @@ def run_of_100(tmp_path_factory):
     return em, census, first, result, log_dir
 
 
+@pytest.mark.slow
 def test_100_robot_processes_start_answer_and_leave_nothing(run_of_100):
     em, census, first, result, log_dir = run_of_100
     assert result["status"] == "complete", explain(result, log_dir)
@@ -148,6 +138,7 @@ def test_100_robot_processes_start_answer_and_leave_nothing(run_of_100):
     assert t["startup_s"] + t["first_tick_s"] <= min(5.0, t["spawn_to_first_tick_s"])
 
 
+@pytest.mark.slow
 def test_100_robot_processes_answer_within_5_s_of_the_first_spawn(run_of_100):
     """The issue's limit for the whole start, as a user waits for it: from the
     first process spawned to the first tick answered by all 100 robots."""
@@ -429,6 +420,7 @@ def test_garbage_on_every_key_is_dropped_counted_and_changes_nothing(tmp_path):
 
 
 # -- the real-time clock ----------------------------------------------------------------
+@pytest.mark.slow
 def test_realtime_clock_at_speed_1_with_100_robots(tmp_path):
     """10 ticks/s of wall time with 100 robot processes: paced (the run takes
     its simulated time), and next to no robot misses its slot (late robot-ticks

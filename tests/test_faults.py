@@ -16,14 +16,7 @@ from orchestrator.running.emulator import Emulator
 from orchestrator.running.fault_injection import RESUME_EARLY_TICKS, FaultInjector
 from orchestrator.running.processes import ProcessGroup
 
-
-def state_of(pid: int):
-    """The state letter of /proc/PID/stat (R, S, T, Z, ...), None once gone."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return None
+from conftest import state_of
 
 
 def test_a_scheduled_freeze_stops_the_robot_process_in_the_process_table():

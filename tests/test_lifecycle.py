@@ -17,16 +17,13 @@ import time
 
 import pytest
 
+from conftest import measured, state_of
 from orchestrator.observing.results import REQUIRED_KEYS
 from proctable import descendants_of, processes_with, role_of, run_id_of, wait_gone, wait_until
 
 SUBCDM = os.path.join(os.path.dirname(sys.executable), "subcdm")
 ROBOTS = 20
 MAX_TIME = 600.0       # far longer than any test waits: the run is always cut short
-
-
-def measured(name, value):
-    print(f"\nMEASURED {name}: {value}")
 
 
 class CliRun:
@@ -113,15 +110,6 @@ def cli(tmp_path):
 def _ppid(pid):
     with open(f"/proc/{pid}/stat") as fh:
         return int(fh.read().rsplit(")", 1)[1].split()[1])
-
-
-def state_of(pid):
-    """The /proc state letter of ``pid`` (R, S, Z, ...), None once it is gone."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return None
 
 
 def stopped_within(run, limit, reaped=True):

@@ -15,12 +15,13 @@ import pytest
 from core.messages import Telemetry
 from core.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
 from orchestrator.cli import main as cli_main
-from core.config import build
 from orchestrator.running.emulator import Emulator
 from orchestrator.running.inprocess import InProcessEngine
 from orchestrator.observing.detectors import RunMonitor
 from orchestrator.observing.rerun_log import RerunLogger, RerunStream, floor_of, recording_id
 from world.world import World
+
+from conftest import cfg_for
 
 RERUN = os.path.join(os.path.dirname(sys.executable), "rerun")
 
@@ -32,13 +33,6 @@ PER_STRATEGY = {
     "leader": {"/plots/s"},
     "distributed": {"/plots/s", "/plots/s_distribution", "/plots/alpha"},
 }
-
-
-def cfg_for(strategy="leader", seed=5, robots=20, max_time=30.0, **extra):
-    data = {"strategy": strategy, "robots": robots, "seed": seed, "black": 0.44,
-            "max_time": max_time}
-    data.update(extra)
-    return build(data)
 
 
 def rerun_cli(*args, check=True):
@@ -96,7 +90,7 @@ def test_recording_leaves_the_trace_unchanged(strategy, tmp_path):
 
 
 def test_floor_is_the_worlds_floor():
-    cfg = cfg_for(seed=11)
+    cfg = cfg_for("leader", seed=11, max_time=30.0)
     assert np.array_equal(floor_of(cfg).black, World.of_run(cfg).floor.black)
 
 
@@ -173,7 +167,7 @@ def test_same_seed_recordings_compare_equal_different_seeds_do_not(tmp_path):
 def test_events_from_telemetry_changes(tmp_path):
     """Scripted telemetry: a robot goes down and comes back, the leader's s
     rises, a new leader is elected; the monitor's own events come through."""
-    cfg = cfg_for("leader", robots=4)
+    cfg = cfg_for("leader", robots=4, max_time=30.0)
     path = tmp_path / "ev.rrd"
     rec = RerunStream(cfg, "in-process", rrd_path=str(path), batch_ticks=7)
     monitor = RunMonitor(cfg)
@@ -333,7 +327,8 @@ def test_serve_web_listens_on_loopback_unless_told_otherwise(bind):
     import urllib.request
     web, grpc = _free_port(), _free_port()
     kw = {} if bind is None else {"web_bind": bind}
-    rec = RerunStream(cfg_for(), "in-process", serve_web=True, web_port=web, grpc_port=grpc, **kw)
+    rec = RerunStream(cfg_for("leader", max_time=30.0), "in-process", serve_web=True,
+                      web_port=web, grpc_port=grpc, **kw)
     try:
         want = {ANY} if bind == "0.0.0.0" else {LOOPBACK}
         assert _listening(grpc) == want, "the run's gRPC server"
@@ -369,6 +364,6 @@ def test_serve_web_on_a_taken_port_is_bad_input(tmp_path):
         taken.listen()
         port = taken.getsockname()[1]
         with pytest.raises(ConfigError, match=f"127.0.0.1:{port}"):
-            RerunStream(cfg_for(), "in-process", serve_web=True, web_port=port,
-                      grpc_port=_free_port(), rrd_path=str(tmp_path / "x.rrd"))
+            RerunStream(cfg_for("leader", max_time=30.0), "in-process", serve_web=True,
+                        web_port=port, grpc_port=_free_port(), rrd_path=str(tmp_path / "x.rrd"))
     assert not (tmp_path / "x.rrd").exists(), "nothing written before the check"

@@ -10,18 +10,9 @@ from core.config import build, load, to_dict
 from orchestrator.running.emulator import Emulator
 from orchestrator.running.inprocess import InProcessEngine
 from orchestrator.experiments.scenarios import apply_scenario, builtin
+from orchestrator.experiments.sweep_spec import flatten as flat
 from core.faults import down_fraction, fault_schedule
 from orchestrator.running.fault_injection import RESUME_EARLY_TICKS
-
-
-def flat(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 ELECTION = "controller.leader.election"   # every robustness scenario elects a lost leader

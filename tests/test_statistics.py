@@ -109,6 +109,7 @@ def test_binomial_and_permutation_thresholds_are_significant():
     assert 0.3 < permutation_p_less([1, 4, 5, 8], [2, 3, 6, 7]) < 0.7
 
 
+@pytest.mark.slow
 def test_whole_swarm_decides_correctly_in_a_clear_majority(swarm_runs):
     outcomes = {seed: (r["decision"], r["decision_time_s"]) for seed, r in swarm_runs.items()}
     correct = sum(1 for r in swarm_runs.values() if r["correct"] is True)
@@ -122,6 +123,7 @@ def test_whole_swarm_decides_correctly_in_a_clear_majority(swarm_runs):
             assert r["dm_robots_steady"] == ROBOTS           # everyone decides
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["leader", "distributed"])
 def test_subset_strategy_decides_with_fewer_robots(strategy, swarm_runs, subset_runs):
     runs = subset_runs[strategy]
@@ -147,6 +149,7 @@ def test_subset_strategy_decides_with_fewer_robots(strategy, swarm_runs, subset_
         assert all(r["final_s"] >= 2 for r in runs.values()), report
 
 
+@pytest.mark.slow
 def test_distributed_subset_grows_with_difficulty_and_stays_below_the_swarm(
         subset_runs, distributed_hard):
     easy = subset_runs["distributed"]
