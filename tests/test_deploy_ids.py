@@ -69,6 +69,7 @@ def test_claims_grant_only_unclaimed_ids_and_one_per_claimant():
     assert sorted(c.granted) == [0, 1, 2] and len(c.by_nonce) == 3
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_a_restarted_claiming_robot_gets_its_own_id_back(tmp_path):
     """Real claims over the embedded router: ``agent.launcher --claim 4

@@ -65,7 +65,8 @@ def assert_no_process_left(em, census):
 
 
 # -- parity ---------------------------------------------------------------------
-@pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.parametrize("strategy", [pytest.param(s, marks=pytest.mark.slow) if s == "swarm"
+                                      else s for s in STRATEGIES])
 def test_lockstep_parity_with_the_in_process_engine(strategy, tmp_path):
     cfg = cfg_for(strategy)
     reference = InProcessEngine(cfg).run()

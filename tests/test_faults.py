@@ -144,6 +144,7 @@ def _unscheduled_fault(sig):
     return cfg, result, victim, at
 
 
+@pytest.mark.slow          # each waits out a robot's lease
 @pytest.mark.parametrize("sig", ["SIGSTOP", "SIGKILL"])
 def test_a_fault_outside_the_schedule_is_noticed_and_survived(sig):
     """Late, then lost through the transport (its lease), and the run goes on."""
@@ -159,6 +160,7 @@ def test_a_fault_outside_the_schedule_is_noticed_and_survived(sig):
     assert result["robots_down_per_s"][-1] == 1
 
 
+@pytest.mark.slow
 def test_a_fault_outside_the_schedule_is_an_event():
     cfg, result, victim, at = _unscheduled_fault("SIGSTOP")
     texts = [e["text"] for e in result["events"] if e["tick"] >= at]

@@ -151,7 +151,7 @@ def assert_complete_up_to_now(result, run, lost=()):
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("sig", [pytest.param("SIGINT", marks=pytest.mark.slow), "SIGTERM"])
 def test_interrupt_stops_everything_and_writes_the_result(cli, sig):
     run = cli()
     run.wait_running()
@@ -205,7 +205,7 @@ def test_at_100_robots_a_killed_robot_is_lost_and_ctrl_c_stops_everything(cli):
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.parametrize("victim", ["world", "gate"])
+@pytest.mark.parametrize("victim", ["world", pytest.param("gate", marks=pytest.mark.slow)])
 def test_a_crashed_world_or_gate_fails_the_run_without_hanging(cli, victim):
     run = cli()
     run.wait_running()

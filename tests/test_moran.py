@@ -91,6 +91,7 @@ def test_matches_brute_force(shape, queen, transform):
         assert got == pytest.approx(brute_force(g, queen, transform == "r"), abs=1e-12)
 
 
+@pytest.mark.slow          # importing esda and libpysal alone takes seconds
 @pytest.mark.parametrize("shape", [(4, 6), (10, 10), (40, 40)])
 @pytest.mark.parametrize("rook", [True, False])
 @pytest.mark.parametrize("transform", ["r", "b"])

@@ -50,7 +50,13 @@ def reference_config(case: str):
     return apply_scenario(cfg, scenario) if scenario != "baseline" else cfg
 
 
-@pytest.mark.parametrize("case", sorted(REFERENCE))
+# the fast tier: every strategy's baseline and every scenario once; the full suite: all 16
+FAST = {"swarm/baseline", "leader/baseline", "distributed/baseline", "swarm/noise-10",
+        "leader/comm-reduced", "distributed/faulty-robots", "leader/crash", "leader/leader-loss"}
+
+
+@pytest.mark.parametrize("case", [c if c in FAST else pytest.param(c, marks=pytest.mark.slow)
+                                  for c in sorted(REFERENCE)])
 def test_reference_trace_unchanged(case):
     ticks, digest = REFERENCE[case]
     result = InProcessEngine(reference_config(case)).run()

@@ -132,7 +132,7 @@ def test_intermittent_faults_need_an_up_time():
         build({"faults": {"malfunction_down_mean_s": 10.0}})
 
 
-@pytest.mark.parametrize("leader_id", [None, 99])
+@pytest.mark.parametrize("leader_id", [pytest.param(None, marks=pytest.mark.slow), 99])
 def test_leader_freeze_leads_to_a_new_leader_and_the_higher_one_leads_after(leader_id):
     """leader-loss, 100 robots: the leader is down 100-160 s. The others wait
     out the election timeout, elect the highest id among them, and when the
@@ -168,6 +168,7 @@ def test_election_from_the_start_gives_one_leader():
     assert len(leaders) == 1
 
 
+@pytest.mark.slow          # 50 robots, statistical
 @pytest.mark.parametrize("seed", [1, 2])
 def test_no_leader_change_in_a_connected_swarm_under_comm_reduced(seed):
     """50 robots in a 4 m arena (one connected component ~98 % of the time)
@@ -203,11 +204,12 @@ def test_fixed_s_holds_s_constant(strategy):
 
 
 @pytest.mark.parametrize("faults", [
-    {"malfunction_prob": 0.3, "malfunction_window_s": 30.0},
+    pytest.param({"malfunction_prob": 0.3, "malfunction_window_s": 30.0}, marks=pytest.mark.slow),
     {"crash_robots": 3, "crash_at_s": 5.0, "respawn_after_s": 5.0},
     # intermittent: every robot, ~12 spells each (many SIGSTOP/SIGCONT pairs,
     # spells down to one tick, robots down at tick 0)
-    {"malfunction_up_mean_s": 2.5, "malfunction_down_mean_s": 1.0},
+    pytest.param({"malfunction_up_mean_s": 2.5, "malfunction_down_mean_s": 1.0},
+                 marks=pytest.mark.slow),
 ])
 def test_emulator_matches_in_process_engine_under_faults(faults):
     cfg = build({"faults": faults}, base=load(None, {"strategy": "swarm", "robots": 20, "seed": 3,

@@ -143,7 +143,7 @@ class Attack:
             self.tokens_seen.append(key)
 
 
-@pytest.mark.parametrize("router", ["orchestrator", "gate"])
+@pytest.mark.parametrize("router", [pytest.param("orchestrator", marks=pytest.mark.slow), "gate"])
 def test_default_run_refuses_strangers_and_a_robot_acting_as_another(router, tmp_path):
     cfg = build({"strategy": "distributed", "robots": 12, "seed": 3, "black": 0.44,
                  "max_time": 20.0})
