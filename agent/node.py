@@ -12,26 +12,27 @@ from __future__ import annotations
 import sys
 import threading
 
-from agent.controllers import make_controller
+from agent.controllers import controller_of
 from agent.identity import open_robot_session
 from core import protocol as P
-from core.config import from_dict
-from core.initial import initial_opinions
 from core.messages import NOTHING_NEAR, Sense
 from core.node_main import ends_at_once_on_signals, node_parser, parse_conf, serve, undeclare_all
+from core.run_plan import RunPlan
 from core.zenoh_session import blocking_publisher
 
+
+def _with_inbox(msg):
+    return msg, P.check_in(msg)
 
 
 class RobotNode:
     def __init__(self, session, run: str, robot_id: int, config_msg: dict, life: int = 0):
         self.session, self.run, self.id = session, run, robot_id
-        cfg = from_dict(config_msg["config"])
+        plan = RunPlan.of_message(config_msg)
+        cfg = plan.cfg
         if not 0 <= robot_id < cfg.robots:
             raise ValueError(f"robot id {robot_id} is not in this run (0..{cfg.robots - 1})")
-        opinion = initial_opinions(cfg.seed, cfg.robots)[robot_id]
-        self.controller = make_controller(cfg.strategy, robot_id, cfg.controller, cfg.seed,
-                                          opinion, config_msg.get("leader_id"), life=life)
+        self.controller = controller_of(plan, robot_id, life=life)
         self.lock = threading.Lock()
         self.last_tick = -1
         # the gate's inputs are for ticks 0..max_ticks-1: anything later is garbage
@@ -48,17 +49,15 @@ class RobotNode:
             session.liveliness().declare_token(P.alive_key(run, "agent", robot_id)),
         ]
 
+    def _drop(self, why: str):
+        self.dropped += 1
+
     def on_in(self, sample):
         """One tick: this runs in Zenoh's receiving thread, one sample at a time."""
-        if P.has_wildcard(sample.key_expr):
-            self.dropped += 1
+        got = P.receive(sample, "in", self.run, self._drop, _with_inbox)
+        if got is None:
             return
-        try:
-            msg = P.decode(sample.payload.to_bytes(), "in", self.run)
-            inbox = P.check_in(msg)
-        except P.ProtocolError:
-            self.dropped += 1
-            return
+        msg, inbox = got
         tick = msg["tick"]
         if tick <= self.last_tick or tick >= self.max_ticks:
             self.dropped += 1              # stale, repeated or beyond the run
@@ -69,13 +68,8 @@ class RobotNode:
                                   tel=list(out.telemetry), b=out.broadcast))
 
     def on_ctl(self, sample):
-        if P.has_wildcard(sample.key_expr):
-            self.dropped += 1
-            return
-        try:
-            msg = P.decode(sample.payload.to_bytes(), "ctl", self.run)
-        except P.ProtocolError:
-            self.dropped += 1
+        msg = P.receive(sample, "ctl", self.run, self._drop)
+        if msg is None:
             return
         if msg["op"] == "stop":
             self.report()

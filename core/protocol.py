@@ -116,6 +116,23 @@ def robot_id_of(key_expr: str) -> int:
         raise ProtocolError(f"no robot id in key {key_expr}") from None
 
 
+def receive(sample, mtype: str, run: str, drop, check=None):
+    """The start of every handler: a Zenoh sample -> its checked message, or
+    None after ``drop(reason)``: "wildcard" (a key with a wildcard, see
+    ``has_wildcard``) or "malformed" (``decode`` or ``check`` raised a
+    ProtocolError). ``check(msg)``: the type's own check (check_in, ...);
+    what it returns is returned instead of the message."""
+    if has_wildcard(sample.key_expr):
+        drop("wildcard")
+        return None
+    try:
+        msg = decode(sample.payload.to_bytes(), mtype, run)
+        return msg if check is None else check(msg)
+    except ProtocolError:
+        drop("malformed")
+        return None
+
+
 def encode(mtype: str, run: str, tick: int, **body) -> bytes:
     body.update(v=VERSION, t=mtype, run=run, tick=tick)
     return orjson.dumps(body)
@@ -214,6 +231,13 @@ def check_out(msg: dict, robot_id: int):
     return (float(w[0]), float(w[1])), tel, b
 
 
+def check_out_on(msg: dict, key_expr):
+    """``check_out`` of an output that came on ``key_expr``: (the robot id
+    of the key, the output)."""
+    rid = robot_id_of(key_expr)
+    return rid, check_out(msg, rid)
+
+
 def _telemetry(tel) -> bool:
     """[opinion, role, s, alpha, final] with values the trace and monitor take."""
     return (type(tel) is list and len(tel) == 5 and _int(tel[0]) and tel[0] in (0, 1)
@@ -230,7 +254,7 @@ def _poses(poses, n: int) -> bool:
     return len(poses) == 3 * n and all(map(_number, poses))
 
 
-def check_frame(msg: dict, n: int) -> None:
+def check_frame(msg: dict, n: int) -> dict:
     """A world frame of n robots: poses, every robot's ground readings, the
     proximity rows that see something as [robot, row], the robots down."""
     if not _poses(msg["poses"], n):
@@ -243,9 +267,10 @@ def check_frame(msg: dict, n: int) -> None:
             raise ProtocolError("frame: p items must be [robot, 24 readings]")
     if not _ids(msg["down"], n):
         raise ProtocolError("frame: down must be robot ids")
+    return msg
 
 
-def check_commands(msg: dict, n: int) -> None:
+def check_commands(msg: dict, n: int) -> dict:
     """The gate's batch of one tick: per robot a wheel command and its
     telemetry, or null for a robot that sent none (down, late, gone)."""
     w, tel = msg["w"], msg["tel"]
@@ -259,9 +284,10 @@ def check_commands(msg: dict, n: int) -> None:
             raise ProtocolError("commands: bad wheel command or telemetry")
     if not _ids(msg["late"], n):
         raise ProtocolError("commands: late must be robot ids")
+    return msg
 
 
-def check_state(msg: dict, n: int) -> None:
+def check_state(msg: dict, n: int) -> dict:
     """A world state of n robots: poses, one telemetry per robot, late robot ids."""
     if not _poses(msg["poses"], n):
         raise ProtocolError(f"state: expected {3 * n} pose numbers")
@@ -269,6 +295,7 @@ def check_state(msg: dict, n: int) -> None:
         raise ProtocolError(f"state: expected {n} telemetry lists")
     if not _ids(msg["late"], n):
         raise ProtocolError("state: late must be robot ids")
+    return msg
 
 
 def inbox_items(items) -> list:

@@ -6,7 +6,10 @@ the source, at module level or inside a function, read with ``ast``.
     world/         core only: the arena, physics, sensors, radio
     orchestrator/  anything: the experimenter (engines, observers, CLI)
 
-and the controllers import no zenoh, pymunk, rerun or numpy.
+and the controllers import no zenoh, pymunk, rerun or numpy. A run is built in
+one place (core/run_plan.py: opinions, leader, fault schedule, radio stream),
+the processes share their node code through core/ (not each other's files),
+and a handler reads a message through core/protocol.receive.
 """
 from __future__ import annotations
 
@@ -67,3 +70,69 @@ def test_the_check_sees_a_violation(tmp_path, monkeypatch):
     monkeypatch.setattr(__import__(__name__), "ROOT", str(tmp_path))
     with pytest.raises(AssertionError, match="core/x.py:2 imports orchestrator"):
         test_imports_follow_the_direction("core")
+
+
+def calls_in(path: str) -> list:
+    """(line, name) of every call of a plain or dotted name in the file."""
+    tree = ast.parse(open(path, encoding="utf-8").read(), path)
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            f = node.func
+            name = (f.id if isinstance(f, ast.Name)
+                    else f.attr if isinstance(f, ast.Attribute) else None)
+            if name:
+                out.append((node.lineno, name, node))
+    return out
+
+
+def all_modules():
+    for package in PACKAGES:
+        yield from modules_of(package)
+
+
+# what a run is made of, drawn from the seed: built by core/run_plan.py alone
+PLAN_PARTS = {"fault_schedule", "initial_opinions", "initial_leader"}
+
+
+def test_a_run_is_planned_in_one_place():
+    bad = []
+    for path in all_modules():
+        rel = os.path.relpath(path, ROOT)
+        if rel == os.path.join("core", "run_plan.py"):
+            continue
+        for line, name, node in calls_in(path):
+            radio = name == "derive_seed" and any(
+                isinstance(a, ast.Constant) and a.value == "radio" for a in node.args)
+            if name in PLAN_PARTS or radio:
+                bad.append(f"{rel}:{line} calls {name} (the run plan's: core/run_plan.py)")
+    assert not bad, "\n".join(bad)
+
+
+def test_the_processes_share_node_code_through_core():
+    bad = []
+    for path in all_modules():
+        rel = os.path.relpath(path, ROOT)
+        tree = ast.parse(open(path, encoding="utf-8").read(), path)
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.ImportFrom) and node.module in ("world.node", "agent.node",
+                                                                     "world.gate_node")
+                    and rel.startswith(("core", "agent", "world"))
+                    and os.path.basename(rel) != "__main__.py"):     # a process's entry
+                bad.append(f"{rel}:{node.lineno} imports {node.module}")
+    assert not bad, "\n".join(bad)
+
+
+def test_handlers_read_messages_through_receive():
+    """``decode`` of a subscriber's sample is written once (core/protocol.receive);
+    the other callers decode a query's reply (config, claims)."""
+    decoders = set()
+    for path in all_modules():
+        for line, name, node in calls_in(path):
+            f = node.func
+            if name == "decode" and (isinstance(f, ast.Name) or (
+                    isinstance(f.value, ast.Name) and f.value.id in ("P", "protocol"))):
+                decoders.add(os.path.relpath(path, ROOT))
+    assert decoders == {os.path.join(*p.split("/")) for p in (
+        "core/protocol.py", "core/node_main.py", "agent/identity.py",
+        "orchestrator/deployment/claims.py")}, decoders

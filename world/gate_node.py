@@ -26,24 +26,24 @@ import time
 import numpy as np
 
 from core import protocol as P
-from core.config import from_dict
-from core.faults import is_down
+from core.node_control import Control, Counters
 from core.node_main import node_parser, parse_conf, serve, undeclare_all
-from core.seeding import derive_seed
+from core.run_plan import RunPlan
 from core.zenoh_session import blocking_publisher
-from world.node import Control, Counters, schedule_of
 from world.rangegate import RangeGate
 
 
 class Membership:
-    """Which robots a tick expects: not down by the fault schedule, and not
-    gone (liveliness lost while not scheduled down, e.g. kill -9). A robot
+    """Which robots a tick expects: not down (the world's frame of the tick
+    says who is), and not gone (liveliness lost while not down, e.g.
+    kill -9). A robot
     returning from a scheduled absence (a respawn) is waited for, up to the
     deadline, until its liveliness token (declared after its subscribers)
     is back; the lock is the node's condition variable."""
 
-    def __init__(self, n: int, schedule: dict, cond: threading.Condition):
-        self.n, self.schedule, self.cond = n, schedule, cond
+    def __init__(self, n: int, cond: threading.Condition):
+        self.n, self.cond = n, cond
+        self.down = frozenset()   # the robots down at self.tick
         self.alive = set()
         self.gone = set()
         self.lost = []
@@ -60,18 +60,17 @@ class Membership:
             if sample.kind == sample.kind.DELETE:
                 self.alive.discard(rid)
                 self.lost.append({"id": rid, "tick": int(self.tick), "time": time.time()})
-                if not is_down(self.schedule, rid, int(self.tick)):
+                if rid not in self.down:
                     self.gone.add(rid)
             else:
                 self.alive.add(rid)
                 self.gone.discard(rid)
             self.cond.notify_all()
 
-    def expected(self, tick: int, deadline_s: float, stop) -> frozenset:
-        """Call with the lock held."""
-        self.tick = tick
-        want = [r for r in range(self.n)
-                if r not in self.gone and not is_down(self.schedule, r, tick)]
+    def expected(self, tick: int, down, deadline_s: float, stop) -> frozenset:
+        """``down``: the robots down at ``tick`` (its frame's). Call with the lock held."""
+        self.tick, self.down = tick, frozenset(down)
+        want = [r for r in range(self.n) if r not in self.gone and r not in self.down]
         end = time.monotonic() + deadline_s
         while not stop() and any(r not in self.alive for r in want):
             left = end - time.monotonic()
@@ -88,15 +87,15 @@ class GateNode:
     def __init__(self, session, run: str, config_msg: dict, hosts_router: bool = False):
         self.session, self.run = session, run
         self.hosts_router = hosts_router
-        self.cfg = cfg = from_dict(config_msg["config"])
-        self.n = cfg.robots
+        self.plan = RunPlan.of_message(config_msg)
+        self.cfg = self.plan.cfg
+        self.n = self.cfg.robots
         self.ids = list(range(self.n))
-        self.gate = RangeGate(self.ids, cfg.comm,
-                              np.random.default_rng(derive_seed(cfg.seed, "radio")))
+        self.gate = RangeGate.of_plan(self.plan)
         self.counters = Counters()
         self.cond = threading.Condition()
         self.control = Control(run, self.counters, self.cond)
-        self.members = Membership(self.n, schedule_of(config_msg), self.cond)
+        self.members = Membership(self.n, self.cond)
         self.frames = {}          # tick -> frame message (the world sends one per tick)
         self.tick = -1            # the tick whose outputs are collected
         self.expected = frozenset()
@@ -116,14 +115,9 @@ class GateNode:
 
     # -- callbacks (Zenoh's receiving thread) ----------------------------
     def on_frame(self, sample):
-        if P.has_wildcard(sample.key_expr):
-            self.counters.drop("wildcard")
-            return
-        try:
-            msg = P.decode(sample.payload.to_bytes(), "frame", self.run)
-            P.check_frame(msg, self.n)
-        except P.ProtocolError:
-            self.counters.drop("malformed")
+        msg = P.receive(sample, "frame", self.run, self.counters.drop,
+                        lambda m: P.check_frame(m, self.n))
+        if msg is None:
             return
         with self.cond:
             tick = msg["tick"]
@@ -136,16 +130,11 @@ class GateNode:
                 self.cond.notify_all()
 
     def on_out(self, sample):
-        if P.has_wildcard(sample.key_expr):
-            self.counters.drop("wildcard")
+        got = P.receive(sample, "out", self.run, self.counters.drop,
+                        lambda m: (m, *P.check_out_on(m, sample.key_expr)))
+        if got is None:
             return
-        try:
-            rid = P.robot_id_of(sample.key_expr)
-            msg = P.decode(sample.payload.to_bytes(), "out", self.run)
-            out = P.check_out(msg, rid)
-        except P.ProtocolError:
-            self.counters.drop("malformed")
-            return
+        msg, rid, out = got
         with self.cond:
             tick = msg["tick"]
             if tick != self.tick:
@@ -171,7 +160,7 @@ class GateNode:
         realtime = cfg.emulator.clock == "realtime"
         period = 1.0 / (cfg.tick_rate * cfg.emulator.speed)
         deadline_s = period if realtime else cfg.emulator.deadline_s
-        stall = cfg.emulator.deadline_s * 2 + 10.0
+        stall = self.plan.stall_s
         self.status_pub.put(P.encode("status", self.run, 0, kind="gate", status="ready"))
         while not self.control.started.is_set() and not stop.is_set():
             self.control.started.wait(0.1)
@@ -187,7 +176,7 @@ class GateNode:
                 frame = self.frames.pop(tick, None)
                 if frame is None:
                     break      # stopped, or the world is gone
-                expected = self.members.expected(tick, deadline_s,
+                expected = self.members.expected(tick, frame["down"], deadline_s,
                                                  lambda: self._stopped(stop, tick))
                 self.tick, self.expected, self.outs = tick, expected, {}
             if realtime:       # the tick's slot starts on the wall clock

@@ -15,63 +15,21 @@ import threading
 import time
 
 from core import protocol as P
-from core.config import from_dict
 from core.messages import Telemetry
+from core.node_control import Control, Counters
 from core.node_main import node_parser, parse_conf, serve, undeclare_all
+from core.run_plan import RunPlan
 from core.zenoh_session import blocking_publisher
 from world.stepper import WorldStepper
-
-
-class Counters:
-    """Messages a node dropped, by reason, and robot-ticks that came late."""
-
-    def __init__(self):
-        self.dropped = {}
-        self.late = 0
-
-    def drop(self, why: str):
-        self.dropped[why] = self.dropped.get(why, 0) + 1
-
-
-def schedule_of(config_msg):
-    """robot id -> list of (from_tick, to_tick) down intervals (faults)."""
-    return {int(k): [tuple(iv) for iv in v]
-            for k, v in (config_msg.get("down_schedule") or {}).items()}
-
-
-class Control:
-    """ctl start/stop as seen by a node (the orchestrator's only say in a run)."""
-
-    def __init__(self, run: str, counters: Counters, cond: threading.Condition):
-        self.run, self.counters, self.cond = run, counters, cond
-        self.started = threading.Event()
-        self.stop_tick = None
-
-    def on_ctl(self, sample):
-        if P.has_wildcard(sample.key_expr):
-            self.counters.drop("wildcard")
-            return
-        try:
-            msg = P.decode(sample.payload.to_bytes(), "ctl", self.run)
-        except P.ProtocolError:
-            self.counters.drop("malformed")
-            return
-        with self.cond:
-            if msg["op"] == "stop":
-                self.stop_tick = msg["tick"]
-            self.started.set()
-            self.cond.notify_all()
-
-    def stopped(self, stop: threading.Event, tick: int) -> bool:
-        return stop.is_set() or (self.stop_tick is not None and tick >= self.stop_tick)
 
 
 class WorldNode:
     def __init__(self, session, run: str, config_msg: dict):
         self.session, self.run = session, run
-        self.cfg = cfg = from_dict(config_msg["config"])
-        self.n = cfg.robots
-        self.stepper = WorldStepper.of_run(cfg, schedule_of(config_msg))
+        self.plan = RunPlan.of_message(config_msg)
+        self.cfg = self.plan.cfg
+        self.n = self.cfg.robots
+        self.stepper = WorldStepper.of_plan(self.plan)
         self.counters = Counters()
         self.cond = threading.Condition()
         self.control = Control(run, self.counters, self.cond)
@@ -87,14 +45,9 @@ class WorldNode:
         ]
 
     def on_commands(self, sample):
-        if P.has_wildcard(sample.key_expr):
-            self.counters.drop("wildcard")
-            return
-        try:
-            msg = P.decode(sample.payload.to_bytes(), "commands", self.run)
-            P.check_commands(msg, self.n)
-        except P.ProtocolError:
-            self.counters.drop("malformed")
+        msg = P.receive(sample, "commands", self.run, self.counters.drop,
+                        lambda m: P.check_commands(m, self.n))
+        if msg is None:
             return
         with self.cond:
             if msg["tick"] != self.tick or self.commands is not None:
@@ -120,7 +73,7 @@ class WorldNode:
         cfg = self.cfg
         # the gate paces the ticks (lock-step deadline or real-time slots);
         # here only a stall is waited out
-        stall = cfg.emulator.deadline_s * 2 + 10.0
+        stall = self.plan.stall_s
         self.status("ready")
         while not self.control.started.is_set() and not stop.is_set():
             self.control.started.wait(0.1)

@@ -147,6 +147,12 @@ class RangeGate:
         self._by_index = self.ids == _indices(len(self.ids))
         self._sent = None
 
+    @classmethod
+    def of_plan(cls, plan) -> "RangeGate":
+        """The run's range gate (core/run_plan.py), with its random stream: the
+        same in both engines."""
+        return cls(range(plan.robots), plan.cfg.comm, np.random.default_rng(plan.radio_seed))
+
     def send(self, tick: int, poses: np.ndarray, outboxes: dict, muted=frozenset(),
              pairs=None, pairs_range: float = 0.0) -> None:
         """``pairs``/``pairs_range``: the neighbour pairs of ``poses`` if known

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from operator import itemgetter
 
-from core.initial import initial_opinions
 from core.messages import Telemetry
 from core.params import ROLE_DOWN
 from world.world import World
@@ -39,8 +38,9 @@ class WorldStepper:
         self.last_opinion = list(opinions)
 
     @classmethod
-    def of_run(cls, cfg, down_schedule: dict) -> "WorldStepper":
-        return cls(World.of_run(cfg), down_schedule, initial_opinions(cfg.seed, cfg.robots))
+    def of_plan(cls, plan) -> "WorldStepper":
+        """The run's world (core/run_plan.py: its fault schedule and opinions)."""
+        return cls(World.of_run(plan.cfg), plan.down, plan.opinions)
 
     def _apply_faults(self, tick: int) -> None:
         changes = self._changes.get(tick)

@@ -8,7 +8,6 @@ from core.params import STRATEGIES  # noqa: F401  (the names make_controller tak
 from core.seeding import stream
 
 
-
 def make_controller(strategy: str, robot_id: int, params, root_seed: int,
                     opinion: int, leader_id=None, life: int = 0):
     """The same construction in the in-process engine and in a robot process.
@@ -21,3 +20,11 @@ def make_controller(strategy: str, robot_id: int, params, root_seed: int,
     if strategy == "distributed":
         return DistributedController(robot_id, params, rng, opinion)
     raise ValueError(f"unknown strategy {strategy!r}; expected one of {', '.join(STRATEGIES)}")
+
+
+def controller_of(plan, robot_id: int, life: int = 0):
+    """Robot ``robot_id``'s controller in a run (core/run_plan.py: its
+    initial opinion and leader); ``life`` as for make_controller."""
+    cfg = plan.cfg
+    return make_controller(cfg.strategy, robot_id, cfg.controller, cfg.seed,
+                           plan.opinions[robot_id], plan.leader_id, life=life)

@@ -63,7 +63,7 @@ def cmd_run(args) -> int:
 
     started = time.perf_counter()
 
-    def progress(tick, monitor, em):
+    def progress(tick, monitor):      # em: the emulator below
         wall = time.perf_counter() - started
         dm = monitor.dm_per_s[-1] if monitor.dm_per_s else 0
         share = monitor.white_dm_per_s[-1] if monitor.white_dm_per_s else None

@@ -59,3 +59,18 @@ class RunCredentials:
 
     def remove(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def child_env(credentials, external_router: bool, user, base=None) -> dict:
+    """A child process's environment (``base``: default ours): with the run's
+    ``credentials``, its own password only (``user`` None: no password at
+    all); with an external router, the caller's credentials (each child
+    finds its own line); with an unauthenticated embedded router, none: it
+    refuses a client that presents a user/password (zenoh 1.10)."""
+    base = dict(os.environ if base is None else base)
+    if credentials is not None:
+        return credentials.env_for(user, base)
+    if not external_router:
+        for name in ("SUBCDM_CREDENTIALS", "SUBCDM_PASSWORD"):
+            base.pop(name, None)
+    return base

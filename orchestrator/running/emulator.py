@@ -24,10 +24,9 @@ from core import protocol as P
 from core.messages import Telemetry
 from core.zenoh_session import (AGENT_ZENOH_RUNTIME, blocking_publisher, open_router,
                                 open_session)
-from orchestrator.running.credentials import RunCredentials
-from core.config import to_dict
-from orchestrator.running.inprocess import leader_of
-from core.faults import fault_schedule, is_down, longest_down_s
+from core.faults import is_down
+from core.run_plan import RunPlan
+from orchestrator.running.credentials import RunCredentials, child_env
 from orchestrator.running.fault_injection import FaultInjector
 from orchestrator.observing.run_observer import RunObserver
 from orchestrator.running.processes import ProcessGroup
@@ -45,7 +44,7 @@ def free_port() -> int:
 
 def agent_env(base=None) -> dict:
     """The robot processes' environment: ``base`` (default ours) with the
-    one-thread Zenoh runtime (agent/zenoh_session.py)."""
+    one-thread Zenoh runtime (core/zenoh_session.py)."""
     env = dict(os.environ if base is None else base)
     env.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
     return env
@@ -58,7 +57,7 @@ def new_run_id(cfg) -> str:
 class Emulator:
     def __init__(self, cfg, connect=None, run_id=None, trace_path=None, progress=None,
                  observers=(), log_dir=None, spawn_agents=True, router=None, secure=True):
-        """``progress(ticks, monitor, emulator)`` every 10 simulated s;
+        """``progress(ticks, monitor)`` every 10 simulated s (as the in-process engine's);
         ``observers``: callables (tick, poses, telemetry, monitor).
         ``secure`` (the default): the embedded router authenticates every
         process with per-run credentials and enforces the run's ACL
@@ -71,15 +70,14 @@ class Emulator:
         self.run_id = run_id or new_run_id(cfg)
         self.secure = secure and self.router != "external"
         self.credentials = RunCredentials(self.run_id, cfg.robots) if self.secure else None
-        self.observer = RunObserver(
-            cfg, trace_path, observers,
-            progress=(lambda ticks, monitor: progress(ticks, monitor, self)) if progress else None)
+        self.observer = RunObserver(cfg, trace_path, observers, progress)
         self.monitor, self.trace = self.observer.monitor, self.observer.trace
         self.observers = self.observer.observers   # the same list: appending adds one
         self.procs = ProcessGroup(log_dir)
         self.spawn_agents = spawn_agents
-        self.schedule = fault_schedule(cfg, leader_of(cfg))
-        self.down_schedule = self.schedule["down"]
+        self.plan = RunPlan.of(cfg)
+        self.schedule = self.plan.schedule
+        self.down_schedule = self.plan.down
         self.injector = FaultInjector(self.schedule, self._signal_agent, self._respawn, self.event)
         self.states = queue.Queue()
         self.statuses = {}
@@ -99,10 +97,7 @@ class Emulator:
 
     # -- Zenoh side ------------------------------------------------------
     def _open(self):
-        # A robot resumed after a freeze finds it has heard nothing from the
-        # router for as long as it was frozen; with the router's lease as long
-        # as the robots' it does not drop its session on waking.
-        lease = self.agent_lease_ms()
+        lease = self.plan.robot_lease_ms     # the router's as the robots' (core/run_plan.py)
         if self.router == "external":
             self.endpoint = self.connect
             # its Zenoh user on a shared router: $SUBCDM_USER, else "orchestrator"
@@ -121,9 +116,7 @@ class Emulator:
                                        c.dictionary if c else None,
                                        c.access_control() if c else None)
         run = self.run_id
-        self.config_payload = P.encode("config", run, 0, config=to_dict(self.cfg),
-                                       leader_id=leader_of(self.cfg),
-                                       down_schedule={str(k): v for k, v in self.down_schedule.items()})
+        self.config_payload = P.encode("config", run, 0, **self.plan.to_message())
         s = self.session
         self.ctl_pub = blocking_publisher(s, P.key(run, "ctl"))
         self.event_pub = blocking_publisher(s, P.key(run, "event"))
@@ -141,46 +134,33 @@ class Emulator:
     def _on_config_query(self, query):
         query.reply(query.key_expr, self.config_payload)
 
+    def _drop(self, why: str):
+        self.dropped += 1
+
     def _on_state(self, sample):
-        if P.has_wildcard(sample.key_expr):
-            self.dropped += 1
-            return
-        try:
-            msg = P.decode(sample.payload.to_bytes(), "state", self.run_id)
-            P.check_state(msg, self.cfg.robots)
-        except P.ProtocolError:
-            self.dropped += 1
-            return
-        self.states.put(msg)
+        msg = P.receive(sample, "state", self.run_id, self._drop,
+                        lambda m: P.check_state(m, self.cfg.robots))
+        if msg is not None:
+            self.states.put(msg)
 
     def _on_status(self, sample):
-        if P.has_wildcard(sample.key_expr):
-            self.dropped += 1
-            return
-        try:
-            msg = P.decode(sample.payload.to_bytes(), "status", self.run_id)
-        except P.ProtocolError:
-            self.dropped += 1
-            return
-        with self.lock:
-            self.statuses[msg["kind"]] = msg
+        msg = P.receive(sample, "status", self.run_id, self._drop)
+        if msg is not None:
+            with self.lock:
+                self.statuses[msg["kind"]] = msg
 
     def _on_agent_status(self, sample):
         """A robot process's report at the end: how many messages it dropped."""
-        if P.has_wildcard(sample.key_expr):
-            self.dropped += 1
-            return
-        try:
+        def robots_report(msg):
             rid = P.robot_id_of(sample.key_expr)
-            msg = P.decode(sample.payload.to_bytes(), "status", self.run_id)
-            if (msg["kind"] != "agent" or msg.get("id") != rid or type(msg.get("dropped")) is not int
-                    or not 0 <= rid < self.cfg.robots):
+            if (msg["kind"] != "agent" or msg.get("id") != rid
+                    or type(msg.get("dropped")) is not int or not 0 <= rid < self.cfg.robots):
                 raise P.ProtocolError("not a robot's report")
-        except P.ProtocolError:
-            self.dropped += 1
-            return
-        with self.lock:
-            self.agent_reports[rid] = msg["dropped"]
+            return rid, msg["dropped"]
+        report = P.receive(sample, "status", self.run_id, self._drop, robots_report)
+        if report is not None:
+            with self.lock:
+                self.agent_reports[report[0]] = report[1]
 
     def _on_alive(self, sample):
         parts = str(sample.key_expr).split("/")
@@ -214,28 +194,18 @@ class Emulator:
 
     # -- processes -------------------------------------------------------
     def child_env(self, user) -> dict:
-        """A child's environment: its own password only (embedded router;
-        ``user`` None: no password at all), or the caller's credentials (an
-        external router: each finds its own line)."""
-        base = dict(os.environ)
-        if self.credentials is not None:
-            return self.credentials.env_for(user, base)
-        if self.router != "external":
-            # an unauthenticated router refuses a client that presents a
-            # user/password (zenoh 1.10): the children must not use any
-            for name in ("SUBCDM_CREDENTIALS", "SUBCDM_PASSWORD"):
-                base.pop(name, None)
-        return base
+        """A child's environment (orchestrator/running/credentials.py child_env)."""
+        return child_env(self.credentials, self.router == "external", user)
 
     def _spawn_router_gate(self):
         """router = "gate": the gate process hosts the router, so it starts
         before this process opens its session (and the rest connect to it)."""
         self._t_spawn = time.perf_counter()
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        args = ["--mode", "router", "--run", self.run_id, "--lease-ms", str(self.agent_lease_ms())]
+        lease = self.plan.robot_lease_ms
+        args = ["--mode", "router", "--run", self.run_id, "--lease-ms", str(lease)]
         if self.credentials is not None:
-            args += ["--config", self.credentials.router_config_file(self.endpoint,
-                                                                     self.agent_lease_ms())]
+            args += ["--config", self.credentials.router_config_file(self.endpoint, lease)]
         else:
             args += ["--listen", self.endpoint]
         self.procs.spawn("gate", "world.gate_node", args, env=self.child_env("gate"))
@@ -252,19 +222,9 @@ class Emulator:
             for rid in range(self.cfg.robots):
                 self._spawn_agent(rid)
 
-    def agent_lease_ms(self) -> int:
-        """A frozen robot must keep its Zenoh session: its lease outlasts the
-        longest scheduled malfunction even at a slow lock-step pace (5 ticks/s)."""
-        down_s = longest_down_s(self.schedule, self.cfg.tick_rate)
-        if not down_s:
-            return self.cfg.emulator.lease_ms
-        wall = down_s * self.cfg.tick_rate / 5.0 if self.cfg.emulator.clock == "lockstep" \
-            else down_s / self.cfg.emulator.speed
-        return max(self.cfg.emulator.lease_ms, int((wall + 10.0) * 1000))
-
     def _spawn_agent(self, rid: int, life: int = 0):
         args = ["--connect", self.endpoint, "--run", self.run_id,
-                "--lease-ms", str(self.agent_lease_ms()), "--id", str(rid)]
+                "--lease-ms", str(self.plan.robot_lease_ms), "--id", str(rid)]
         if life:
             args += ["--life", str(life)]
         own = {"SUBCDM_PASSWORD": self.credentials.password(f"robot-{rid}")} \
@@ -334,64 +294,16 @@ class Emulator:
 
     # -- the run ---------------------------------------------------------
     def run(self) -> dict:
-        cfg = self.cfg
-        status = "complete"
-        error = None
+        status, error = "complete", None
         wall0 = time.perf_counter()
         old = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old[sig] = signal.signal(sig, lambda *_: self.stop_requested.set())
-        ticks = 0
         try:
-            if self.router == "gate":
-                self._spawn_router_gate()
-            self._open()
-            self._spawn()
-            self._wait_ready()
-            self.injector.on_tick(-1)       # faults due before the first tick
-            self.ctl_pub.put(P.encode("ctl", self.run_id, 0, op="start"))
-            self.event(0, "run started")
-            t_start = time.perf_counter()
-            self.timings["first_tick_s"] = None
-            stall = cfg.emulator.deadline_s * 2 + 10.0
-            last_seen = time.monotonic()
-            next_tick = 0
-            while next_tick < cfg.max_ticks:
-                if self.stop_requested.is_set():
-                    status = "interrupted"
-                    break
-                try:
-                    msg = self.states.get(timeout=0.1)
-                except queue.Empty:
-                    self._check_children()
-                    with self.lock:
-                        world_gone = not self.alive["world"] or not self.alive["gate"]
-                    if world_gone and time.monotonic() - last_seen > 2.0:
-                        raise EmulatorError("lost the world or range-gate process (liveliness)")
-                    if time.monotonic() - last_seen > stall:
-                        raise EmulatorError(f"no tick for {stall:.0f} s: the run stalled")
-                    continue
-                last_seen = time.monotonic()
-                tick = msg["tick"]
-                if tick != next_tick:          # the world sends each tick once, in order
-                    self.dropped += 1
-                    continue
-                if self.timings["first_tick_s"] is None:
-                    now = time.perf_counter()
-                    self.timings["first_tick_s"] = round(now - t_start, 3)
-                    # the whole start: spawning every process .. the first tick's state
-                    self.timings["spawn_to_first_tick_s"] = round(now - self._t_spawn, 3)
-                self._observe(msg)
-                next_tick = ticks = tick + 1
-                if self.monitor.done:
-                    self.event(tick, "decision reached")
-                    break
-            self._stopping()
-            self.ctl_pub.put(P.encode("ctl", self.run_id, ticks, op="stop"))
-            end = time.monotonic() + 1.0
-            while time.monotonic() < end and not self._all_reported():
-                time.sleep(0.02)
+            self._start()
+            status, ticks = self._ticks()
+            self._stop(ticks)
         except KeyboardInterrupt:
             status = "interrupted"
         except EmulatorError as exc:
@@ -406,7 +318,72 @@ class Emulator:
             except EmulatorError:
                 pass
             self._close()
-        wall = time.perf_counter() - wall0
+        return self.observer.result(engine="emulator", wall_time_s=time.perf_counter() - wall0,
+                                    status=status, extra=self._extra(error))
+
+    def _start(self):
+        """Every process up and ready, the faults due before the first tick, ctl start."""
+        if self.router == "gate":
+            self._spawn_router_gate()
+        self._open()
+        self._spawn()
+        self._wait_ready()
+        self.injector.on_tick(-1)       # faults due before the first tick
+        self.ctl_pub.put(P.encode("ctl", self.run_id, 0, op="start"))
+        self.event(0, "run started")
+
+    def _ticks(self):
+        """Observe the world's states in tick order until the decision, the
+        last tick or a stop; (status, ticks observed). EmulatorError when a
+        process is gone or the run stalls."""
+        cfg = self.cfg
+        t_start = time.perf_counter()
+        self.timings["first_tick_s"] = None
+        stall = self.plan.stall_s
+        last_seen = time.monotonic()
+        next_tick = ticks = 0
+        while next_tick < cfg.max_ticks:
+            if self.stop_requested.is_set():
+                return "interrupted", ticks
+            try:
+                msg = self.states.get(timeout=0.1)
+            except queue.Empty:
+                self._check_children()
+                with self.lock:
+                    world_gone = not self.alive["world"] or not self.alive["gate"]
+                if world_gone and time.monotonic() - last_seen > 2.0:
+                    raise EmulatorError("lost the world or range-gate process (liveliness)")
+                if time.monotonic() - last_seen > stall:
+                    raise EmulatorError(f"no tick for {stall:.0f} s: the run stalled")
+                continue
+            last_seen = time.monotonic()
+            tick = msg["tick"]
+            if tick != next_tick:          # the world sends each tick once, in order
+                self.dropped += 1
+                continue
+            if self.timings["first_tick_s"] is None:
+                now = time.perf_counter()
+                self.timings["first_tick_s"] = round(now - t_start, 3)
+                # the whole start: spawning every process .. the first tick's state
+                self.timings["spawn_to_first_tick_s"] = round(now - self._t_spawn, 3)
+            self._observe(msg)
+            next_tick = ticks = tick + 1
+            if self.monitor.done:
+                self.event(tick, "decision reached")
+                break
+        return "complete", ticks
+
+    def _stop(self, ticks: int):
+        """ctl stop, and a second for every process's final report."""
+        self._stopping()
+        self.ctl_pub.put(P.encode("ctl", self.run_id, ticks, op="stop"))
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end and not self._all_reported():
+            time.sleep(0.02)
+
+    def _extra(self, error) -> dict:
+        """The emulator's own keys of the result."""
+        cfg = self.cfg
         world_st = self.statuses.get("world", {})
         gate_st = self.statuses.get("gate", {})
         extra = {
@@ -429,8 +406,7 @@ class Emulator:
         }
         if error:
             extra["error"] = error
-        return self.observer.result(engine="emulator", wall_time_s=wall, status=status,
-                                    extra=extra)
+        return extra
 
     def _stopping(self):
         with self.lock:

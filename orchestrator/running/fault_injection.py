@@ -2,6 +2,7 @@
 (core/faults.py) - signals, crashes and respawns, timed by observed ticks."""
 from __future__ import annotations
 
+from core.run_plan import respawns_of
 
 RESUME_EARLY_TICKS = 10
 
@@ -19,7 +20,7 @@ class FaultInjector:
 
     def __init__(self, schedule: dict, signal_fn, respawn_fn, event_fn):
         import signal as _signal
-        self.actions = {}      # observed tick -> [(kind, rid)]
+        self.actions = {}      # observed tick -> [(kind, rid, life of a respawn)]
         for rid, ivs in schedule["down"].items():
             for a, b in ivs:
                 # an interval that starts with a crash is the crash's (a
@@ -29,15 +30,16 @@ class FaultInjector:
                     continue
                 # resumed a little before its return tick, still down by the
                 # schedule, so that its Zenoh link is surely live again by then
-                self.actions.setdefault(a - 1, []).append(("freeze", rid))
-                self.actions.setdefault(max(a, b - RESUME_EARLY_TICKS) - 1, []).append(("resume", rid))
+                self.actions.setdefault(a - 1, []).append(("freeze", rid, None))
+                resume = max(a, b - RESUME_EARLY_TICKS) - 1
+                self.actions.setdefault(resume, []).append(("resume", rid, None))
+        lives = {(rid, c): life for rid, c, _, life in respawns_of(schedule["crashes"])}
         for rid, c, back in schedule["crashes"]:
-            self.actions.setdefault(c - 1, []).append(("crash", rid))
+            self.actions.setdefault(c - 1, []).append(("crash", rid, None))
             if back is not None:
-                self.actions.setdefault(c - 1, []).append(("respawn", rid))
+                self.actions.setdefault(c - 1, []).append(("respawn", rid, lives[rid, c]))
         self.signal_fn, self.respawn_fn, self.event_fn = signal_fn, respawn_fn, event_fn
         self.sig = _signal
-        self.lives = {}
         self.done_until = -2
 
     def _signal(self, t: int, rid: int, sig, text: str):
@@ -53,7 +55,7 @@ class FaultInjector:
     def on_tick(self, tick: int):
         """Run every action due at or before the observed ``tick``."""
         for t in range(self.done_until + 1, tick + 1):
-            for kind, rid in self.actions.get(t, ()):
+            for kind, rid, life in self.actions.get(t, ()):
                 if kind == "freeze":
                     self._signal(t, rid, self.sig.SIGSTOP, f"robot {rid} down (frozen, SIGSTOP)")
                 elif kind == "resume":
@@ -61,7 +63,6 @@ class FaultInjector:
                 elif kind == "crash":
                     self._signal(t, rid, self.sig.SIGKILL, f"robot {rid} crashed (SIGKILL)")
                 elif kind == "respawn":
-                    life = self.lives[rid] = self.lives.get(rid, 0) + 1
                     self.respawn_fn(rid, life)
                     self.event_fn(t + 1, f"robot {rid} respawned (life {life})")
         self.done_until = max(self.done_until, tick)

@@ -18,10 +18,8 @@ import gc
 import time
 from contextlib import contextmanager
 
-from agent.controllers import make_controller
-from core.faults import fault_schedule
-from core.initial import initial_leader, initial_opinions
-from core.seeding import derive_seed
+from agent.controllers import controller_of
+from core.run_plan import RunPlan
 from orchestrator.observing.run_observer import RunObserver
 from world.rangegate import RangeGate
 from world.stepper import WorldStepper
@@ -59,63 +57,31 @@ def quiet_gc(threshold: int = 10000):
         gc.unfreeze()
 
 
-def leader_of(cfg):
-    """The initial leader, or None (not leader-based, or elected from the start)."""
-    if cfg.strategy != "leader" or cfg.controller.leader.election == "start":
-        return None
-    return cfg.leader_id if cfg.leader_id is not None else initial_leader(cfg.seed, cfg.robots)
-
-
-def make_controllers(cfg) -> list:
-    ops = initial_opinions(cfg.seed, cfg.robots)
-    leader = leader_of(cfg)
-    return [make_controller(cfg.strategy, rid, cfg.controller, cfg.seed, ops[rid], leader)
-            for rid in range(cfg.robots)]
-
-
-def radio_of(cfg) -> RangeGate:
-    """The run's range gate, with its random stream (the same in both engines)."""
-    import numpy as np
-    return RangeGate(range(cfg.robots), cfg.comm,
-                     np.random.default_rng(derive_seed(cfg.seed, "radio")))
-
-
 class InProcessEngine:
     def __init__(self, cfg, trace_path=None, progress=None, observers=()):
         """``progress(ticks, monitor)`` every 10 simulated s; ``observers``:
         callables (tick, poses, telemetry, monitor) after every tick."""
         self.cfg = cfg
-        self.schedule = fault_schedule(cfg, leader_of(cfg))
-        self.stepper = WorldStepper.of_run(cfg, self.schedule["down"])
+        self.plan = plan = RunPlan.of(cfg)
+        self.schedule = plan.schedule
+        self.stepper = WorldStepper.of_plan(plan)
         self.world = self.stepper.world
         self.ids = self.world.ids
-        self.gate = radio_of(cfg)
-        self.controllers = make_controllers(cfg)
+        self.gate = RangeGate.of_plan(plan)
+        self.controllers = [controller_of(plan, rid) for rid in range(cfg.robots)]
         self.observer = RunObserver(cfg, trace_path, observers, progress)
         self.monitor, self.trace = self.observer.monitor, self.observer.trace
         self.observers = self.observer.observers   # the same list: appending adds one
-        self._respawn = {}       # tick -> robots that come back with a fresh controller
-        for rid, _, back in self.schedule["crashes"]:
-            if back is not None:
-                self._respawn.setdefault(back, []).append(rid)
-        self.lives = {}
         self.tick = 0
-
-    def _respawn_due(self, tick: int):
-        """A crashed robot that comes back gets a fresh controller (its own stream)."""
-        ops = initial_opinions(self.cfg.seed, self.cfg.robots)
-        for rid in self._respawn[tick]:
-            life = self.lives[rid] = self.lives.get(rid, 0) + 1
-            self.controllers[rid] = make_controller(self.cfg.strategy, rid, self.cfg.controller,
-                                                    self.cfg.seed, ops[rid], leader_of(self.cfg),
-                                                    life=life)
 
     def step(self) -> bool:
         """Run one tick; True once the run's decision is reached."""
         tick = self.tick
         poses, senses, down = self.stepper.begin(tick)
-        if tick in self._respawn:
-            self._respawn_due(tick)
+        respawns = self.plan.respawn_at.get(tick)
+        if respawns:    # a crashed robot comes back with a fresh controller (its own stream)
+            for rid, life in respawns:
+                self.controllers[rid] = controller_of(self.plan, rid, life=life)
         get = self.gate.deliver(tick).get
         if down:
             outs = [None if rid in down else ctrl.step(sense, get(rid, ()))
