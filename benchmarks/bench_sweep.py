@@ -4,7 +4,7 @@ paper's 100 repetitions.
 
     python benchmarks/bench_sweep.py                 # 8 x 3 x 2 reps, 100 robots
     python benchmarks/bench_sweep.py --reps 20       # the full benchmark sweep
-    python benchmarks/bench_sweep.py --reps 3 --out docs/results/sweep.jsonl --coverage
+    python benchmarks/bench_sweep.py --reps 3 --out results/sweep.jsonl --coverage
 
 The sweep is resumable: rerunning with a larger --reps and the same --out runs
 only the new repetitions and times those. The estimate scales the measured wall

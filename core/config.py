@@ -147,7 +147,7 @@ POSITIVE = {"max_time", "arena.size", "arena.tile", "body.diameter", "body.mass"
 # 250 ms crawled (440 late robot-ticks in 118 ticks), 100 ms lost the world
 # within 3 s, 1 ms never started; 500 ms ran clean with 20 and 100 robots.
 INT_MIN = {"emulator.lease_ms": 500}
-S_LIMIT = 32767          # the trace stores s as int16 (orchestrator/trace.py)
+S_LIMIT = 32767          # the trace stores s as int16 (orchestrator/observing/trace.py)
 MAX_TILES = 10_000_000   # the floor holds 9 bytes a tile (and the recorder an image of it)
 
 

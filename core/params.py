@@ -5,7 +5,8 @@ Controller sections (walk, dmvd, leader, distributed) and world sections
 
 Times are in seconds, as in the paper; controllers convert them to ticks with
 ``tick_rate``. Defaults are the paper's values; ``REFERENCE_CODE`` holds the
-values of the authors' ARGoS controllers (shared/design/reference-notes.md).
+values of the authors' ARGoS controllers (README.md, "Configuration": what the
+``reference-code`` profile changes).
 """
 from __future__ import annotations
 

@@ -62,19 +62,61 @@ KEYS = {
     "event": ("orchestrator", ("recorder",)),
 }
 
-# The one-letter keys of the controllers' broadcast payloads (agent/controllers/).
+# The one-letter keys of the controllers' broadcast payloads (agent/controllers/),
+# as they are sent (tests/test_wire_contract.py collects them from real runs of
+# every strategy and checks them against this table and BROADCAST_SHAPES).
 BROADCAST_FIELDS = {
     "o": "opinion (0 black, 1 white) of a robot disseminating",
-    "d": "1: the sender is disseminating (DMVD)",
+    "d": "the sender is disseminating (DMVD): 1, or (distributed) the number of its "
+         "dissemination bout, so that a listener counts a bout once",
     "m": "distributed: 1 if the sender is a decision-making member, 0 a relay",
     "r": "distributed: a relay's table, [[id, opinion, age], ...]",
-    "L": "leader-based: the leader's id the sender's route leads to",
-    "h": "leader-based: the sender's hop count to that leader",
+    "L": "leader-based: the id of the leader whose heartbeat the sender has",
+    "b": "leader-based: age (ticks) of the freshest heartbeat of that leader the sender has",
+    "h": "leader-based: the sender's hop count to that leader (0: the leader)",
     "a": "leader-based: age (ticks) of the leader's information behind the route",
     "s": "leader-based: the subset parameter s the sender knows",
-    "T": "leader-based: the leader's term",
-    "E": "leader-based: an election candidate [term, id] the sender supports",
+    "E": "leader-based election: [id, age] of the best candidate the sender knows "
+         "(the highest id) and the age (ticks) of that news",
 }
+
+
+def _count(x) -> bool:
+    return type(x) is int and x >= 0
+
+
+def _bit(x) -> bool:
+    return type(x) is int and x in (0, 1)
+
+
+# key -> (shape, check of a value as JSON gives it back)
+BROADCAST_SHAPES = {
+    "o": ("0 or 1", _bit),
+    "d": ("an integer >= 0", _count),
+    "m": ("0 or 1", _bit),
+    "r": ("[[id, 0 or 1, age >= 0], ...]",
+          lambda r: type(r) is list and all(type(e) is list and len(e) == 3 and _count(e[0])
+                                            and _bit(e[1]) and _count(e[2]) for e in r)),
+    "L": ("a robot id", _count),
+    "b": ("an integer >= 0", _count),
+    "h": ("an integer >= 0", _count),
+    "a": ("an integer >= 0", _count),
+    "s": ("an integer >= 1", lambda s: type(s) is int and 1 <= s <= S_MAX),
+    "E": ("[id, age >= 0]", lambda e: type(e) is list and len(e) == 2 and all(map(_count, e))),
+}
+
+
+def broadcast_problems(payload: dict) -> list:
+    """What in a broadcast payload (as JSON gives it back) is not in the
+    contract: unknown keys, values of the wrong shape. The gate carries
+    payloads unchecked (a robot's own business); the tests use this."""
+    out = []
+    for k, v in payload.items():
+        if k not in BROADCAST_SHAPES:
+            out.append(f"{k!r} is not in BROADCAST_FIELDS")
+        elif not BROADCAST_SHAPES[k][1](v):
+            out.append(f"{k!r} = {v!r} is not {BROADCAST_SHAPES[k][0]}")
+    return out
 
 
 class ProtocolError(ValueError):

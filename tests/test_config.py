@@ -53,7 +53,7 @@ def test_reference_code_profile_changes_the_documented_values(tmp_path):
                 parse("--profile", "reference-code")):
         assert cfg.profile == "reference-code"
         d, lp, dp = cfg.controller.dmvd, cfg.controller.leader, cfg.controller.distributed
-        # shared/design/reference-notes.md
+        # core/params.py REFERENCE_CODE (README.md, "Configuration")
         assert d.voter_rule == "two-neighbours" and d.quality_floor is True
         assert lp.leader_hop == 1            # the code counts the leader as hop 1
         assert lp.collect_while_disseminating is True
