@@ -37,23 +37,19 @@ def _order_by(first: np.ndarray, second: np.ndarray, lo: int, span: int) -> np.n
 
 
 def route(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommParams,
-          rng: np.random.Generator, muted=frozenset()) -> dict:
+          rng: np.random.Generator, muted=frozenset(), pairs=None,
+          pairs_range: float = 0.0, by_index=None) -> dict:
     """``ids[k]`` is the robot whose pose is ``poses[k]`` = (x, y, theta) at the
     tick of sending; ``outboxes`` maps sender id to payload (absent or None:
     silent). Returns receiver id -> list of Received, sorted by sender id, for
-    every robot in ``ids`` that is not muted."""
-    return route_with_pairs(send_tick, ids, poses, outboxes, comm, rng, muted)
+    every robot in ``ids`` that is not muted.
 
-
-def route_with_pairs(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommParams,
-                     rng: np.random.Generator, muted=frozenset(), pairs=None,
-                     pairs_range: float = 0.0, by_index=None) -> dict:
-    """``route``, optionally with the neighbour pairs of ``poses`` already
-    known: ``pairs`` = (a, b, d) as ``pairs_within(poses[:, :2], pairs_range)``
-    gives them (in any order), with pairs_range >= comm.range (the in-process
-    engine reuses the World's, computed for the proximity sensors). Same
-    result as ``route``: deliveries are put in order here. ``by_index``:
-    whether ``ids`` is 0..n-1, if the caller knows (else it is checked)."""
+    Optionally with the neighbour pairs of ``poses`` already known: ``pairs``
+    = (a, b, d) as ``pairs_within(poses[:, :2], pairs_range)`` gives them (in
+    any order), with pairs_range >= comm.range (the in-process engine reuses
+    the World's, computed for the proximity sensors); the result is the same
+    without: deliveries are put in order here. ``by_index``: whether ``ids``
+    is 0..n-1, if the caller knows (else it is checked)."""
     if muted:
         inboxes = {rid: [] for rid in ids if rid not in muted}
     else:
@@ -156,7 +152,7 @@ class RangeGate:
     def send(self, tick: int, poses: np.ndarray, outboxes: dict, muted=frozenset(),
              pairs=None, pairs_range: float = 0.0) -> None:
         """``pairs``/``pairs_range``: the neighbour pairs of ``poses`` if known
-        (as ``route_with_pairs`` takes them); the result is the same without."""
+        (as ``route`` takes them); the result is the same without."""
         self._sent = (tick, poses, outboxes, muted, pairs, pairs_range)
 
     @property
@@ -170,5 +166,5 @@ class RangeGate:
         if sent is None or sent[0] != tick - 1:
             return {}
         t, poses, outboxes, muted, pairs, pairs_range = sent
-        return route_with_pairs(t, self.ids, poses, outboxes, self.comm, self.rng, muted,
-                                pairs, pairs_range, self._by_index)
+        return route(t, self.ids, poses, outboxes, self.comm, self.rng, muted,
+                     pairs, pairs_range, self._by_index)

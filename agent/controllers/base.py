@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from functools import partial
 
-from agent.controllers.dmvd import Dmvd, ground_colour
+from agent.controllers.dmvd import Dmvd
 from agent.controllers.walk import RandomWalk
 from core.messages import Output, Telemetry
 from core.params import ControllerParams
@@ -35,9 +35,6 @@ class Controller:
     @property
     def opinion(self) -> int:
         return self.dmvd.opinion
-
-    def colour(self, sense) -> int:
-        return ground_colour(sense.ground, self.rng)
 
     def step(self, sense, inbox):  # pragma: no cover - interface
         raise NotImplementedError

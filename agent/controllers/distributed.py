@@ -186,7 +186,7 @@ class DistributedController(Controller):
                 self.relay.entries = {}
         if self.member:
             dmvd = self.dmvd
-            colour = ground_colour(sense.ground, self.rng)   # = self.colour(sense), inlined
+            colour = ground_colour(sense.ground, self.rng)
             # DMVD listens only while disseminating; building the list of
             # everything heard is skipped while it explores.
             if dmvd.state == DISSEMINATE:

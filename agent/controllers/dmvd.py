@@ -71,10 +71,13 @@ class Dmvd:
                 return True
             return False
         if self._two:
+            # the last two distinct neighbours heard, the latest last
             for rid, op in neighbours:
-                self.hear(rid, op)
+                pairs = [x for x in self.last_two if x[0] != rid]
+                pairs.append((rid, op))
+                self.last_two = pairs[-2:]
         else:
-            heard = self.heard       # ``hear`` inlined: once per message per tick
+            heard = self.heard       # every neighbour heard: its latest opinion
             for rid, op in neighbours:
                 heard[rid] = op
         if self.remaining <= 0:
@@ -83,17 +86,9 @@ class Dmvd:
             return False
         return True
 
-    def hear(self, rid: int, op: int):
-        if self.p.voter_rule == "two-neighbours":
-            pairs = [x for x in self.last_two if x[0] != rid]
-            pairs.append((rid, op))
-            self.last_two = pairs[-2:]
-        else:
-            self.heard[rid] = op
-
     def vote(self):
         """Voter model at the end of dissemination."""
-        if self.p.voter_rule == "two-neighbours":
+        if self._two:
             if len(self.last_two) == 2:
                 choice = self.rng.randrange(3)
                 if choice < 2:

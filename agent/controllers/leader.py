@@ -257,7 +257,7 @@ class LeaderController(Controller):
             # (before this tick's DMVD step, as the authors' code reads its
             # packets before it updates its state)
             collecting = not self.lp.collect_while_disseminating or dmvd.state == DISSEMINATE
-            diss = dmvd.step(ground_colour(sense.ground, self.rng), heard)   # = self.colour(sense)
+            diss = dmvd.step(ground_colour(sense.ground, self.rng), heard)
             if self.evaluation is not None:
                 self.evaluation.step(self.dmvd.opinion, heard if collecting else ())
                 self.s = self.evaluation.s

@@ -10,7 +10,7 @@ from core.params import ROLE_DM
 class SwarmController(Controller):
     def step(self, sense, inbox) -> Output:
         dmvd = self.dmvd
-        colour = ground_colour(sense.ground, self.rng)   # = self.colour(sense), inlined
+        colour = ground_colour(sense.ground, self.rng)
         # DMVD listens only while disseminating: no need to scan the inbox
         # while it explores
         diss = dmvd.step(colour, disseminated(inbox) if dmvd.state == DISSEMINATE else ())
