@@ -86,7 +86,7 @@ def child(args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         rec = None
         if args.record:
-            from orchestrator.observing.rerun_log import RerunStream
+            from orchestrator.observing.rerun_sinks import RerunStream
             rec = RerunStream(cfg, args.engine, rrd_path=os.path.join(tmp, "run.rrd"),
                             links=args.links)
         clock = Clock()

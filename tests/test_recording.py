@@ -18,7 +18,8 @@ from orchestrator.cli import main as cli_main
 from orchestrator.running.emulator import Emulator
 from orchestrator.running.inprocess import InProcessEngine
 from orchestrator.observing.detectors import RunMonitor
-from orchestrator.observing.rerun_log import RerunLogger, RerunStream, floor_of, recording_id
+from orchestrator.observing.rerun_draw import floor_of, recording_id
+from orchestrator.observing.rerun_sinks import RerunStream
 from world.world import World
 
 from conftest import cfg_for
@@ -210,6 +211,7 @@ def test_events_from_telemetry_changes(tmp_path):
 
 
 # -- the emulator: fed over Zenoh, recorded by the orchestrator ------------------
+@pytest.mark.slow
 def test_emulator_run_with_recording(tmp_path):
     cfg = cfg_for("distributed", robots=20, max_time=20.0)
     reference = InProcessEngine(cfg).run()
