@@ -62,19 +62,61 @@ KEYS = {
     "event": ("orchestrator", ("recorder",)),
 }
 
-# The one-letter keys of the controllers' broadcast payloads (agent/controllers/).
+# The one-letter keys of the controllers' broadcast payloads (agent/controllers/),
+# as they are sent (tests/test_wire_contract.py collects them from real runs of
+# every strategy and checks them against this table and BROADCAST_SHAPES).
 BROADCAST_FIELDS = {
     "o": "opinion (0 black, 1 white) of a robot disseminating",
-    "d": "1: the sender is disseminating (DMVD)",
+    "d": "the sender is disseminating (DMVD): 1, or (distributed) the number of its "
+         "dissemination bout, so that a listener counts a bout once",
     "m": "distributed: 1 if the sender is a decision-making member, 0 a relay",
     "r": "distributed: a relay's table, [[id, opinion, age], ...]",
-    "L": "leader-based: the leader's id the sender's route leads to",
-    "h": "leader-based: the sender's hop count to that leader",
+    "L": "leader-based: the id of the leader whose heartbeat the sender has",
+    "b": "leader-based: age (ticks) of the freshest heartbeat of that leader the sender has",
+    "h": "leader-based: the sender's hop count to that leader (0: the leader)",
     "a": "leader-based: age (ticks) of the leader's information behind the route",
     "s": "leader-based: the subset parameter s the sender knows",
-    "T": "leader-based: the leader's term",
-    "E": "leader-based: an election candidate [term, id] the sender supports",
+    "E": "leader-based election: [id, age] of the best candidate the sender knows "
+         "(the highest id) and the age (ticks) of that news",
 }
+
+
+def _count(x) -> bool:
+    return type(x) is int and x >= 0
+
+
+def _bit(x) -> bool:
+    return type(x) is int and x in (0, 1)
+
+
+# key -> (shape, check of a value as JSON gives it back)
+BROADCAST_SHAPES = {
+    "o": ("0 or 1", _bit),
+    "d": ("an integer >= 0", _count),
+    "m": ("0 or 1", _bit),
+    "r": ("[[id, 0 or 1, age >= 0], ...]",
+          lambda r: type(r) is list and all(type(e) is list and len(e) == 3 and _count(e[0])
+                                            and _bit(e[1]) and _count(e[2]) for e in r)),
+    "L": ("a robot id", _count),
+    "b": ("an integer >= 0", _count),
+    "h": ("an integer >= 0", _count),
+    "a": ("an integer >= 0", _count),
+    "s": ("an integer >= 1", lambda s: type(s) is int and 1 <= s <= S_MAX),
+    "E": ("[id, age >= 0]", lambda e: type(e) is list and len(e) == 2 and all(map(_count, e))),
+}
+
+
+def broadcast_problems(payload: dict) -> list:
+    """What in a broadcast payload (as JSON gives it back) is not in the
+    contract: unknown keys, values of the wrong shape. The gate carries
+    payloads unchecked (a robot's own business); the tests use this."""
+    out = []
+    for k, v in payload.items():
+        if k not in BROADCAST_SHAPES:
+            out.append(f"{k!r} is not in BROADCAST_FIELDS")
+        elif not BROADCAST_SHAPES[k][1](v):
+            out.append(f"{k!r} = {v!r} is not {BROADCAST_SHAPES[k][0]}")
+    return out
 
 
 class ProtocolError(ValueError):
@@ -114,6 +156,23 @@ def robot_id_of(key_expr: str) -> int:
         return int(parts[parts.index("robot") + 1])
     except (ValueError, IndexError):
         raise ProtocolError(f"no robot id in key {key_expr}") from None
+
+
+def receive(sample, mtype: str, run: str, drop, check=None):
+    """The start of every handler: a Zenoh sample -> its checked message, or
+    None after ``drop(reason)``: "wildcard" (a key with a wildcard, see
+    ``has_wildcard``) or "malformed" (``decode`` or ``check`` raised a
+    ProtocolError). ``check(msg)``: the type's own check (check_in, ...);
+    what it returns is returned instead of the message."""
+    if has_wildcard(sample.key_expr):
+        drop("wildcard")
+        return None
+    try:
+        msg = decode(sample.payload.to_bytes(), mtype, run)
+        return msg if check is None else check(msg)
+    except ProtocolError:
+        drop("malformed")
+        return None
 
 
 def encode(mtype: str, run: str, tick: int, **body) -> bytes:
@@ -214,6 +273,13 @@ def check_out(msg: dict, robot_id: int):
     return (float(w[0]), float(w[1])), tel, b
 
 
+def check_out_on(msg: dict, key_expr):
+    """``check_out`` of an output that came on ``key_expr``: (the robot id
+    of the key, the output)."""
+    rid = robot_id_of(key_expr)
+    return rid, check_out(msg, rid)
+
+
 def _telemetry(tel) -> bool:
     """[opinion, role, s, alpha, final] with values the trace and monitor take."""
     return (type(tel) is list and len(tel) == 5 and _int(tel[0]) and tel[0] in (0, 1)
@@ -230,7 +296,7 @@ def _poses(poses, n: int) -> bool:
     return len(poses) == 3 * n and all(map(_number, poses))
 
 
-def check_frame(msg: dict, n: int) -> None:
+def check_frame(msg: dict, n: int) -> dict:
     """A world frame of n robots: poses, every robot's ground readings, the
     proximity rows that see something as [robot, row], the robots down."""
     if not _poses(msg["poses"], n):
@@ -243,9 +309,10 @@ def check_frame(msg: dict, n: int) -> None:
             raise ProtocolError("frame: p items must be [robot, 24 readings]")
     if not _ids(msg["down"], n):
         raise ProtocolError("frame: down must be robot ids")
+    return msg
 
 
-def check_commands(msg: dict, n: int) -> None:
+def check_commands(msg: dict, n: int) -> dict:
     """The gate's batch of one tick: per robot a wheel command and its
     telemetry, or null for a robot that sent none (down, late, gone)."""
     w, tel = msg["w"], msg["tel"]
@@ -259,9 +326,10 @@ def check_commands(msg: dict, n: int) -> None:
             raise ProtocolError("commands: bad wheel command or telemetry")
     if not _ids(msg["late"], n):
         raise ProtocolError("commands: late must be robot ids")
+    return msg
 
 
-def check_state(msg: dict, n: int) -> None:
+def check_state(msg: dict, n: int) -> dict:
     """A world state of n robots: poses, one telemetry per robot, late robot ids."""
     if not _poses(msg["poses"], n):
         raise ProtocolError(f"state: expected {3 * n} pose numbers")
@@ -269,6 +337,7 @@ def check_state(msg: dict, n: int) -> None:
         raise ProtocolError(f"state: expected {n} telemetry lists")
     if not _ids(msg["late"], n):
         raise ProtocolError("state: late must be robot ids")
+    return msg
 
 
 def inbox_items(items) -> list:
