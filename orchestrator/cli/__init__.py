@@ -1,9 +1,5 @@
-"""``subcdm``: the orchestrator's command line.
-
-One module per subcommand (simulate, run, sweep, report) turns its flags into
-plain values (a Config, recording options, a sweep spec) and calls library
-code that never sees argparse and leaves the environment alone.
-"""
+"""``subcdm``: the orchestrator's command line (one module per subcommand:
+flags in, plain values out to library code that never sees argparse)."""
 from __future__ import annotations
 
 import argparse
@@ -23,12 +19,35 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+DESCRIPTION = """\
+SubCDM swarm emulator: collective decision-making (which floor colour dominates)
+by a swarm of foot-bot-like robots, with the SubCDM subset strategies (leader,
+distributed) or the whole swarm running DMVD. `run` starts every robot as its
+own OS process over Zenoh; `simulate` runs the same controllers in one process;
+`sweep` and `report` run the paper's experiments and check its claims.
+Each run writes results/<run>.json and a Rerun recording results/<run>.rrd."""
+
+EXAMPLES = """\
+examples:
+  subcdm run --strategy distributed --black 0.44          # 100 robot processes
+  rerun results/distributed-b0.44-n100-s7.rrd              # watch the recording
+  subcdm run --strategy leader --scenario faulty-robots    # a robustness scenario
+  subcdm simulate --strategy swarm --black 0.46 --seed 3   # in-process, fast
+  subcdm sweep sweeps/paper-ratio.toml --reps 20 --out results/ratio.jsonl
+  subcdm report results/ratio.jsonl --out report/
+each subcommand: subcdm COMMAND --help"""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="subcdm", description=__doc__)
+    p = argparse.ArgumentParser(prog="subcdm", description=DESCRIPTION, epilog=EXAMPLES,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
     from orchestrator.cli import report, run, simulate, sweep
     simulate.register(sub)
-    sc = sub.add_parser("scenarios", help="list the built-in robustness scenarios")
+    sc = sub.add_parser("scenarios", help="list the built-in robustness scenarios",
+                        description="The built-in robustness scenarios (use one with "
+                                    "--scenario NAME on run, simulate and sweep).",
+                        epilog="example: subcdm scenarios; subcdm simulate --scenario noise-20")
     sc.set_defaults(func=cmd_scenarios)
     sweep.register(sub)
     report.register(sub)

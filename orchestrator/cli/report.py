@@ -2,6 +2,8 @@
 sweep results (orchestrator/reports/figures.py, fidelity.py)."""
 from __future__ import annotations
 
+import argparse
+
 from orchestrator.reports.figures import FIGURES, write_report
 
 
@@ -30,7 +32,14 @@ def cmd_report(args) -> int:
 
 
 def register(sub):
-    p = sub.add_parser("report", help="the paper's figures (PNG) and a markdown table from sweep results")
+    p = sub.add_parser(
+        "report", help="the paper's figures (PNG) and a markdown table from sweep results",
+        description="The paper's figures (PNG), report.md and fidelity.md (each of the paper's "
+                    "claims, baseline and robustness, with the measured figure and a verdict) "
+                    "from the rows of one or more sweep stores.",
+        epilog="examples:\n  subcdm report results/ratio.jsonl --out report/\n"
+               "  subcdm report docs/sweep/*.jsonl.gz --out docs/sweep/paper --readme README.md",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("results", nargs="+", help="results JSONL file(s) written by `subcdm sweep`")
     p.add_argument("--out", default="report", help="output directory (default: report/)")
     p.add_argument("--figures", help=f"only these figures, comma separated: {', '.join(FIGURES)}")

@@ -1,6 +1,8 @@
 """``subcdm run``: the emulator, one OS process per robot over Zenoh."""
 from __future__ import annotations
 
+import argparse
+
 import os
 import sys
 import time
@@ -88,7 +90,16 @@ def cmd_run(args) -> int:
 
 
 def register(sub):
-    p = sub.add_parser("run", help="run the emulator: one OS process per robot over Zenoh")
+    p = sub.add_parser(
+        "run", help="run the emulator: one OS process per robot over Zenoh",
+        description="The emulator: a world process (pymunk, tiles), a range gate (1 m radio) "
+                    "and one OS process per robot, talking only over Zenoh (embedded, "
+                    "authenticated router unless --connect). Lock-step by default (same trace "
+                    "as `simulate`), or --clock realtime. Writes results/<run>.json and .rrd.",
+        epilog="examples:\n  subcdm run --strategy distributed --black 0.44\n"
+               "  subcdm run --strategy leader --scenario faulty-robots --seed 7 --spawn\n"
+               "  subcdm run --clock realtime --speed 2 --robots 50",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_flags(p)
     p.add_argument("--clock", choices=("lockstep", "realtime"))
     p.add_argument("--speed", type=float, help="realtime clock: multiple of 10 ticks/s")

@@ -79,7 +79,14 @@ def print_summary(result, path):
           f"time: {result['decision_time_s']} s  DM robots (steady): {result['dm_robots_steady']}  "
           f"simulated: {result['sim_time_s']} s in {result['wall_time_s']} s wall  "
           f"[{result['status']}]")
-    print(path)
+    rrd = result.get("recording")
+    if rrd:
+        # the viewer that ships with rerun-sdk, next to this interpreter
+        viewer = os.path.join(os.path.dirname(sys.executable), "rerun")
+        rel = os.path.relpath(rrd)
+        print(f"open the recording: {viewer if os.path.exists(viewer) else 'rerun'} "
+              f"{rrd if rel.startswith('..') else rel}")
+    print(path)             # the last line: scripts read the result's path from it
 
 
 def save_result(result, name: str, out_dir: str, recording) -> None:

@@ -2,6 +2,8 @@
 gate in one process)."""
 from __future__ import annotations
 
+import argparse
+
 import os
 import time
 
@@ -35,6 +37,13 @@ def cmd_simulate(args) -> int:
 
 
 def register(sub):
-    p = sub.add_parser("simulate", help="run the experiment in one process (fast sweeps)")
+    p = sub.add_parser(
+        "simulate", help="run the experiment in one process (fast sweeps)",
+        description="The in-process engine: the same controllers, world and range gate as "
+                    "`run`, in one process (about 100x real time at 100 robots). Writes "
+                    "results/<run>.json and .rrd.",
+        epilog="examples:\n  subcdm simulate --strategy leader --black 0.44 --seed 7\n"
+               "  subcdm simulate --strategy distributed --scenario comm-reduced --trace",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_flags(p)
     p.set_defaults(func=cmd_simulate)

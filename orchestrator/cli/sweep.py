@@ -1,6 +1,7 @@
 """``subcdm sweep``: the flags, turned into a SweepSpec (orchestrator/experiments/sweep_spec.py)."""
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
@@ -60,8 +61,14 @@ def cmd_sweep(args) -> int:
 def register(sub):
     p = sub.add_parser(
         "sweep", help="many runs over axes (every list-valued setting), parallel, resumable",
-        description="Every list-valued setting is an axis. Values: a comma list "
-                    "(leader,distributed), a range start:stop[:step] (stop inclusive) or one value.")
+        description="Many in-process (or --engine emulator) runs over axes: every list-valued "
+                    "setting is an axis. Values: a comma list (leader,distributed), a range "
+                    "start:stop[:step] (stop inclusive) or one value. Each finished run is "
+                    "appended to a JSONL store at once; rerunning resumes.",
+        epilog="examples:\n  subcdm sweep sweeps/paper-ratio.toml --reps 20 --out results/ratio.jsonl\n"
+               "  subcdm sweep --strategy leader,distributed --scenario baseline,noise-20 "
+               "--black 0.44 --reps 5\n  subcdm sweep sweeps/disturbances.toml --cluster local:2",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", nargs="?", help="sweep TOML: a config file whose values may be lists")
     p.add_argument("--strategy", help="e.g. leader,distributed,swarm")
     p.add_argument("--black", help="black fractions, e.g. 0.34:0.48:0.02 or 0.34,0.40")
