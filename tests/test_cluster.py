@@ -272,6 +272,7 @@ SMALL = ["--strategy", "leader,distributed", "--robots", "20", "--max-time", "60
          "--reps", "2", "--seed0", "5"]
 
 
+@pytest.mark.slow     # network namespaces (the fast tier leaves them out: tests/conftest.py)
 def test_cluster_sweep_rows_equal_the_local_sweep(hosts, cluster, tmp_path):
     out = tmp_path / "cluster.jsonl"
     r = hosts.run("head", sweep_argv(SMALL, out, cluster.address))
@@ -297,6 +298,7 @@ def test_cluster_sweep_rows_equal_the_local_sweep(hosts, cluster, tmp_path):
     assert len(executed) == 2 and all(n >= 1 for n in executed.values()), executed
 
 
+@pytest.mark.slow     # network namespaces (the fast tier leaves them out: tests/conftest.py)
 def test_emulator_engine_on_the_cluster_matches_the_local_emulator(hosts, cluster, tmp_path):
     args = ["--engine", "emulator", "--strategy", "distributed", "--robots", "10",
             "--max-time", "30", "--reps", "2", "--seed0", "3"]
@@ -346,6 +348,7 @@ def test_a_worker_killed_mid_sweep_loses_no_run(hosts, cluster, tmp_path):
         {k: v["trace_sha256"] for k, v in local.items()}
 
 
+@pytest.mark.slow     # network namespaces (the fast tier leaves them out: tests/conftest.py)
 def test_ctrl_c_cancels_the_submitted_tasks_and_keeps_the_finished_rows(hosts, cluster, tmp_path):
     out = tmp_path / "int.jsonl"
     env = dict(os.environ, PYTHONUNBUFFERED="1")

@@ -16,14 +16,7 @@ from orchestrator.running.emulator import Emulator
 from orchestrator.running.fault_injection import RESUME_EARLY_TICKS, FaultInjector
 from orchestrator.running.processes import ProcessGroup
 
-
-def state_of(pid: int):
-    """The state letter of /proc/PID/stat (R, S, T, Z, ...), None once gone."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return None
+from conftest import state_of
 
 
 def test_a_scheduled_freeze_stops_the_robot_process_in_the_process_table():
@@ -151,6 +144,7 @@ def _unscheduled_fault(sig):
     return cfg, result, victim, at
 
 
+@pytest.mark.slow          # each waits out a robot's lease
 @pytest.mark.parametrize("sig", ["SIGSTOP", "SIGKILL"])
 def test_a_fault_outside_the_schedule_is_noticed_and_survived(sig):
     """Late, then lost through the transport (its lease), and the run goes on."""
@@ -166,6 +160,7 @@ def test_a_fault_outside_the_schedule_is_noticed_and_survived(sig):
     assert result["robots_down_per_s"][-1] == 1
 
 
+@pytest.mark.slow
 def test_a_fault_outside_the_schedule_is_an_event():
     cfg, result, victim, at = _unscheduled_fault("SIGSTOP")
     texts = [e["text"] for e in result["events"] if e["tick"] >= at]

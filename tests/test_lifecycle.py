@@ -17,16 +17,13 @@ import time
 
 import pytest
 
+from conftest import measured, state_of
 from orchestrator.observing.results import REQUIRED_KEYS
 from proctable import descendants_of, processes_with, role_of, run_id_of, wait_gone, wait_until
 
 SUBCDM = os.path.join(os.path.dirname(sys.executable), "subcdm")
 ROBOTS = 20
 MAX_TIME = 600.0       # far longer than any test waits: the run is always cut short
-
-
-def measured(name, value):
-    print(f"\nMEASURED {name}: {value}")
 
 
 class CliRun:
@@ -115,15 +112,6 @@ def _ppid(pid):
         return int(fh.read().rsplit(")", 1)[1].split()[1])
 
 
-def state_of(pid):
-    """The /proc state letter of ``pid`` (R, S, Z, ...), None once it is gone."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return None
-
-
 def stopped_within(run, limit, reaped=True):
     """Seconds until the orchestrator and every process of the run are gone.
     ``reaped=False``: the orchestrator died first, so its children were
@@ -163,7 +151,7 @@ def assert_complete_up_to_now(result, run, lost=()):
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("sig", [pytest.param("SIGINT", marks=pytest.mark.slow), "SIGTERM"])
 def test_interrupt_stops_everything_and_writes_the_result(cli, sig):
     run = cli()
     run.wait_running()
@@ -217,7 +205,7 @@ def test_at_100_robots_a_killed_robot_is_lost_and_ctrl_c_stops_everything(cli):
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.parametrize("victim", ["world", "gate"])
+@pytest.mark.parametrize("victim", ["world", pytest.param("gate", marks=pytest.mark.slow)])
 def test_a_crashed_world_or_gate_fails_the_run_without_hanging(cli, victim):
     run = cli()
     run.wait_running()
