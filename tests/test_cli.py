@@ -42,6 +42,7 @@ def test_simulate_writes_result_with_required_keys(tmp_path):
     assert "DM robots=" in p.stderr                   # the progress line
 
 
+@pytest.mark.slow          # two runs of the installed command (determinism: test_determinism.py)
 def test_simulate_same_seed_same_hash_and_trace_file(tmp_path):
     args = ("simulate", "--strategy", "distributed", "--robots", "15", "--seed", "3",
             "--max-time", "10", "--quiet", "--trace")

@@ -19,6 +19,13 @@ from conftest import cfg_for
 VOLATILE = {"wall_time_s", "real_time_factor", "host"}
 
 
+def only_fast(strategy) -> list:
+    """Every strategy, the others than ``strategy`` marked slow (the fast tier
+    runs each check once; every strategy's determinism is also pinned by
+    tests/test_reference_traces.py)."""
+    return [s if s == strategy else pytest.param(s, marks=pytest.mark.slow) for s in STRATEGIES]
+
+
 def run(cfg, trace_path=None):
     return InProcessEngine(cfg, trace_path=trace_path).run()
 
@@ -38,7 +45,7 @@ def test_seed_streams_are_stable_and_independent():
     assert derive_seed(7, "tiles") == int.from_bytes(digest[:8], "little")
 
 
-@pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.parametrize("strategy", only_fast("distributed"))
 def test_same_seed_same_trace(strategy, tmp_path):
     cfg = cfg_for(strategy, 5)
     a = run(cfg, tmp_path / "a.jsonl")
@@ -61,7 +68,7 @@ def test_same_seed_same_trace(strategy, tmp_path):
     assert first["x"] != last["x"]                              # robots moved
 
 
-@pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.parametrize("strategy", only_fast("leader"))
 def test_different_seeds_differ(strategy):
     hashes = {run(cfg_for(strategy, seed))["trace_sha256"] for seed in (5, 6, 7)}
     assert len(hashes) == 3
@@ -88,7 +95,7 @@ def test_trace_hash_covers_every_tick(tmp_path):
     assert short["trace_sha256"] != long_["trace_sha256"]
 
 
-@pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.parametrize("strategy", only_fast("swarm"))
 def test_global_random_generators_are_neither_used_nor_consumed(strategy):
     cfg = cfg_for(strategy, 9, comm={"drop": 0.1}, noise={"ground": 0.05})
     random.seed(1)

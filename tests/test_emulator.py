@@ -65,8 +65,9 @@ def assert_no_process_left(em, census):
 
 
 # -- parity ---------------------------------------------------------------------
-@pytest.mark.parametrize("strategy", [pytest.param(s, marks=pytest.mark.slow) if s == "swarm"
-                                      else s for s in STRATEGIES])
+@pytest.mark.parametrize("strategy", [s if s == "distributed"
+                                      else pytest.param(s, marks=pytest.mark.slow)
+                                      for s in STRATEGIES])
 def test_lockstep_parity_with_the_in_process_engine(strategy, tmp_path):
     cfg = cfg_for(strategy)
     reference = InProcessEngine(cfg).run()
@@ -152,6 +153,7 @@ def test_100_robot_processes_answer_within_5_s_of_the_first_spawn(run_of_100):
 
 
 # -- kill -9 of a robot --------------------------------------------------------------
+@pytest.mark.slow
 def test_kill_9_of_a_robot_mid_run(tmp_path):
     cfg = cfg_for("distributed", max_time=30.0)
     victim, kill_tick = 7, 100

@@ -205,7 +205,8 @@ def test_at_100_robots_a_killed_robot_is_lost_and_ctrl_c_stops_everything(cli):
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.parametrize("victim", ["world", pytest.param("gate", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("victim", ["world", "gate"])
 def test_a_crashed_world_or_gate_fails_the_run_without_hanging(cli, victim):
     run = cli()
     run.wait_running()

@@ -113,6 +113,7 @@ def test_faulty_robots_schedule_is_stationary_ten_percent_in_brief_spells(seed):
         assert ivs[0][0] >= 0 and ivs[-1][0] < ticks
 
 
+@pytest.mark.slow          # 30 robots, 300 s
 def test_faulty_robots_result_reports_the_measured_down_share():
     cfg = faulty(6, robots=30, max_time=300.0, strategy="leader")
     eng = InProcessEngine(cfg)
@@ -132,7 +133,8 @@ def test_intermittent_faults_need_an_up_time():
         build({"faults": {"malfunction_down_mean_s": 10.0}})
 
 
-@pytest.mark.parametrize("leader_id", [pytest.param(None, marks=pytest.mark.slow), 99])
+@pytest.mark.slow          # 100 robots, 200 s (the election itself: test_controller_leader.py)
+@pytest.mark.parametrize("leader_id", [None, 99])
 def test_leader_freeze_leads_to_a_new_leader_and_the_higher_one_leads_after(leader_id):
     """leader-loss, 100 robots: the leader is down 100-160 s. The others wait
     out the election timeout, elect the highest id among them, and when the

@@ -132,6 +132,7 @@ def test_differential_drive_kinematics():
     assert tuple(ph.poses()[0]) == pytest.approx((x2, y2, th2), abs=1e-12)
 
 
+@pytest.mark.slow          # a long run checked every tick
 def test_realistic_run_stays_in_arena_without_overlap_or_speeding():
     # 100 robots, random walk with avoidance, 200 s; no decision ends it early
     cfg = build({"strategy": "swarm", "robots": 100, "seed": 21, "black": 0.5,
