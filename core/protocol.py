@@ -33,7 +33,11 @@ Key expressions (prefix ``subcdm/<run>``), also as data in ``KEYS``:
 
 Broadcast payloads (``b`` of ``out``, the fourth item of an inbox entry) are
 the controllers' own dicts, carried unchanged; their one-letter keys are
-described in ``BROADCAST_FIELDS``.
+described in ``BROADCAST_FIELDS`` and their shapes in ``BROADCAST_SHAPES``.
+
+Every subscriber's handler starts with ``receive``: a sample on a key with a
+wildcard, or one that ``decode`` or the type's check refuses, is dropped and
+counted there.
 """
 from __future__ import annotations
 
