@@ -59,9 +59,14 @@ def test_frozen_robot_neither_moves_nor_communicates():
     assert down, "the schedule must hit someone at p = 0.5"
     poses, sent, roles = [], [], []
     eng.observers.append(lambda tick, p, tel, mon: poses.append(p.copy()))
+    send = eng.gate.send
+
+    def recording_send(tick, at, outboxes, *rest):      # who broadcast at each tick
+        sent.append({rid for rid, b in outboxes.items() if b is not None})
+        return send(tick, at, outboxes, *rest)
+    eng.gate.send = recording_send
     while eng.tick < cfg.max_ticks:
         eng.step()
-        sent.append({rid for rid, b in eng.gate.pending.items() if b is not None})
         roles.append([t.role for t in eng.monitor.last])
     checked = 0
     for rid, ivs in down.items():

@@ -155,11 +155,6 @@ class RangeGate:
         (as ``route`` takes them); the result is the same without."""
         self._sent = (tick, poses, outboxes, muted, pairs, pairs_range)
 
-    @property
-    def pending(self) -> dict:
-        """The broadcasts sent at the last tick, not delivered yet: id -> payload."""
-        return dict(self._sent[2]) if self._sent else {}
-
     def deliver(self, tick: int) -> dict:
         """Receiver id -> inbox (list of Received-shaped tuples) for ``tick``."""
         sent, self._sent = self._sent, None
