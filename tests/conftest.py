@@ -3,7 +3,10 @@ pytest puts this folder on ``sys.path``, as for proctable.py and deploy_support.
 
 The fast tier: ``pytest -m "not slow"`` leaves out the tests marked ``slow``
 (100-process emulator runs, statistical runs, containers, network namespaces,
-zenohd); plain ``pytest`` (CI, ``.ci/run``) runs everything.
+zenohd, and the repeats of a case for another strategy or signal); every
+module is still run (the processes' by the emulator tests it keeps). Measured
+on the 2-core machine: 570 tests, 142 s with the machine loaded by two sweeps
+(load average 6-7). Plain ``pytest`` (CI, ``.ci/run``) runs everything.
 """
 from __future__ import annotations
 
