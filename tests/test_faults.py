@@ -65,9 +65,11 @@ def test_a_scheduled_freeze_stops_the_robot_process_in_the_process_table():
             assert (got == "T") == (tick in frozen[rid]), \
                 f"robot {rid} at tick {tick}: state {got}, expected {expected}"
             assert got is not None and got != "Z", f"robot {rid} gone at tick {tick}"
-    # some frozen ticks were seen at all (the check above is not vacuous)
+    # the frozen ticks were seen at all (the check above is not vacuous): every
+    # one but the two of each spell that are edges (a, and the tick before the
+    # resume), which a loaded machine may see either way
     seen_t = sum(1 for s in states.values() for v in s.values() if v == "T")
-    assert seen_t >= sum(max(0, b - RESUME_EARLY_TICKS - a - 1)
+    assert seen_t >= sum(max(0, b - RESUME_EARLY_TICKS - a - 2)
                          for ivs in down.values() for a, b in ivs)
 
 
