@@ -183,8 +183,8 @@ def start_external(endpoint, run_id, creds, robots, tmp_path) -> dict:
 
 
 @pytest.mark.timeout(3600)   # a fresh machine first builds zenohd (~8-40 min)
-@pytest.mark.parametrize("kind,topology", [pytest.param("zenohd", "spawned", marks=pytest.mark.slow),
-                                           ("python", "external")])
+@pytest.mark.slow          # real routers and runs (the fast tier: test_security.py's ACL run)
+@pytest.mark.parametrize("kind,topology", [("zenohd", "spawned"), ("python", "external")])
 def test_robot_credentials_cannot_publish_on_other_keys(kind, topology, tmp_path, monkeypatch,
                                                          request):
     zenohd_bin = request.getfixturevalue("zenohd") if kind == "zenohd" else None
@@ -259,3 +259,19 @@ def test_robot_credentials_cannot_publish_on_other_keys(kind, topology, tmp_path
         assert attack.claim_answers == [True], "the claim user's one allowed query"
         assert codes == {"world": 0, "gate": 0, "robots": 0}, "each ends cleanly with the run"
     print(json.dumps({"kind": kind, "witnessed": attack.witnessed}))
+
+
+def test_the_python_router_takes_the_deploy_config_with_its_endpoint_and_dictionary(tmp_path):
+    """orchestrator.deployment.router's config: deploy/zenoh/router.json5 with
+    the given listen endpoint, dictionary file and lease on top, as a router."""
+    from deploy_support import ROUTER_CONFIG
+    from orchestrator.deployment.router import router_config
+    conf = router_config(ROUTER_CONFIG, ["tcp/127.0.0.1:17447"], str(tmp_path / "d.txt"), 2500)
+
+    def get(path):
+        return json.loads(conf.get_json(path))
+    assert get("mode") == "router"
+    assert get("listen/endpoints") == ["tcp/127.0.0.1:17447"]
+    assert get("transport/auth/usrpwd/dictionary_file") == str(tmp_path / "d.txt")
+    assert get("transport/link/tx/lease") == 2500
+    assert get("access_control/enabled") is True
