@@ -5,8 +5,9 @@ The fast tier: ``pytest -m "not slow"`` leaves out the tests marked ``slow``
 (100-process emulator runs, statistical runs, containers, network namespaces,
 zenohd, and the repeats of a case for another strategy or signal); every
 module is still run (the processes' by the emulator tests it keeps). Measured
-on the 2-core machine: 570 tests, 142 s with the machine loaded by two sweeps
-(load average 6-7). Plain ``pytest`` (CI, ``.ci/run``) runs everything.
+on the 2-core machine while two sweeps ran on it: ~570 tests in 110 s (load
+average 4-5) to 142 s (load 6-7). Plain ``pytest`` (CI, ``.ci/run``) runs
+everything.
 """
 from __future__ import annotations
 
