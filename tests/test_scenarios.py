@@ -59,9 +59,14 @@ def test_frozen_robot_neither_moves_nor_communicates():
     assert down, "the schedule must hit someone at p = 0.5"
     poses, sent, roles = [], [], []
     eng.observers.append(lambda tick, p, tel, mon: poses.append(p.copy()))
+    send = eng.gate.send
+
+    def recording_send(tick, at, outboxes, *rest):      # who broadcast at each tick
+        sent.append({rid for rid, b in outboxes.items() if b is not None})
+        return send(tick, at, outboxes, *rest)
+    eng.gate.send = recording_send
     while eng.tick < cfg.max_ticks:
         eng.step()
-        sent.append({rid for rid, b in eng.gate.pending.items() if b is not None})
         roles.append([t.role for t in eng.monitor.last])
     checked = 0
     for rid, ivs in down.items():
@@ -113,6 +118,7 @@ def test_faulty_robots_schedule_is_stationary_ten_percent_in_brief_spells(seed):
         assert ivs[0][0] >= 0 and ivs[-1][0] < ticks
 
 
+@pytest.mark.slow          # 30 robots, 300 s
 def test_faulty_robots_result_reports_the_measured_down_share():
     cfg = faulty(6, robots=30, max_time=300.0, strategy="leader")
     eng = InProcessEngine(cfg)
@@ -132,7 +138,8 @@ def test_intermittent_faults_need_an_up_time():
         build({"faults": {"malfunction_down_mean_s": 10.0}})
 
 
-@pytest.mark.parametrize("leader_id", [pytest.param(None, marks=pytest.mark.slow), 99])
+@pytest.mark.slow          # 100 robots, 200 s (the election itself: test_controller_leader.py)
+@pytest.mark.parametrize("leader_id", [None, 99])
 def test_leader_freeze_leads_to_a_new_leader_and_the_higher_one_leads_after(leader_id):
     """leader-loss, 100 robots: the leader is down 100-160 s. The others wait
     out the election timeout, elect the highest id among them, and when the
