@@ -288,6 +288,27 @@ def test_leader_frozen_and_returning(old, interim):
     assert net.leaders() == [winner] and set(net.following().values()) == {winner}
 
 
+def test_a_robot_back_from_a_spell_counts_the_spell_in_its_ages():
+    """Issue 17: a robot that was down (not stepped) holds a heartbeat and a
+    route that aged while it was away. Before, it came back with them as
+    young as when it stopped and handed them on: while the leader was down,
+    robots returning from their own spells kept its heartbeat alive, and no
+    election took over in 10 runs of faulty-robots."""
+    net = Radio(range(4), leader=0)
+    net.run(10, everyone)
+    follower = net.c[3]
+    beat, age = follower.beat, follower.age
+    net.run(15, everyone, frozen={0, 3})          # the leader and robot 3 down for 15 s
+    assert (follower.beat, follower.age) == (beat, age)   # frozen, not stepped
+    net.run(0.1, everyone, frozen={0})            # robot 3 is back: one step
+    assert follower.beat >= beat + 15 * TR and follower.age > TR * 5
+    assert follower.hop is None                   # its route is past the 5 s timeout
+    # the others lose the leader 20 s after its last heartbeat, and elect
+    # (robot 0, frozen, does not know it is no longer followed)
+    net.run(11, everyone, frozen={0})
+    assert net.leaders() == [0, 3] and all(net.c[i].leader_id == 3 for i in (1, 2, 3))
+
+
 def test_a_robot_that_only_lost_its_route_displaces_nobody():
     """Robot 5 hears robot 4 (and so the leader's heartbeat) only one tick in
     150: its route (5 s) dies between, the heartbeat (20 s) does not; it

@@ -142,6 +142,19 @@ def test_leader_changes_count_robots_taking_the_lead_after_the_start():
     assert m.summary()["leader_changes"] == 2     # robot 2, then robot 0 again
 
 
+def test_an_initial_leader_down_at_the_start_is_no_leader_change():
+    """Issue 17: the initial leader down at tick 0 (faulty-robots starts from
+    the stationary state) and up at tick 2 was counted as a new leader."""
+    cfg = build({"strategy": "leader", "robots": 3, "black": 0.34, "leader_id": 1})
+    m = RunMonitor(cfg)
+    for k, roles in enumerate([(ROLE_IDLE, ROLE_DOWN, ROLE_IDLE)] * 2
+                              + [(ROLE_IDLE, ROLE_LEADER, ROLE_IDLE)] * 2):
+        m.observe(k, [tel(0, r) for r in roles])
+    assert m.summary()["leader_changes"] == 0
+    m.observe(4, [tel(0, r) for r in (ROLE_LEADER, ROLE_IDLE, ROLE_IDLE)])
+    assert m.summary()["leader_changes"] == 1
+
+
 def test_per_second_series_and_steady_state():
     cfg = build({"strategy": "distributed", "robots": 4, "black": 0.34,
                  "decision": {"steady_window_s": 3.0}})

@@ -8,6 +8,8 @@ Changed on purpose since (issue 9), each with the commit that changed the model:
 - distributed/*: alpha_i moves once per observed dissemination bout.
 - */faulty-robots: the scenario is intermittent (every robot, ~10 % of the time down).
 - leader/comm-reduced: the election after Vasudevan et al. (heartbeats, not routes, decide).
+- */faulty-robots (issue 17): a robot back from a spell down counts the spell in the ages
+  it holds (heartbeat, route, candidate; relayed entries).
 Each case: 30 robots in a 4.4 m arena (the paper's density is 100 in 8 m;
 this is denser, so more contacts and messages), seed 3, black 0.44, 120 s
 (the full 120 s: no detector ends a case).
@@ -27,12 +29,12 @@ REFERENCE = {
     "swarm/noise-10": (1200, "583a313a8ef134fd524770d927df768166a6d89fd8670a30744ee279d6c6e4b1"),
     "swarm/comm-reduced": (1200, "d0f373447155573f14bddab6bbbc6572765766c4d367d12801dd715747d0a7e1"),
     "leader/baseline": (1200, "68802b4a3e3a9cd1eeefb31830d776244b477c91a88ea04f660500008b2bc808"),
-    "leader/faulty-robots": (1200, "bb6382f7129e582e43eaae32dc1f0686632dd8d18bb6a2909ec646d70b890f07"),
+    "leader/faulty-robots": (1200, "c066a50e8b2c869e09f0f3f82214e8efdd1e8a287c249e4048bf06b20a9dfe6a"),
     "leader/crash": (1200, "c8e5c3470c08b3b148178454688ea6c9f08ee3fdafb6c834929edab573488b7d"),
     "leader/noise-10": (1200, "4a6fdc0cdd1740afad72b2dbd5cd581653accccf3248a0726508fc9dc2bd268a"),
     "leader/comm-reduced": (1200, "da48a81487617221741890c0623b6e33a290dd2f9ddcf7d81411aca76cc9d480"),
     "distributed/baseline": (1200, "3d7f7a9877e5f983f9a2eec0d6a7a82a977d3f6b73639c9ef9f67585be85db77"),
-    "distributed/faulty-robots": (1200, "85ecb34cc5efa4fb93382659371e580bf99b3e297fd3db4dc42ca5021c74a323"),
+    "distributed/faulty-robots": (1200, "803265466a3426256ac8529d41ac8e6931f73f6f7de474d2edacbaf3e32915cb"),
     "distributed/crash": (1200, "d0ee905c01eb12537a33da475de71b7fa219b1cd768db9a7aa2eefe41089ebd7"),
     "distributed/noise-10": (1200, "eac09743e47d041c63a2842aa6ffb5aec120e6643324555e481a6918b4a6b322"),
     "distributed/comm-reduced": (1200, "4dcbd5ebf2b2f2456db939df72809e52e9e3e26f491be155765d0a1e7d7b2775"),

@@ -137,8 +137,16 @@ class DistributedController(Controller):
         self.virtual = opinion
         self.per_tick = p.alpha_update == "per-tick"
         self.seen = {}          # member id -> (bout, opinion) last observed
+        self.last_tick = None   # the tick of the last step
 
     def step(self, sense, inbox) -> Output:
+        tick = sense.tick
+        if self.last_tick is not None and tick > self.last_tick + 1:
+            # back from a spell down: the relayed entries aged while it was
+            # away (the same rule as the leader-based routes, see
+            # LeaderController.resume), so stale ones are not passed on as fresh
+            self.relay.now += tick - self.last_tick - 1
+        self.last_tick = tick
         # One pass over the inbox (this runs for every robot every tick):
         # (id, opinion) of members disseminating, as ``disseminated`` gives,
         # and every relayed [id, opinion, age] entry, in inbox order.

@@ -120,6 +120,7 @@ class LeaderController(Controller):
         self.candidate_age = 0            # ... the age of that information ...
         self.candidate_since = 0          # ... and since when it is the best
         self.now = 0
+        self.last_tick = None             # the tick of the last step (see resume)
         if is_leader:
             self.lead()
 
@@ -236,7 +237,25 @@ class LeaderController(Controller):
             if self.now - self.candidate_since >= self.settle:
                 self.lead()
 
+    def resume(self, missed: int):
+        """Back after ``missed`` ticks without a step (the robot was down: it
+        neither moved nor communicated). The information it holds aged while
+        it was away: the paper's "time since its last disconnection" counts
+        the spell, so a robot that was down cannot hand the swarm a heartbeat
+        or a route that looks as young as when it stopped (measured before
+        this: the freshest heartbeat in the swarm never aged past 7.4 s while
+        the leader was down for 57 s, so no election ever took over)."""
+        self.now += missed
+        self.beat += missed
+        self.age += missed
+        if self.candidate is not None:
+            self.candidate_age += missed
+
     def step(self, sense, inbox) -> Output:
+        tick = sense.tick
+        if self.last_tick is not None and tick > self.last_tick + 1 and not self.is_leader:
+            self.resume(tick - self.last_tick - 1)
+        self.last_tick = tick
         self.now += 1
         self.update_leader(inbox)
         self.update_election(inbox)

@@ -16,6 +16,7 @@ from itertools import compress
 from statistics import median
 
 from core.params import DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_LEADER
+from core.run_plan import leader_of
 
 _IS_DM = frozenset(DM_ROLES).__contains__
 
@@ -81,7 +82,10 @@ class RunMonitor:
         self.down_per_s = []
         self.down_robot_ticks = 0   # robots down, summed over every tick
         self.last = None
-        self.leaders = frozenset()   # robots leading (a leader that is down still counts)
+        # robots leading (a leader that is down still counts), from the
+        # initial one: a leader down at tick 0 that comes up is no change
+        first = leader_of(cfg) if cfg.strategy == "leader" else None
+        self.leaders = frozenset() if first is None else frozenset({first})
         self.leader_changes = 0      # robots that took the lead after the start
         self.ticks = 0
         self.events = []   # (tick, text) for logs and recordings
@@ -183,6 +187,11 @@ class RunMonitor:
             # leader-based run under decision.steady = "leader-final" the
             # steady window is later, after its leader's final decision)
             "dm_robots_at_decision": at_decision,
+            # the mean over a fixed stretch of time, 100-450 s (None if the run
+            # ended before): not moved by when the decision fires, which
+            # faults and reduced communication delay
+            "dm_robots_mean_100_450s": round(sum(self.dm_per_s[100:450]) / 350, 3)
+            if len(self.dm_per_s) >= 450 else None,
             "dm_robots_per_s": self.dm_per_s,
             "white_share_dm_per_s": self.white_dm_per_s,
             "white_share_all_per_s": self.white_all_per_s,

@@ -6,7 +6,7 @@ seeds) and a verdict, computed from the sweep rows alone, so the file
 regenerates with the data (``subcdm report`` writes it beside the figures).
 
 Rows used: the ratio claims take the adaptive runs of the baseline scenario
-(``report.ratio_rows``); the fixed-s claims the runs with a fixed s. A claim
+(``rows.ratio_rows``); the fixed-s claims the runs with a fixed s. A claim
 whose rows are missing says so. Tests of a trend are exact or seeded
 permutation tests (numpy only), so the same rows give the same file.
 """
