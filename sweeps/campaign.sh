@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Every sweep behind the README's fidelity table (issues 9 and 17), in the order
+# the verdicts need them. Each step resumes: rerun this script after an
+# interrupt (or in a later session) and it skips every finished run. The
+# stores are plain JSONL while they grow; commit them gzipped
+# (gzip -9 -k docs/sweep/NAME.jsonl), and gunzip a committed .gz before
+# resuming it. JOBS (default: the cores) is read again before every step.
+#
+#   sweeps/campaign.sh            # all of it: about 6-7 h of 2 cores
+#   then: see docs/fidelity.md for the report command
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SUBCDM="${SUBCDM:-.venv/bin/subcdm}"
+jobs() { cat "${JOBS_FILE:-/dev/null}" 2>/dev/null || echo "${JOBS:-$(nproc)}"; }
+step() {
+  # a committed store is gzipped: resume from it
+  local out="${*##*--out }"; out="${out%% *}"
+  if [[ ! -f "$out" && -f "$out.gz" ]]; then gunzip -k "$out.gz"; fi
+  echo "== $(date -u +%H:%M:%S) $*" >&2
+  "$SUBCDM" sweep "$@" --jobs "$(jobs)"
+}
+
+# the paper profile: robustness (R1-R3), then the ratio sweep, R4, fixed s
+step sweeps/disturbances.toml --out docs/sweep/robustness.jsonl
+step sweeps/paper-ratio.toml --reps 20 --out docs/sweep/ratio.jsonl
+step sweeps/moran.toml --out docs/sweep/moran.jsonl
+step sweeps/fixed-s.toml --reps 20 --out docs/sweep/fixed-s.jsonl
+step sweeps/fixed-s-tail.toml --out docs/sweep/fixed-s.jsonl
+# the reference-code profile (the authors' ARGoS values): the same verdicts
+step sweeps/disturbances.toml --profile reference-code \
+    --scenario baseline,noise-10,noise-20,noise-30,noise-40,comm-period-10,comm-reduced,faulty-robots \
+    --out docs/sweep/robustness-reference.jsonl
+step sweeps/paper-ratio.toml --reps 20 --profile reference-code --out docs/sweep/ratio-reference.jsonl
