@@ -20,9 +20,9 @@ step() {
   "$SUBCDM" sweep "$@" --jobs "$(jobs)"
 }
 
-# the paper profile: robustness (R1-R3), then the ratio sweep, R4, fixed s
-step sweeps/disturbances.toml --out docs/sweep/robustness.jsonl
+# the paper profile: the ratio sweep, robustness (R1-R3), R4, fixed s
 step sweeps/paper-ratio.toml --reps 20 --out docs/sweep/ratio.jsonl
+step sweeps/disturbances.toml --out docs/sweep/robustness.jsonl
 step sweeps/moran.toml --out docs/sweep/moran.jsonl
 step sweeps/fixed-s.toml --reps 20 --out docs/sweep/fixed-s.jsonl
 step sweeps/fixed-s-tail.toml --out docs/sweep/fixed-s.jsonl
