@@ -218,18 +218,29 @@ def claim_noise(rows):
 
 # ----------------------------------------------------------------------- R2
 
+def dm_fixed_time(row):
+    """DM robots over a fixed stretch, 100-450 s (not moved by when the
+    decision fires); None where the run ended before or the row predates it."""
+    return row.get("dm_robots_mean_100_450s")
+
+
 def _paired_detail(cells, strategies, scenarios):
-    detail = ["| strategy | scenario | pairs | DM robots, paired difference [95 %] (relative) | "
-              "decision time s, paired difference [95 %] | correct, disturbed / baseline |",
-              "|---|---|---|---|---|---|"]
+    detail = ["| strategy | scenario | pairs | DM robots at steady state, paired difference [95 %] "
+              "(relative) | DM robots over 100-450 s, paired | decision time s, paired "
+              "difference [95 %] | correct, disturbed / baseline |",
+              "|---|---|---|---|---|---|---|"]
     for s in strategies:
         for sc in scenarios:
             pd = Paired(*cells.paired(s, sc, dm))
             if not pd.n:
                 continue
+            a, b = cells.paired(s, sc, dm_fixed_time)
+            keep = [(x, y) for x, y in zip(a, b) if x is not None and y is not None]
+            pf = Paired([x for x, _ in keep], [y for _, y in keep])
             pt = Paired(*cells.paired(s, sc, decision_time))
             c_d, c_b = cells.paired(s, sc, correct)
-            detail.append(f"| {LABEL[s]} | {sc} | {pd.n} | {pd.text()} | {pt.text(' s', 0, False)} | "
+            detail.append(f"| {LABEL[s]} | {sc} | {pd.n} | {pd.text()} | "
+                          f"{pf.text() if pf.n >= 2 else '-'} | {pt.text(' s', 0, False)} | "
                           f"{int(sum(c_d))}/{len(c_d)} / {int(sum(c_b))}/{len(c_b)} |")
     return detail
 
