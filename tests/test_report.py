@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.reports.figures import accuracy, load_rows, wilson, write_report
+from orchestrator.reports.report import write_report
+from orchestrator.reports.rows import accuracy, load_rows
+from orchestrator.reports.stats import wilson
 from orchestrator.experiments.sweep_runner import run_sweep
 from orchestrator.experiments.sweep_spec import load_spec
 
@@ -168,7 +170,7 @@ def paper_like_rows(reps=20, grows=True, swarm_faster=True):
 
 def fidelity_of(rows):
     from orchestrator.reports.fidelity import fidelity_markdown
-    from orchestrator.reports.figures import ratio_rows
+    from orchestrator.reports.rows import ratio_rows
     md = fidelity_markdown(ratio_rows(rows), rows, ["x.jsonl"])
     return verdicts_in(md), md
 
@@ -248,7 +250,7 @@ PAPER_SWEEPS = [os.path.join(ROOT, "docs", "sweep", f) for f in (
 def test_readme_fidelity_table_is_the_committed_sweeps():
     """The README's fidelity table is what `subcdm report` computes from the sweeps
     checked in under docs/sweep/ (issue 9): regenerated here, compared line by line."""
-    from orchestrator.reports.figures import ratio_rows
+    from orchestrator.reports.rows import ratio_rows
     from orchestrator.reports.fidelity import claims_table, fidelity_markdown, readme_table
     rows = load_rows(PAPER_SWEEPS)
     sources = [os.path.relpath(p, ROOT) for p in PAPER_SWEEPS]

@@ -1,10 +1,10 @@
 """``subcdm report``: the paper's figures, a markdown table and fidelity.md from
-sweep results (orchestrator/reports/figures.py, fidelity.py)."""
+sweep results (orchestrator/reports/report.py, figures.py, fidelity.py)."""
 from __future__ import annotations
 
 import argparse
 
-from orchestrator.reports.figures import FIGURES, write_report
+from orchestrator.reports.report import FIGURES, write_report
 
 
 def cmd_report(args) -> int:

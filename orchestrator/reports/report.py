@@ -1,0 +1,165 @@
+"""``subcdm report``'s writer: report.md (tables by strategy, black fraction,
+disturbance and fixed s), fidelity.md (orchestrator/reports/fidelity.py) and
+every figure the rows support (orchestrator/reports/figures.py), into one
+directory."""
+from __future__ import annotations
+
+import json
+import math
+import os
+
+from orchestrator.experiments.sweep_spec import fixed_s_of
+from orchestrator.experiments.sweep_store import black_white_ratio
+from orchestrator.observing.coverage import MORAN_WEIGHTS
+from orchestrator.reports.figures import (fig_accuracy, fig_bands, fig_coverage, fig_disturbance,
+                                          fig_dm_over_time, fig_moran, fig_robustness,
+                                          interior_moran, occupancy)
+from orchestrator.reports.rows import (STRATEGY_LABEL, STRATEGY_ORDER, accuracy, by,
+                                       common_blacks, load_rows, pct, ratio_rows, scenario_of)
+
+
+# --------------------------------------------------------------------- tables
+
+def _fmt(x, nd=1):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return f"{x:.{nd}f}"
+
+
+def _iqr(vals, nd=1):
+    vals = [v for v in vals if v is not None]
+    if not vals:
+        return "-"
+    if len(vals) == 1:
+        return _fmt(float(vals[0]), nd)
+    return f"{_fmt(pct(vals, 50), nd)} [{_fmt(pct(vals, 25), nd)}, {_fmt(pct(vals, 75), nd)}]"
+
+
+def table(rows, group_keys, header) -> list:
+    has_cov = any(r.get("coverage") for r in rows)
+    cols = header + ["runs", "accuracy", "no decision", "DM robots steady, median [p25, p75]",
+                     "decision time s, median [p25, p75]"]
+    if has_cov:
+        cols += ["Moran's I, median [p25, p75]", "Moran's I interior"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    g = by(rows, *group_keys)
+    order = sorted(g, key=lambda k: tuple(
+        (STRATEGY_ORDER.index(v) if v in STRATEGY_ORDER else 9, "") if i == 0 else (0, v)
+        for i, v in enumerate(k)))
+    for k in order:
+        runs = g[k]
+        a, kk, n = accuracy(runs)
+        cells = [STRATEGY_LABEL.get(k[0], k[0])] + [
+            (f"{v:.2f} ({black_white_ratio(v):.2f})" if key == "black" else str(v))
+            for key, v in zip(group_keys[1:], k[1:])]
+        cells += [str(n), f"{100 * a:.0f} % ({kk}/{n})",
+                  str(sum(1 for r in runs if r.get("decision") is None)),
+                  _iqr([r.get("dm_robots_steady") for r in runs]),
+                  _iqr([r.get("decision_time_s") for r in runs])]
+        if has_cov:
+            cells.append(_iqr([(r.get("coverage") or {}).get("moran_i") for r in runs], 3))
+            cells.append(_iqr([interior_moran(r) for r in runs], 3))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def markdown(rows, figures, sources) -> str:
+    reps = sorted({r.get("rep") for r in rows if r.get("rep") is not None})
+    seeds = sorted({r.get("seed") for r in rows})
+    roots = sorted({r.get("root_seed") for r in rows if r.get("root_seed") is not None})
+    robots = sorted({r.get("robots") for r in rows})
+    out = ["# SubCDM sweep report", "",
+           f"Source: {', '.join(sources)}; {len(rows)} runs; robots {robots}; "
+           f"repetitions per point: {len(reps)}; root seed(s) {roots}; "
+           f"{len(seeds)} distinct seeds.", "",
+           "Accuracy: share of runs whose decision is the majority colour (a run without a "
+           "decision counts as not correct). DM robots steady: median of the per-second DM "
+           "robot count over the run's last 30 s. Decision time: of the runs that decided.", "",
+           "The paper's qualitative claims against these runs: [fidelity.md](fidelity.md).", ""]
+    rr = ratio_rows(rows)
+    if rr:
+        out += ["## By strategy and black fraction (black-to-white ratio)", "",
+                "Adaptive s, " + ("baseline scenario." if any(scenario_of(r) == "baseline"
+                                                             for r in rr) else "all scenarios."),
+                ""]
+        out += table(rr, ("strategy", "black"), ["strategy", "black (ratio)"]) + [""]
+    adaptive = common_blacks(rows)
+    if len({scenario_of(r) for r in adaptive}) > 1:
+        blacks = ", ".join(f"{b:.2f}" for b in sorted({r["black"] for r in adaptive}))
+        out += [f"## By disturbance (scenario), black fraction {blacks} pooled", ""]
+        out += table(adaptive, ("strategy", scenario_of), ["strategy", "scenario"]) + [""]
+    fixed = [r for r in rows if fixed_s_of(r) > 0]
+    if fixed:
+        out += ["## Fixed s", ""]
+        out += table(fixed, ("strategy", fixed_s_of), ["strategy", "s"]) + [""]
+    if any(r.get("coverage") for r in rows):
+        out += [f"Moran's I weight matrix: {MORAN_WEIGHTS}, over a "
+                f"{rows[0].get('coverage', {}).get('cells', 40)} x "
+                f"{rows[0].get('coverage', {}).get('cells', 40)} grid of the arena; "
+                "the value is DM-robot samples per cell (1 per second) over the coverage window. "
+                "Interior: the same without the outer ring of cells along the walls (a robot's "
+                "centre reaches only part of those cells, so the ring alone adds positive "
+                "autocorrelation).",
+                ""]
+    if figures:
+        out += ["## Figures", ""]
+        out += [f"![{os.path.splitext(f)[0]}]({f})" for f in figures] + [""]
+    return "\n".join(out)
+
+
+FIGURES = ("accuracy_vs_ratio", "dm_robots_vs_ratio", "convergence_time_vs_ratio",
+           "dm_over_time_per_s", "coverage_heatmaps", "moran_i", "dm_by_disturbance",
+           "robustness")
+
+
+def write_report(paths, out_dir: str, only=None) -> dict:
+    """Every figure the rows support (or those named in ``only``), report.md
+    and report.json in ``out_dir``."""
+    if only:
+        unknown = set(only) - set(FIGURES)
+        if unknown:
+            raise ValueError(f"unknown figure(s) {', '.join(sorted(unknown))}; "
+                             f"known: {', '.join(FIGURES)}")
+    rows = load_rows(paths)
+    if not rows:
+        raise ValueError(f"no complete runs in {', '.join([paths] if isinstance(paths, str) else paths)}")
+    os.makedirs(out_dir, exist_ok=True)
+    figures = []
+
+    def emit(name, fn, *a, **kw):
+        if only and os.path.splitext(name)[0] not in only:
+            return
+        fn(*a, os.path.join(out_dir, name), **kw)
+        figures.append(name)
+
+    rr = ratio_rows(rows)
+    if rr:
+        emit("accuracy_vs_ratio.png", fig_accuracy, rr)
+        emit("dm_robots_vs_ratio.png", fig_bands, rr, field="dm_robots_steady",
+             ylabel="DM robots at steady state", title="DM robots")
+        emit("convergence_time_vs_ratio.png", fig_bands, rr, field="decision_time_s",
+             ylabel="convergence (decision) time (s)", title="Convergence time")
+    if any(fixed_s_of(r) > 0 and r["strategy"] in ("leader", "distributed") for r in rows):
+        emit("dm_over_time_per_s.png", fig_dm_over_time, rows)
+    cov = [r for r in rows if occupancy(r) is not None]
+    if cov:
+        emit("coverage_heatmaps.png", fig_coverage, cov)
+        emit("moran_i.png", fig_moran, cov)
+    if any(fixed_s_of(r) == 0 for r in rows):
+        emit("dm_by_disturbance.png", fig_disturbance, rows)
+    if len({scenario_of(r) for r in common_blacks(rows)}) > 1:
+        emit("robustness.png", fig_robustness, rows)
+    sources = [paths] if isinstance(paths, str) else list(paths)
+    md = markdown(rows, figures, sources)
+    md_path = os.path.join(out_dir, "report.md")
+    with open(md_path, "w") as fh:
+        fh.write(md)
+    from orchestrator.reports.fidelity import fidelity_markdown   # (it imports no figure code)
+    fidelity_path = os.path.join(out_dir, "fidelity.md")
+    with open(fidelity_path, "w") as fh:
+        fh.write(fidelity_markdown(rr, rows, sources) + "\n")
+    summary = {"rows": len(rows), "figures": [os.path.join(out_dir, f) for f in figures],
+               "markdown": md_path, "fidelity": fidelity_path}
+    with open(os.path.join(out_dir, "report.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    return summary
