@@ -226,9 +226,16 @@ def test_r4_spatial_verdict_can_fail():
     verdict, measured, detail = robustness.claim_spatial(rows)
     assert verdict.startswith("holds") and "indicative only: 20 runs" in verdict
     assert "8x8" in measured and len(detail) == 2 + 4          # 40, 20, 10 and 8 cells a side
+    assert "(coverage until the run ended (not fixed))" in measured
     swapped = [dict(r, strategy={"leader": "distributed", "distributed": "leader"}.get(
         r["strategy"], r["strategy"])) for r in rows]
     assert robustness.claim_spatial(swapped)[0].startswith("does not hold")
+    # runs with a fixed coverage window (decision.min_time_s >= the window) are
+    # the protocol: where there are any, only they count
+    for r in swapped:
+        r["config"] = dict(r["config"], decision={"min_time_s": 500.0})
+    verdict, measured, _ = robustness.claim_spatial(rows + swapped)
+    assert verdict.startswith("does not hold") and "(fixed coverage window)" in measured
 
 
 def test_the_summary_sentence_is_generated(tmp_path):

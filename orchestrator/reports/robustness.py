@@ -357,9 +357,22 @@ def moran_at(row, cells: int):
     return None if v != v else float(v)
 
 
+def fixed_window(row) -> bool:
+    """The run went on at least as long as its coverage window (the paper's
+    protocol: every run's coverage over the same stretch of time)."""
+    window = (row.get("coverage") or {}).get("window_s") or 0
+    return float(_cfg(row).get("decision", {}).get("min_time_s", 0) or 0) >= window > 0
+
+
 def claim_spatial(rows):
     cov = [r for r in rows if (r.get("coverage") or {}).get("counts") and fixed_s_of(r) == 0
            and scenario_of(r) == "baseline"]
+    # the runs with a fixed coverage window (sweeps/moran.toml), if any: a run
+    # that ends at its decision covers less, and the three strategies decide
+    # at very different times
+    fixed = [r for r in cov if fixed_window(r)]
+    protocol = "fixed coverage window" if fixed else "coverage until the run ended (not fixed)"
+    cov = fixed or cov
     by_s = {s: {_key(r): r for r in cov if r["strategy"] == s} for s in ("leader", "distributed",
                                                                          "swarm")}
     if not by_s["leader"] or not by_s["distributed"]:
@@ -392,7 +405,7 @@ def claim_spatial(rows):
     least = min(len(v) for v in by_s.values() if v)
     verdict = parts.verdict(_indicative(least, MORAN_RUNS, "runs"))
     return verdict, ("median Moran's I per run (leader-based / distributed / whole swarm), "
-                     f"coverage window {window:g} s: " + "; ".join(measured)
+                     f"coverage window {window:g} s ({protocol}): " + "; ".join(measured)
                      + f" ({', '.join(f'{len(v)} {LABEL[s]}' for s, v in by_s.items())} runs)"), detail
 
 
