@@ -24,7 +24,10 @@ import signal
 import sys
 
 import agent.node  # noqa: F401  (pre-loaded for the children)
+from core import strategies
 from core.processes import die_with_parent
+
+strategies.registered()   # the entry points read once, not in every child
 
 
 

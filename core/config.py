@@ -12,6 +12,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Optional
 
+from core import strategies
 from core.geometry import placement_capacity
 from core.params import (REFERENCE_CODE, STRATEGIES, ArenaParams, BodyParams, CommParams,
                          ControllerParams, DistributedParams, DmvdParams, NoiseParams,
@@ -95,6 +96,9 @@ class Config:
     decision: DecisionParams = field(default_factory=DecisionParams)
     emulator: EmulatorParams = field(default_factory=EmulatorParams)
     faults: FaultParams = field(default_factory=FaultParams)
+    # strategy name -> the keys of its [strategy.<name>] section (a plugin's
+    # Params, core/strategies.py); empty for the built-in strategies
+    strategy_params: dict = field(default_factory=dict)
 
     @property
     def tick_rate(self) -> int:
@@ -122,7 +126,6 @@ SECTIONS = {
 TOP_LEVEL = ("profile", "strategy", "robots", "seed", "black", "max_time", "leader_id",
              "tick_rate")
 CHOICES = {
-    "strategy": STRATEGIES,
     "profile": PROFILES,
     "dmvd.voter_rule": ("random-neighbour", "two-neighbours"),
     "emulator.clock": ("lockstep", "realtime"),
@@ -179,12 +182,65 @@ def _check_value(name: str, value, default, source: str):
     elif isinstance(default, str):
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
+    if name == "strategy":
+        try:
+            strategies.resolve(value)
+        except strategies.StrategyError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
     if name in CHOICES and value not in CHOICES[name]:
         raise ConfigError(f"{where}: {value!r} is not one of {', '.join(CHOICES[name])}")
     if name == "leader_id" and value is not None and (
             isinstance(value, bool) or not isinstance(value, int) or value < 0):
         raise ConfigError(f"{where}: expected a robot id (integer >= 0), got {value!r}")
     return value
+
+
+def _plugin_value(name: str, value, default, source: str):
+    """A plugin parameter: the type of its default (an int is a number where
+    the default is a float); ranges are the plugin's own (__post_init__)."""
+    where = f"{name!r} in {source}"
+    if isinstance(default, bool) != isinstance(value, bool) or (
+            isinstance(default, bool) and not isinstance(value, bool)):
+        raise ConfigError(f"{where}: expected {'true or false' if isinstance(default, bool) else 'a ' + type(default).__name__}, got {value!r}")
+    if isinstance(default, float):
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return float(value)
+    if default is not None and not isinstance(value, type(default)):
+        raise ConfigError(f"{where}: expected a {type(default).__name__}, got {value!r}")
+    return value
+
+
+def _strategy_section(name: str, values, current: dict, source: str) -> dict:
+    """The checked keys of a [strategy.<name>] section, over ``current``:
+    strict keys of the strategy's Params dataclass (core/strategies.py)."""
+    where = f"[strategy.{name}]"
+    if not isinstance(values, dict):
+        raise ConfigError(f"'strategy.{name}' in {source}: expected a table {where}")
+    try:
+        params = strategies.resolve(name).params
+    except strategies.StrategyError as exc:
+        raise ConfigError(f"{where} in {source}: {exc}") from None
+    if params is None:
+        if values:
+            raise ConfigError(f"unknown key 'strategy.{name}.{next(iter(values))}' in {source}: "
+                              f"strategy {name!r} declares no Params"
+                              + (f" (its parameters are the [{name}] section)"
+                                 if name in SECTIONS else ""))
+        return {}
+    defaults = params()
+    known = {f.name for f in dataclasses.fields(params)}
+    out = dict(current)
+    for k, v in values.items():
+        if k not in known:
+            raise ConfigError(f"unknown key 'strategy.{name}.{k}' in {source}; "
+                              f"known keys of {where}: {', '.join(sorted(known))}")
+        out[k] = _plugin_value(f"strategy.{name}.{k}", v, getattr(defaults, k), source)
+    try:
+        params(**out)    # a Params with its own checks (__post_init__) has its say
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where} in {source}: {exc}") from None
+    return out
 
 
 def _apply(cfg: Config, path: tuple, changes: dict) -> Config:
@@ -226,6 +282,25 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
                                       f"known keys of [{key}]: {', '.join(sorted(known))}")
                 changes[k] = _check_value(f"{key}.{k}", v, getattr(current, k), source)
             cfg = _apply(cfg, path, changes)
+        elif key == "strategy" and isinstance(value, dict):
+            # [strategy] name = "..." and [strategy.<name>] sections (TOML
+            # cannot hold both strategy = "..." and a [strategy.<name>] table)
+            sections = dict(cfg.strategy_params)
+            for name, v in value.items():
+                if name == "name":
+                    top["strategy"] = _check_value("strategy", v, "", source)
+                elif isinstance(v, dict):
+                    sections[name] = _strategy_section(name, v, sections.get(name, {}), source)
+                else:
+                    raise ConfigError(
+                        f"'strategy.{name}' in {source}: expected 'name' (the strategy) or "
+                        f"a table [strategy.<name>] of that strategy's parameters")
+            cfg = dataclasses.replace(cfg, strategy_params=sections)
+        elif key == "strategy_params" and isinstance(value, dict):   # from to_dict
+            sections = dict(cfg.strategy_params)
+            for name, v in value.items():
+                sections[name] = _strategy_section(name, v, sections.get(name, {}), source)
+            cfg = dataclasses.replace(cfg, strategy_params=sections)
         elif key in TOP_LEVEL:
             default = getattr(Config(), key) if key != "tick_rate" else 10
             if key == "tick_rate":
@@ -272,6 +347,13 @@ def check(cfg: Config, source: str = "command line") -> Config:
         if p.fixed_s > p.s_max:
             raise ConfigError(f"'{section}.fixed_s' in {source}: {p.fixed_s} is more than "
                               f"[{section}] s_max = {p.s_max}")
+    # the strategy itself: built and stepped once on synthetic ticks (cached)
+    try:
+        found = strategies.resolve(cfg.strategy)
+        strategies.check(cfg.strategy, cfg.controller,
+                         found.params_of(cfg.strategy_params.get(cfg.strategy)), cfg.robots)
+    except strategies.StrategyError as exc:
+        raise ConfigError(f"'strategy' in {source}: {exc}") from None
     return cfg
 
 
@@ -305,7 +387,10 @@ def load(path: Optional[str] = None, overrides: Optional[dict] = None,
 
 
 def to_dict(cfg: Config) -> dict:
-    return dataclasses.asdict(cfg)
+    d = dataclasses.asdict(cfg)
+    if not d["strategy_params"]:
+        del d["strategy_params"]   # a built-in strategy's config as before plugins
+    return d
 
 
 def from_dict(d: dict) -> Config:
@@ -313,6 +398,8 @@ def from_dict(d: dict) -> Config:
     d = dict(d)
     controller = d.pop("controller", {}) or {}
     data = {k: v for k, v in d.items() if k in TOP_LEVEL}
+    if d.get("strategy_params"):
+        data["strategy_params"] = d["strategy_params"]
     data["tick_rate"] = controller.get("tick_rate", 10)
     for section, (path, _) in SECTIONS.items():
         src = controller if path[0] == "controller" else d

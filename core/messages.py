@@ -42,3 +42,16 @@ class Output(NamedTuple):
     command: tuple               # (left, right) wheel speeds, m/s
     broadcast: Optional[dict]    # payload, or None for radio silence
     telemetry: Telemetry
+
+
+class RobotSetup(NamedTuple):
+    """What a strategy's controller is built from (core/strategies.py), in the
+    in-process engine and in a robot process alike. A plugin draws random
+    numbers only from ``rng``: the robot's own seeded stream."""
+    robot_id: int
+    opinion: int                 # initial opinion, 0 black or 1 white
+    rng: object                  # random.Random: this robot's stream (core/seeding.py)
+    params: object               # core.params.ControllerParams: tick_rate, walk, dmvd, ...
+    strategy_params: object      # the plugin's own Params (its [strategy.<name>]) or None
+    leader_id: Optional[int]     # leader-based: the designated initial leader, else None
+    robots: int                  # robots in the run

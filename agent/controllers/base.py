@@ -32,6 +32,11 @@ class Controller:
         self.walk = RandomWalk(params.walk, rng, params.tick_rate)
         self.dmvd = Dmvd(params.dmvd, rng, params.tick_rate, opinion)
 
+    @classmethod
+    def from_setup(cls, setup):
+        """Built by core/strategies.py from a core.messages.RobotSetup."""
+        return cls(setup.robot_id, setup.params, setup.rng, setup.opinion)
+
     @property
     def opinion(self) -> int:
         return self.dmvd.opinion

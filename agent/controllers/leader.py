@@ -96,6 +96,11 @@ class LeaderController(Controller):
     leader follows it.
     """
 
+    @classmethod
+    def from_setup(cls, setup):
+        return cls(setup.robot_id, setup.params, setup.rng, setup.opinion,
+                   setup.robot_id == setup.leader_id)
+
     def __init__(self, robot_id, params, rng, opinion, is_leader: bool):
         super().__init__(robot_id, params, rng, opinion)
         p = params.leader

@@ -18,7 +18,9 @@ RUN_FLAGS = (  # flag -> config key
 
 def add_run_flags(p: argparse.ArgumentParser):
     p.add_argument("--config", help="TOML file with any config keys (flags override it)")
-    p.add_argument("--strategy", choices=STRATEGIES)
+    p.add_argument("--strategy", metavar="STRATEGY",
+                   help=f"{', '.join(STRATEGIES)}, an installed plugin's name (entry points "
+                        f"subcdm.strategies) or module:Class")
     p.add_argument("--black", type=float, help="black tile fraction, e.g. 0.44")
     p.add_argument("--robots", type=int)
     p.add_argument("--seed", type=int)

@@ -69,7 +69,7 @@ class RunMonitor:
         self.subset = HoldDetector(d.threshold, hold, d.min_subset)
         self.leader_decision = None
         self.leader_tick = None
-        self.primary = PRIMARY[cfg.strategy]
+        self.primary = PRIMARY.get(cfg.strategy, "subset")   # plugins: the subset rule
         # see DecisionParams.steady: a leader-based run with an evaluation
         # ends one steady window after its leader's final decision
         self.window = max(1, int(round(d.steady_window_s)))

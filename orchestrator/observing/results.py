@@ -7,6 +7,7 @@ import platform
 import socket
 
 from core.config import to_dict
+from core.strategies import safe_name
 
 REQUIRED_KEYS = ("strategy", "black", "robots", "seed", "decision", "correct",
                  "decision_time_s", "dm_robots_steady", "sim_time_s", "wall_time_s",
@@ -14,7 +15,7 @@ REQUIRED_KEYS = ("strategy", "black", "robots", "seed", "decision", "correct",
 
 
 def run_name(cfg) -> str:
-    return f"{cfg.strategy}-b{cfg.black:.2f}-n{cfg.robots}-s{cfg.seed}"
+    return f"{safe_name(cfg.strategy)}-b{cfg.black:.2f}-n{cfg.robots}-s{cfg.seed}"
 
 
 def build_result(cfg, monitor, *, engine: str, ticks: int, wall_time_s: float,

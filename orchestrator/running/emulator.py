@@ -26,6 +26,7 @@ from core.zenoh_session import (AGENT_ZENOH_RUNTIME, blocking_publisher, open_ro
                                 open_session)
 from core.faults import is_down
 from core.run_plan import RunPlan
+from core.strategies import import_root, safe_name
 from orchestrator.running.credentials import RunCredentials, child_env
 from orchestrator.running.fault_injection import FaultInjector
 from orchestrator.observing.run_observer import RunObserver
@@ -51,7 +52,7 @@ def agent_env(base=None) -> dict:
 
 
 def new_run_id(cfg) -> str:
-    return f"{cfg.strategy}-s{cfg.seed}-{uuid.uuid4().hex[:8]}"
+    return f"{safe_name(cfg.strategy)}-s{cfg.seed}-{uuid.uuid4().hex[:8]}"
 
 
 class Emulator:
@@ -194,8 +195,15 @@ class Emulator:
 
     # -- processes -------------------------------------------------------
     def child_env(self, user) -> dict:
-        """A child's environment (orchestrator/running/credentials.py child_env)."""
-        return child_env(self.credentials, self.router == "external", user)
+        """A child's environment (orchestrator/running/credentials.py child_env);
+        a ``module:Class`` strategy's import root on its PYTHONPATH, so the
+        world, gate and robot processes load the plugin this process loaded."""
+        env = child_env(self.credentials, self.router == "external", user)
+        root = import_root(self.cfg.strategy)
+        paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+        if root and root not in paths:
+            env["PYTHONPATH"] = os.pathsep.join([root] + paths)
+        return env
 
     def _spawn_router_gate(self):
         """router = "gate": the gate process hosts the router, so it starts

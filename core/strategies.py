@@ -1,0 +1,242 @@
+"""Strategies by name: the built-in ones and plugins, one resolver for every side.
+
+A strategy is a controller class. It is found by name in the entry-point group
+``subcdm.strategies`` (this project registers its own three there, in
+pyproject.toml) or given directly as ``module:Class``. The config check, the
+in-process engine, every robot, world and gate process and the CLI all go
+through ``resolve``, so a name means the same class everywhere.
+
+The contract of a strategy class (README, "Write your own strategy"):
+  - ``Cls(setup)``: built from a ``core.messages.RobotSetup`` (robot id,
+    initial opinion, the robot's own seeded ``rng``, the run's controller
+    parameters, its own parameters, the initial leader, the swarm size);
+  - ``step(sense, inbox) -> core.messages.Output``: wheel speeds, a broadcast
+    (a dict of ``core.protocol.BROADCAST_FIELDS``, JSON as is) or None, and a
+    ``Telemetry`` (opinion 0/1, role: ROLE_DM or ROLE_LEADER for a
+    decision-making robot, s >= 0, alpha or None, final or None);
+  - optional ``Params``: a dataclass (every field with a default) holding the
+    keys of its ``[strategy.<name>]`` config section.
+``check`` builds one robot of a strategy and steps it on a few synthetic
+ticks, so a plugin that cannot be imported or breaks the contract is a
+``StrategyError`` naming it before any process starts. (Built-ins may build
+through a classmethod ``from_setup`` instead of ``Cls(setup)``.)
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import inspect
+import random
+import re
+from importlib import metadata
+from typing import Any, NamedTuple, Optional
+
+import orjson
+
+from core import protocol as P
+from core.messages import NOTHING_NEAR, Output, RobotSetup, Sense, Telemetry, Received
+from core.params import STRATEGIES
+
+GROUP = "subcdm.strategies"
+BUILTIN = STRATEGIES          # swarm, leader, distributed (registered in pyproject.toml)
+CHECK_TICKS = 40              # synthetic ticks a strategy is stepped on by ``check``
+
+
+class StrategyError(ValueError):
+    """A strategy that cannot be found, imported or built, or breaks the contract."""
+
+
+class Strategy(NamedTuple):
+    name: str                 # as given: an entry-point name or module:Class
+    cls: Any                  # the controller class
+    params: Optional[type]    # its Params dataclass, or None
+
+    def build(self, setup: RobotSetup):
+        """One robot's controller."""
+        make = getattr(self.cls, "from_setup", None)
+        return make(setup) if make is not None else self.cls(setup)
+
+    def params_of(self, values: Optional[dict]):
+        """Its Params from a [strategy.<name>] section's (checked) values, or None."""
+        if self.params is None:
+            return None
+        return self.params(**(values or {}))
+
+
+_entry_points = None          # name -> EntryPoint of the group, read once per process
+_resolved = {}                # name -> Strategy
+_checked = set()              # (name, repr of the parameters) that passed ``check``
+
+
+def registered() -> dict:
+    """Every strategy name of the ``subcdm.strategies`` entry points (read once
+    per process: the robot-process zygote reads them before it forks)."""
+    global _entry_points
+    if _entry_points is None:
+        _entry_points = {ep.name: ep for ep in metadata.entry_points(group=GROUP)}
+    return _entry_points
+
+
+# the built-ins where the entry points are not installed (a source checkout
+# run without `pip install`); tests/test_strategies.py checks pyproject.toml agrees
+BUILTIN_REFS = {"swarm": "agent.controllers.swarm:SwarmController",
+                "leader": "agent.controllers.leader:LeaderController",
+                "distributed": "agent.controllers.distributed:DistributedController"}
+
+
+def names() -> tuple:
+    """The built-in names first, then every installed plugin's."""
+    return BUILTIN + tuple(sorted(set(registered()) - set(BUILTIN)))
+
+
+def _load_ref(name: str, ref: str):
+    module, _, attr = ref.partition(":")
+    if not module or not attr:
+        raise StrategyError(f"strategy {name!r}: expected module:Class, got {ref!r}")
+    try:
+        obj = importlib.import_module(module)
+    except Exception as exc:
+        raise StrategyError(f"strategy {name!r}: cannot import module {module!r} "
+                            f"({type(exc).__name__}: {exc})") from None
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise StrategyError(f"strategy {name!r}: module {module!r} has no "
+                                f"{attr!r}") from None
+    return obj
+
+
+def resolve(name: str) -> Strategy:
+    """The strategy called ``name``: an entry point of ``subcdm.strategies``
+    or ``module:Class``; StrategyError (naming it) if it cannot be loaded or
+    is not a strategy class."""
+    got = _resolved.get(name)
+    if got is not None:
+        return got
+    if not isinstance(name, str) or not name:
+        raise StrategyError(f"strategy {name!r}: expected a name")
+    if ":" in name:
+        cls = _load_ref(name, name)
+    else:
+        ep = registered().get(name)
+        ref = ep.value if ep is not None else BUILTIN_REFS.get(name)
+        if ref is None:
+            raise StrategyError(f"unknown strategy {name!r}: not one of {', '.join(names())} "
+                                f"(entry points {GROUP}), nor module:Class")
+        cls = _load_ref(name, ref)
+    if not inspect.isclass(cls):
+        raise StrategyError(f"strategy {name!r}: {cls!r} is not a class")
+    step = getattr(cls, "step", None)
+    if not callable(step):
+        raise StrategyError(f"strategy {name!r}: {cls.__name__} has no step(sense, inbox)")
+    try:
+        inspect.signature(step).bind(None, None, None)
+    except (TypeError, ValueError):
+        raise StrategyError(f"strategy {name!r}: {cls.__name__}.step must take (sense, inbox), "
+                            f"has {inspect.signature(step)}") from None
+    params = getattr(cls, "Params", None)
+    if params is not None:
+        if not dataclasses.is_dataclass(params):
+            raise StrategyError(f"strategy {name!r}: {cls.__name__}.Params is not a dataclass")
+        missing = [f.name for f in dataclasses.fields(params)
+                   if f.default is dataclasses.MISSING
+                   and f.default_factory is dataclasses.MISSING]
+        if missing:
+            raise StrategyError(f"strategy {name!r}: {cls.__name__}.Params fields need "
+                                f"defaults: {', '.join(missing)}")
+    got = Strategy(name, cls, params)
+    _resolved[name] = got
+    return got
+
+
+def import_root(name: str) -> Optional[str]:
+    """For a ``module:Class`` strategy, the sys.path entry its top-level
+    package was found in (the emulator's children get it on PYTHONPATH), or
+    None."""
+    if ":" not in name:
+        return None
+    import os
+    import sys
+    top = name.partition(":")[0].split(".")[0]
+    mod = sys.modules.get(top)
+    path = getattr(mod, "__file__", None)
+    if not path:
+        return None
+    here = os.path.dirname(os.path.abspath(path))
+    if os.path.basename(path) == "__init__.py":
+        here = os.path.dirname(here)
+    return here
+
+
+def safe_name(name: str) -> str:
+    """A strategy's name in run ids and file names (module:Class -> module-Class)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", name)
+
+
+def _synthetic_ticks():
+    """Senses and inboxes of the check: black then white ground, nothing
+    near, then an obstacle ahead; a disseminating neighbour from tick 1."""
+    near = tuple(0.5 if k in (0, 23) else 0.0 for k in range(24))
+    heard = Received(1, 0.5, 0.3, {"o": 0, "d": 1})
+    for t in range(CHECK_TICKS):
+        ground = (0.0,) * 4 if (t // 5) % 2 == 0 else (1.0,) * 4
+        yield Sense(t, ground, near if t >= CHECK_TICKS // 2 else NOTHING_NEAR), \
+            (tuple(heard),) if t else ()
+
+
+def _output_problem(out) -> Optional[str]:
+    if not isinstance(out, Output):
+        return (f"step returned {type(out).__name__}, not core.messages.Output"
+                f"(command, broadcast, Telemetry(...))")
+    if not isinstance(out.telemetry, Telemetry):
+        return "its telemetry is not a core.messages.Telemetry"
+    try:       # the body of its robot/<id>/out message, as the gate reads it
+        msg = orjson.loads(orjson.dumps({"id": 0, "w": list(out.command),
+                                         "tel": list(out.telemetry), "b": out.broadcast}))
+    except (TypeError, orjson.JSONEncodeError) as exc:
+        return f"its output is not JSON ({exc}): command, telemetry and broadcast must be"
+    try:
+        P.check_out(msg, 0)
+    except (P.ProtocolError, TypeError) as exc:
+        return f"{exc} (got command {out.command!r}, telemetry {tuple(out.telemetry)!r})"
+    b = out.broadcast
+    if b is not None:
+        problems = P.broadcast_problems(b)
+        if problems:
+            return (f"its broadcast {b!r} is outside the contract "
+                    f"(core/protocol.py BROADCAST_FIELDS): {'; '.join(problems)}")
+        if orjson.loads(orjson.dumps(b)) != b:
+            return (f"its broadcast {b!r} does not come back from JSON unchanged "
+                    f"(lists, not tuples): the engines would differ")
+    return None
+
+
+def check(name: str, controller_params, strategy_params=None, robots: int = 2):
+    """Build robot 0 of strategy ``name`` (the designated leader) and step it
+    on CHECK_TICKS synthetic ticks, checking every output against the wire
+    contract; StrategyError naming the strategy and the first problem. The
+    robot draws from a throwaway stream, not the run's. Cached per process."""
+    strategy = resolve(name)
+    key = (name, repr(controller_params), repr(strategy_params))
+    if key in _checked:
+        return strategy
+    setup = RobotSetup(robot_id=0, opinion=1, rng=random.Random(0), params=controller_params,
+                       strategy_params=strategy_params, leader_id=0, robots=max(robots, 2))
+    where = f"strategy {name!r} ({strategy.cls.__module__}.{strategy.cls.__qualname__})"
+    try:
+        ctrl = strategy.build(setup)
+    except Exception as exc:
+        raise StrategyError(f"{where}: building a robot failed: "
+                            f"{type(exc).__name__}: {exc}") from None
+    for sense, inbox in _synthetic_ticks():
+        try:
+            out = ctrl.step(sense, inbox)
+        except Exception as exc:
+            raise StrategyError(f"{where}: step failed at synthetic tick {sense.tick}: "
+                                f"{type(exc).__name__}: {exc}") from None
+        problem = _output_problem(out)
+        if problem:
+            raise StrategyError(f"{where}: at synthetic tick {sense.tick}, {problem}")
+    _checked.add(key)
+    return strategy
