@@ -1,0 +1,26 @@
+"""What a strategy plugin needs, in one import (stdlib and core/agent only:
+robot processes import it, so it pulls in no numpy, zenoh or rerun).
+
+    from subcdm.strategy import Output, Telemetry, ROLE_DM, RandomWalk, Dmvd, ...
+
+The contract (core/strategies.py): a class built as ``Cls(setup)`` from a
+``RobotSetup``, with ``step(sense, inbox) -> Output``, and optionally a
+``Params`` dataclass for its ``[strategy.<name>]`` config section. It draws
+random numbers only from ``setup.rng`` (the robot's own seeded stream).
+"""
+from __future__ import annotations
+
+from agent.controllers.base import disseminated
+from agent.controllers.dmvd import DISSEMINATE, EXPLORE, Dmvd, ground_colour
+from agent.controllers.walk import RandomWalk
+from core.messages import NOTHING_NEAR, Output, Received, RobotSetup, Sense, Telemetry
+from core.params import (DM_ROLES, ROLE_DM, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY,
+                         ControllerParams)
+from core.protocol import BROADCAST_FIELDS, broadcast_problems
+from core.strategies import GROUP, StrategyError, check, names, resolve
+
+__all__ = ["BROADCAST_FIELDS", "ControllerParams", "DISSEMINATE", "DM_ROLES", "Dmvd",
+           "EXPLORE", "GROUP", "NOTHING_NEAR", "Output", "ROLE_DM", "ROLE_IDLE",
+           "ROLE_LEADER", "ROLE_RELAY", "RandomWalk", "Received", "RobotSetup", "Sense",
+           "StrategyError", "Telemetry", "broadcast_problems", "check", "disseminated",
+           "ground_colour", "names", "resolve"]

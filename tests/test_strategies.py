@@ -1,0 +1,131 @@
+"""Strategies as plugins (issue 19): the built-ins found through the entry
+points, a plugin given as module:Class (the example package, not installed)
+giving the same trace in both engines, and broken plugins refused with an
+error naming them before any process starts."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+import tomllib
+
+import pytest
+
+from core import strategies
+from core.config import ConfigError, build, load
+from orchestrator.running.emulator import Emulator
+from orchestrator.running.inprocess import InProcessEngine
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+EXAMPLE = os.path.join(ROOT, "examples", "subcdm-random-subset")
+PLUGIN = "subcdm_random_subset:RandomSubset"
+
+
+@pytest.fixture
+def example_on_path(monkeypatch):
+    monkeypatch.syspath_prepend(EXAMPLE)
+
+
+def test_the_built_ins_are_entry_points_of_this_project():
+    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as fh:
+        declared = tomllib.load(fh)["project"]["entry-points"][strategies.GROUP]
+    assert declared == strategies.BUILTIN_REFS
+    found = strategies.registered()
+    for name in strategies.BUILTIN:
+        assert found[name].value == declared[name]      # installed: read from the metadata
+        assert strategies.resolve(name).cls.__name__ == declared[name].split(":")[1]
+    assert strategies.names()[:3] == strategies.BUILTIN
+
+
+def test_a_plugin_by_module_and_class_with_its_own_section(example_on_path, tmp_path):
+    path = tmp_path / "run.toml"
+    path.write_text(textwrap.dedent(f"""\
+        robots = 20
+        [strategy]
+        name = "{PLUGIN}"
+        [strategy."{PLUGIN}"]
+        p_member = 0.5
+        """))
+    cfg = load(str(path))
+    assert cfg.strategy == PLUGIN and cfg.strategy_params == {PLUGIN: {"p_member": 0.5}}
+    path.write_text(f'[strategy."{PLUGIN}"]\np_membr = 0.5\n')
+    with pytest.raises(ConfigError) as err:
+        load(str(path))
+    assert f"strategy.{PLUGIN}.p_membr" in str(err.value) and str(path) in str(err.value)
+    assert "p_member" in str(err.value)                 # the known keys
+    with pytest.raises(ConfigError, match=r"p_member must be in \[0, 1\]"):
+        build({"strategy": {PLUGIN: {"p_member": 1.5}}})
+    with pytest.raises(ConfigError, match="expected a finite number"):
+        build({"strategy": {PLUGIN: {"p_member": "half"}}})
+
+
+def test_the_plugin_gives_the_same_trace_in_both_engines(example_on_path, tmp_path):
+    """Lock-step parity of a plugin the emulator's processes import from the
+    path this process found it on (10 robot processes, 20 s)."""
+    cfg = build({"strategy": {"name": PLUGIN, PLUGIN: {"p_member": 0.6}}, "robots": 10,
+                 "seed": 5, "black": 0.44, "max_time": 20.0, "decision": {"hold_s": 1000.0}})
+    assert cfg.strategy == PLUGIN
+    reference = InProcessEngine(cfg).run()
+    assert reference["ticks"] == 200 and 0 < reference["dm_robots_steady"] < 10
+    result = Emulator(cfg, log_dir=str(tmp_path)).run()
+    assert result["status"] == "complete", result.get("error")
+    assert result["trace_sha256"] == reference["trace_sha256"]
+    assert result["dm_robots_per_s"] == reference["dm_robots_per_s"]
+    assert result["lost_robots"] == [] and result["dropped_messages"]["agents"] == 0
+
+
+BROKEN = {
+    "import error": ("import nonexistent_dependency_xyz\n", "cannot import module",
+                     "ModuleNotFoundError"),
+    "wrong step signature": ("class Broken:\n    def __init__(self, setup): pass\n"
+                             "    def step(self, sense): pass\n",
+                             "step must take (sense, inbox)", "has (self, sense)"),
+    "bad telemetry": ("from subcdm.strategy import Output, Telemetry\n"
+                      "class Broken:\n    def __init__(self, setup): pass\n"
+                      "    def step(self, sense, inbox):\n"
+                      "        return Output((0.0, 0.0), None, Telemetry(2, 1, 0, None, None))\n",
+                      "tel must be [opinion 0/1", "telemetry (2, 1, 0, None, None)"),
+    "bad broadcast": ("from subcdm.strategy import Output, Telemetry\n"
+                      "class Broken:\n    def __init__(self, setup): pass\n"
+                      "    def step(self, sense, inbox):\n"
+                      "        return Output((0.0, 0.0), {'o': 1, 'zz': 3},\n"
+                      "                      Telemetry(1, 1, 0, None, None))\n",
+                      "outside the contract", "'zz' is not in BROADCAST_FIELDS"),
+}
+
+
+@pytest.mark.parametrize("case", list(BROKEN))
+def test_a_broken_plugin_is_refused_naming_it_before_any_process(case, tmp_path,
+                                                                 monkeypatch, capsys):
+    source, what, detail = BROKEN[case]
+    module = "broken_" + case.replace(" ", "_")
+    (tmp_path / f"{module}.py").write_text(source)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    name = f"{module}:Broken"
+    with pytest.raises(ConfigError) as err:
+        build({"strategy": name, "robots": 10})
+    msg = str(err.value)
+    assert name in msg and what in msg and detail in msg, msg
+    # the command line: exit 2, the same error, and no child process started
+    # (every process of a run is started with subprocess.Popen or the
+    # zygote's fork, which itself is a Popen)
+    started = []
+    real = subprocess.Popen.__init__
+
+    def spy(self, *a, **k):
+        started.append(a[0] if a else k.get("args"))
+        real(self, *a, **k)
+    monkeypatch.setattr(subprocess.Popen, "__init__", spy)
+    from orchestrator.cli import main
+    code = main(["run", "--strategy", name, "--robots", "10", "--out", str(tmp_path / "r"),
+                 "--no-rrd", "--quiet"])
+    err_text = capsys.readouterr().err
+    assert code == 2 and name in err_text and what in err_text
+    assert started == [] and not (tmp_path / "r").exists()
+
+
+def test_an_unknown_name_lists_the_strategies():
+    with pytest.raises(ConfigError) as err:
+        build({"strategy": "voting"})
+    assert "voting" in str(err.value) and "swarm, leader, distributed" in str(err.value)
