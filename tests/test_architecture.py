@@ -19,9 +19,11 @@ import os
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PACKAGES = ("core", "agent", "world", "orchestrator")
+PACKAGES = ("core", "agent", "world", "orchestrator", "subcdm")
+# subcdm: the public API on top of everything (nothing of the project imports it)
 ALLOWED = {"core": set(), "agent": {"core"}, "world": {"core"},
-           "orchestrator": {"core", "agent", "world"}}
+           "orchestrator": {"core", "agent", "world"},
+           "subcdm": {"core", "agent", "world", "orchestrator"}}
 THIRD_PARTY_BANNED_IN_CONTROLLERS = {"zenoh", "pymunk", "rerun", "numpy"}
 
 

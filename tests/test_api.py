@@ -1,0 +1,85 @@
+"""The public API (issue 19): ``import subcdm`` runs, sweeps and loads, with
+typed results whose series are numpy arrays; the built-in strategies through
+it give the pinned reference traces."""
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import subcdm
+from core.config import ConfigError
+from test_reference_traces import REFERENCE
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.mark.parametrize("case", ["swarm/baseline", "leader/baseline", "distributed/baseline",
+                                  "leader/crash"])
+def test_the_api_gives_the_reference_traces(case):
+    strategy, scenario = case.split("/")
+    ticks, sha = REFERENCE[case]
+    r = subcdm.simulate(strategy=strategy, black=0.44, seed=3, robots=30, max_time=120.0,
+                        arena={"size": 4.4}, **{"decision.hold_s": 1000.0},
+                        scenario=None if scenario == "baseline" else scenario)
+    assert (r.raw["ticks"], r.trace_sha256) == (ticks, sha)
+    assert isinstance(r, subcdm.Result) and r.strategy == strategy and r.engine == "in-process"
+    assert isinstance(r.dm_robots_per_s, np.ndarray) and len(r.dm_robots_per_s) == 120
+    assert r.config.arena.size == 4.4
+
+
+def test_result_files_and_sweep_stores_load(tmp_path):
+    r = subcdm.simulate(strategy="swarm", black=0.44, seed=4, robots=12, max_time=20,
+                        out=str(tmp_path))
+    assert r.path and os.path.exists(r.path)
+    back = subcdm.load(r.path)
+    assert back.trace_sha256 == r.trace_sha256
+    assert np.array_equal(back.white_share_all_per_s, r.white_share_all_per_s)
+    store = str(tmp_path / "s.jsonl")
+    s = subcdm.sweep(strategy=["swarm", "distributed"], black=0.44, robots=12, max_time=10,
+                     reps=2, out=store, jobs=1)
+    assert isinstance(s, subcdm.Sweep) and len(s) == 4 and s.failed == 0
+    assert {x.strategy for x in s.results} == {"swarm", "distributed"}
+    assert len(subcdm.sweep(strategy=["swarm", "distributed"], black=0.44, robots=12,
+                            max_time=10, reps=2, out=store, jobs=1)) == 4    # resumed: same 4
+    assert len(subcdm.load(store)) == 4
+    try:
+        import pandas  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match="pandas"):
+            r.to_pandas()
+    else:
+        assert list(r.to_pandas().columns)[0] == "dm_robots_per_s"
+        assert len(s.to_pandas()) == 4
+
+
+def test_bad_settings_are_config_errors():
+    with pytest.raises(ConfigError, match="comm.drop"):
+        subcdm.config(comm={"drop": 2})
+    with pytest.raises(ConfigError, match="unknown key 'comm.dorp'"):
+        subcdm.config(**{"comm.dorp": 0.1})
+    with pytest.raises(ConfigError, match="result file not found"):
+        subcdm.load("/nonexistent/x.json")
+
+
+def test_the_plugin_module_pulls_in_no_orchestrator_or_numpy():
+    code = ("import sys, subcdm.strategy; "
+            "print(sorted(m for m in ('numpy', 'zenoh', 'pymunk', 'rerun', 'orchestrator') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_the_readme_one_liner_runs_from_anywhere(tmp_path):
+    code = ("import subcdm; r = subcdm.simulate(strategy='distributed', black=0.44, seed=7, "
+            "robots=20, max_time=30); print(r.decision, r.dm_robots_steady)")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    decision, steady = p.stdout.split()
+    assert decision in ("0", "1", "None") and float(steady) >= 0
