@@ -128,6 +128,7 @@ TOP_LEVEL = ("profile", "strategy", "robots", "seed", "black", "max_time", "lead
 CHOICES = {
     "profile": PROFILES,
     "dmvd.voter_rule": ("random-neighbour", "two-neighbours"),
+    "dmvd.method": ("dmvd", "dmmd"),
     "emulator.clock": ("lockstep", "realtime"),
     "emulator.router": ("orchestrator", "gate"),
     "leader.election": ("off", "fixed", "start"),

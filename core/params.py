@@ -51,6 +51,11 @@ class DmvdParams:
     # neighbours and pick among them and self (reference code).
     voter_rule: str = "random-neighbour"
     quality_floor: bool = False      # reference code floors both counts at 1
+    # the decision rule at the end of a dissemination bout: "dmvd" (a voter
+    # model, voter_rule above: the paper) or "dmmd" (direct modulation of
+    # majority-based decisions, Valentini et al.: the majority opinion of the
+    # neighbours heard while disseminating and its own, a tie by a coin flip)
+    method: str = "dmvd"
 
 
 @dataclass(frozen=True)

@@ -188,3 +188,22 @@ def test_swarm_controller_adopts_heard_opinion():
     assert ctrl.opinion == 1
     # the same with a Received named tuple
     assert disseminated([Received(3, 0.2, 0.0, {"o": 0, "d": 1})]) == [(3, 0)]
+
+
+def test_dmmd_takes_the_majority_of_the_neighbours_heard_and_itself():
+    p = DmvdParams(method="dmmd")
+    # two white neighbours against its own black: white, always
+    assert _vote_share(p, 0, [[(5, 1)], [(6, 1)]], trials=200) == 1.0
+    # one neighbour heard ten times counts once: {7: 1, self: 1, 8: 0} -> white
+    assert _vote_share(p, 1, [[(7, 1)]] * 10 + [[(8, 0)]], trials=200) == 1.0
+    # the latest opinion of a neighbour counts: 5 said 1, then 0 -> {5: 0, self: 0}
+    assert _vote_share(p, 0, [[(5, 1)], [(5, 0)]], trials=200) == 0.0
+    # nobody heard: it keeps its opinion (no draw)
+    assert _vote_share(p, 1, [[]], trials=200) == 1.0
+    # a tie (one disagreeing neighbour and itself): a coin flip
+    n = 3000
+    share = _vote_share(p, 0, [[(5, 1)]], trials=n)
+    assert within(share, 0.5, math.sqrt(0.25 / n))
+    # under the reference code's voter rule too (DMMD counts every neighbour)
+    q = DmvdParams(method="dmmd", voter_rule="two-neighbours")
+    assert _vote_share(q, 0, [[(5, 1)], [(6, 1)], [(7, 1)]], trials=200) == 1.0

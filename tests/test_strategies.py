@@ -129,3 +129,15 @@ def test_an_unknown_name_lists_the_strategies():
     with pytest.raises(ConfigError) as err:
         build({"strategy": "voting"})
     assert "voting" in str(err.value) and "swarm, leader, distributed" in str(err.value)
+
+
+@pytest.mark.parametrize("strategy", list(strategies.BUILTIN) + [PLUGIN])
+def test_dmmd_runs_under_every_strategy(strategy, example_on_path):
+    """dmvd.method = "dmmd": the same bouts, the majority rule at their end;
+    the default (dmvd) is the trace of before (tests/test_reference_traces.py)."""
+    runs = {m: InProcessEngine(build({"strategy": strategy, "robots": 20, "seed": 5,
+                                      "max_time": 90.0, "arena": {"size": 3.0}, "dmvd": {"method": m},
+                                      "decision": {"hold_s": 1000.0}})).run()
+            for m in ("dmvd", "dmmd")}
+    assert runs["dmmd"]["config"]["controller"]["dmvd"]["method"] == "dmmd"
+    assert runs["dmmd"]["trace_sha256"] != runs["dmvd"]["trace_sha256"]

@@ -1,4 +1,6 @@
-"""DMVD: direct modulation of voter-based decisions (Valentini et al. 2014).
+"""DMVD: direct modulation of voter-based decisions (Valentini et al. 2014),
+or with ``method = "dmmd"`` its majority-rule sibling DMMD (the same bouts;
+the vote takes the majority of the neighbours heard and its own opinion).
 
 The opinion-dynamics part only; motion and radio belong to the controller that
 owns it. Opinion 0 is black, 1 is white.
@@ -27,11 +29,13 @@ def ground_colour(ground, rng) -> int:
 
 class Dmvd:
     __slots__ = ("p", "rng", "tick_rate", "opinion", "state", "remaining",
-                 "t_o", "t_e", "quality", "heard", "last_two", "_two", "bouts")
+                 "t_o", "t_e", "quality", "heard", "last_two", "_two", "_majority", "bouts")
 
     def __init__(self, p: DmvdParams, rng, tick_rate: int, opinion: int):
         self.p, self.rng, self.tick_rate = p, rng, tick_rate
-        self._two = p.voter_rule == "two-neighbours"
+        self._majority = p.method == "dmmd"
+        # DMMD counts every neighbour heard (their latest opinions), whatever the voter rule
+        self._two = p.voter_rule == "two-neighbours" and not self._majority
         self.opinion = opinion
         self.quality = 0.0
         self.heard = {}
@@ -87,8 +91,15 @@ class Dmvd:
         return True
 
     def vote(self):
-        """Voter model at the end of dissemination."""
-        if self._two:
+        """Voter model (DMVD) or majority rule (DMMD) at the end of dissemination."""
+        if self._majority:
+            white = sum(self.heard.values()) + self.opinion
+            black = len(self.heard) + 1 - white
+            if white != black:
+                self.opinion = 1 if white > black else 0
+            else:                # a tie: a coin flip (only then a draw)
+                self.opinion = 0 if self.rng.random() < 0.5 else 1
+        elif self._two:
             if len(self.last_two) == 2:
                 choice = self.rng.randrange(3)
                 if choice < 2:
