@@ -1,4 +1,4 @@
-"""What a strategy plugin needs, in one import (stdlib and core/agent only:
+"""What a strategy plugin needs, in one import (stdlib, core and agent only:
 robot processes import it, so it pulls in no numpy, zenoh or rerun).
 
     from subcdm.strategy import Output, Telemetry, ROLE_DM, RandomWalk, Dmvd, ...

@@ -124,6 +124,8 @@ def names_a_missing_path(token: str, where: str, tops: set, ignored: set, keys: 
     first = token.split("/")[0]
     if first.isupper() or "*" in token or token in keys or "<" in token:
         return False            # a placeholder (DIR/...), a glob, a Zenoh key
+    if first == P.PREFIX and not token.endswith(".py"):
+        return False            # a Zenoh key subcdm/<run>/... (the package subcdm/ holds .py files)
     if first not in tops and not token.rsplit(".", 1)[-1] in EXTENSIONS:
         return False            # not a repository path: a/b in prose
     for base in ("", os.path.dirname(where)):
