@@ -98,7 +98,7 @@ class Config:
     faults: FaultParams = field(default_factory=FaultParams)
     # strategy name -> the keys of its [strategy.<name>] section (a plugin's
     # Params, core/strategies.py); empty for the built-in strategies
-    strategy_params: dict = field(default_factory=dict)
+    strategy_params: dict = field(default_factory=dict, hash=False)
 
     @property
     def tick_rate(self) -> int:
