@@ -198,16 +198,20 @@ def _check_value(name: str, value, default, source: str):
 
 def _plugin_value(name: str, value, default, source: str):
     """A plugin parameter: the type of its default (an int is a number where
-    the default is a float); ranges are the plugin's own (__post_init__)."""
+    the default is a float; a default of None takes anything); ranges are the
+    plugin's own (its Params' __post_init__)."""
     where = f"{name!r} in {source}"
-    if isinstance(default, bool) != isinstance(value, bool) or (
-            isinstance(default, bool) and not isinstance(value, bool)):
-        raise ConfigError(f"{where}: expected {'true or false' if isinstance(default, bool) else 'a ' + type(default).__name__}, got {value!r}")
+    if default is None:
+        return value
+    if isinstance(default, bool) or isinstance(value, bool):
+        if not (isinstance(default, bool) and isinstance(value, bool)):
+            raise ConfigError(f"{where}: expected a {type(default).__name__}, got {value!r}")
+        return value
     if isinstance(default, float):
         if not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ConfigError(f"{where}: expected a finite number, got {value!r}")
         return float(value)
-    if default is not None and not isinstance(value, type(default)):
+    if not isinstance(value, type(default)):
         raise ConfigError(f"{where}: expected a {type(default).__name__}, got {value!r}")
     return value
 
