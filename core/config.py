@@ -296,6 +296,10 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
                     top["strategy"] = _check_value("strategy", v, "", source)
                 elif isinstance(v, dict):
                     sections[name] = _strategy_section(name, v, sections.get(name, {}), source)
+                elif "." in name:     # a sweep's dotted key: strategy.<name>.<key>
+                    owner, k = name.rsplit(".", 1)
+                    sections[owner] = _strategy_section(owner, {k: v}, sections.get(owner, {}),
+                                                        source)
                 else:
                     raise ConfigError(
                         f"'strategy.{name}' in {source}: expected 'name' (the strategy) or "

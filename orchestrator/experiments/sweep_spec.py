@@ -149,11 +149,18 @@ def flatten(data: dict, prefix: str = "") -> dict:
 
 
 def unflatten(flat: dict) -> dict:
+    """{dotted key: value} -> the TOML layout. ``strategy`` with a plugin's
+    ``strategy.<name>.<key>`` beside it becomes ``[strategy] name = ...``."""
     out = {}
     for k, v in flat.items():
         if "." in k:
             section, name = k.split(".", 1)
+            held = out.get(section)
+            if held is not None and not isinstance(held, dict):
+                out[section] = held = {"name": held}
             out.setdefault(section, {})[name] = v
+        elif isinstance(out.get(k), dict):
+            out[k]["name"] = v
         else:
             out[k] = v
     return out
