@@ -33,6 +33,7 @@ COPY core ./core
 COPY agent ./agent
 COPY world ./world
 COPY orchestrator ./orchestrator
+COPY subcdm ./subcdm
 RUN pip install --no-deps --no-build-isolation .
 COPY deploy/entrypoint.sh /usr/local/bin/subcdm-entrypoint
 
