@@ -152,3 +152,14 @@ def test_a_sweep_over_a_plugins_parameter(example_on_path, tmp_path):
     by_p = {r["config"]["strategy_params"][PLUGIN]["p_member"]: r["dm_robots_steady"]
             for r in s.rows}
     assert set(by_p) == {0.2, 0.8} and by_p[0.2] < by_p[0.8]
+
+
+def test_the_built_ins_resolve_without_installed_entry_points(monkeypatch):
+    """A source checkout run without `pip install` (no entry points): the
+    three built-in names still mean their classes."""
+    monkeypatch.setattr(strategies, "_entry_points", {})
+    monkeypatch.setattr(strategies, "_resolved", {})
+    for name, ref in strategies.BUILTIN_REFS.items():
+        assert strategies.resolve(name).cls.__name__ == ref.split(":")[1]
+    with pytest.raises(strategies.StrategyError, match="unknown strategy 'random-subset'"):
+        strategies.resolve("random-subset")
