@@ -244,7 +244,7 @@ def test_report_readme_flag_replaces_only_the_table(tmp_path):
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # the committed sweeps the README's fidelity table is computed from
 PAPER_SWEEPS = [os.path.join(ROOT, "docs", "sweep", f) for f in (
-    "ratio.jsonl.gz", "fixed-s.jsonl.gz", "disturbances.jsonl.gz")]
+    "ratio.jsonl.gz", "fixed-s.jsonl.gz", "robustness.jsonl.gz", "moran.jsonl.gz")]
 
 
 def test_readme_fidelity_table_is_the_committed_sweeps():

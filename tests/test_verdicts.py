@@ -263,3 +263,19 @@ def test_one_run_stored_by_two_sweeps_counts_once(tmp_path):
         (tmp_path / name).write_text("".join(json.dumps(r) + "\n" for r in rs))
     rows = load_rows([str(tmp_path / "one.jsonl"), str(tmp_path / "two.jsonl")])
     assert sorted(r["key"] for r in rows) == ["a", "c"]
+
+
+def test_runs_kept_going_to_a_minimum_time_are_no_baseline():
+    """The Moran's I runs (decision.min_time_s = 500) share seeds with every
+    other sweep, but run on past their decision: they must not stand in for
+    the baseline of R1-R3 or of the accuracy claim."""
+    rows = fault_rows()
+    held = [dict(r, key=r["key"] + "-m", dm_robots_steady=999.0, correct=False,
+                 config=dict(r["config"], decision={"min_time_s": 500.0}))
+            for r in rows if r["scenario"] == "baseline"]
+    assert robustness.claim_faults(rows + held)[0] == robustness.claim_faults(rows)[0]
+    acc = accuracy_rows(20)
+    held = [dict(r, key=r["key"] + "-m", correct=False,
+                 config=dict(r["config"], decision={"min_time_s": 500.0})) for r in acc]
+    from orchestrator.reports.rows import ratio_rows
+    assert claim_accuracy(ratio_rows(acc + held))[0].startswith("holds")

@@ -286,8 +286,8 @@ def fig_robustness(rows, path):
                 w = wilson(k, n)
                 xs.append(i + (j - (len(strategies) - 1) / 2) * width)
                 ys.append(100 * a)
-                lo.append(100 * (a - w[0]))
-                hi.append(100 * (w[1] - a))
+                lo.append(max(0.0, 100 * (a - w[0])))      # (rounding at 0 and 1)
+                hi.append(max(0.0, 100 * (w[1] - a)))
             ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", ms=4, capsize=2,
                         color=COLOURS.get(st, "grey"), label=STRATEGY_LABEL.get(st, st))
         ax.set_xticks(range(len(labels)))

@@ -29,7 +29,7 @@ import numpy as np
 
 from orchestrator.experiments.sweep_spec import fixed_s_of
 from orchestrator.observing.moran import moran_i
-from orchestrator.reports.rows import STRATEGY_LABEL as LABEL, scenario_of
+from orchestrator.reports.rows import STRATEGY_LABEL as LABEL, ends_at_decision, scenario_of
 from orchestrator.reports.stats import ALPHA, Paired, newcombe, p_text, spearman_trend
 
 ROBUSTNESS_REPS = 20             # pairs per (strategy, scenario, black) for a verdict
@@ -119,7 +119,7 @@ class Cells:
     and by (black, seed) within each."""
 
     def __init__(self, rows):
-        self.rows = [r for r in rows if fixed_s_of(r) == 0]
+        self.rows = [r for r in rows if fixed_s_of(r) == 0 and ends_at_decision(r)]
         self.by = {}
         for r in self.rows:
             self.by.setdefault((r["strategy"], scenario_of(r)), {})[_key(r)] = r

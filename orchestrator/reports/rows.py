@@ -66,8 +66,15 @@ def strategies_in(rows) -> list:
     return [s for s in STRATEGY_ORDER if s in present] + sorted(present - set(STRATEGY_ORDER))
 
 
+def ends_at_decision(row) -> bool:
+    """The run ended by its decision rule, not kept going to a minimum time
+    (decision.min_time_s: the Moran's I runs, whose steady state and end
+    differ): only such runs are the baseline of the other claims."""
+    return not float(((row.get("config") or {}).get("decision") or {}).get("min_time_s") or 0)
+
+
 def ratio_rows(rows) -> list:
-    adaptive = [r for r in rows if fixed_s_of(r) == 0]
+    adaptive = [r for r in rows if fixed_s_of(r) == 0 and ends_at_decision(r)]
     base = [r for r in adaptive if scenario_of(r) == "baseline"]
     return base or adaptive
 
@@ -75,7 +82,7 @@ def ratio_rows(rows) -> list:
 def common_blacks(rows) -> list:
     """The adaptive runs at the black fractions every scenario has (so the
     disturbances are compared on the same floors)."""
-    adaptive = [r for r in rows if fixed_s_of(r) == 0]
+    adaptive = [r for r in rows if fixed_s_of(r) == 0 and ends_at_decision(r)]
     per = defaultdict(set)
     for r in adaptive:
         per[scenario_of(r)].add(r["black"])
