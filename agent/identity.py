@@ -112,12 +112,13 @@ def open_robot_session(conf):
     """(session, robot id) of a robot process, following its ``--id``
     (``conf.extra["robot_id"]``, or $SUBCDM_ROBOT_ID); ``conf`` is a
     core.node_main.NodeConf."""
-    from core.zenoh_session import open_session
+    from core.zenoh_session import ROBOT_SHM, open_session
 
     def connect(user, password=None):
+        # no shared memory: a router admits only ~351 SHM clients (core/zenoh_session.py)
         return open_session(mode=conf.mode, connect=conf.connect, listen=conf.listen,
                             config_file=conf.zenoh_config, lease_ms=conf.lease_ms, user=user,
-                            password=password)
+                            password=password, shm=ROBOT_SHM)
     rid, claim, want = parse_id_spec(conf.extra.get("robot_id"))
     if not claim:
         return connect(robot_user(rid)), rid

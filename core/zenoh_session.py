@@ -11,6 +11,8 @@ Environment (for containers and remote hosts; flags win):
   SUBCDM_PASSWORD       the password of this process's user (if no file line)
   SUBCDM_USER           the user of a process that has no fixed role (orchestrator)
   SUBCDM_CONFIG_TIMEOUT_S  how long a process waits for the run's config (30 s)
+  SUBCDM_ROUTER_MAX_SESSIONS  how many sessions a router built here admits (4096;
+                        Zenoh's own default, 1000, is below a 1000-robot run)
 User names are fixed by role: ``orchestrator``, ``world``, ``gate``,
 ``robot-<id>`` and ``claim`` (see deploy/README.md and orchestrator/deployment/acl.py).
 Give credentials only for a router that asks for them: a Zenoh 1.10 client
@@ -29,6 +31,65 @@ DEFAULT_LEASE_MS = 1000
 # with 100 processes on 2 cores the idle threads' wake-ups dominated (measured).
 AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
                        "acc: (handover: app), net: (handover: app))")
+
+
+# A router admits at most this many client sessions ($SUBCDM_ROUTER_MAX_SESSIONS):
+# Zenoh's default (transport/unicast/max_sessions 1000) refuses the 1001st
+# client at the handshake, and a client that retries forever (connect timeout
+# -1) then waits in silence. Handshakes in flight at once (accept_pending,
+# Zenoh's default 100): a run forks all its robots within seconds.
+DEFAULT_ROUTER_MAX_SESSIONS = 4096
+ROUTER_ACCEPT_PENDING = 1024
+
+
+def router_max_sessions() -> int:
+    raw = os.environ.get("SUBCDM_ROUTER_MAX_SESSIONS")
+    if not raw:
+        return DEFAULT_ROUTER_MAX_SESSIONS
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"SUBCDM_ROUTER_MAX_SESSIONS must be a positive number, got {raw!r}")
+    return n
+
+
+def router_limits() -> dict:
+    """The unicast limits every router built here gets (zenoh transport/unicast)."""
+    n = router_max_sessions()
+    return {"max_sessions": n, "accept_pending": min(n, ROUTER_ACCEPT_PENDING)}
+
+
+def raise_open_files(need=None) -> tuple:
+    """Raise this process's soft RLIMIT_NOFILE to ``need`` (None: to the hard
+    limit): a router holds one socket per client. Returns (soft, hard) after;
+    never lowers it. A ValueError naming the limit if ``need`` is above the
+    hard limit."""
+    import resource
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    inf = resource.RLIM_INFINITY
+    if need is not None and hard != inf and need > hard:
+        raise ValueError(f"needs ~{need} open files, more than this process may have "
+                         f"(RLIMIT_NOFILE: soft {soft}, hard {hard}; raise the hard limit, "
+                         f"e.g. `ulimit -Hn`, podman --ulimit nofile=N:N, or systemd "
+                         f"LimitNOFILE)")
+    want = hard if need is None else need
+    if soft != inf and (want == inf or want > soft):
+        resource.setrlimit(resource.RLIMIT_NOFILE, (want, hard))
+        soft = want
+    return soft, hard
+
+
+# Robot processes run without Zenoh's shared-memory extension. With it (on by
+# default in zenoh 1.10), every transport a process accepts leases one SHM
+# counter per priority (8) from that process's single auth segment of 2810
+# counters (zenoh-transport 1.10.2, unicast/establishment/ext/shm/segment.rs):
+# a router admits at most 351 SHM-capable clients and refuses the rest at the
+# handshake ("No available SHM counters", a DEBUG line), which retry forever.
+# That was the ~350-robot ceiling of issue 21. Robot messages are small and
+# never SHM buffers; world, gate and orchestrator keep it (large frames).
+ROBOT_SHM = False
 
 
 def robot_user(robot_id: int) -> str:
@@ -73,11 +134,14 @@ def add_auth(conf: zenoh.Config, user=None, password=None) -> None:
 
 
 def make_config(mode="client", connect=(), listen=(), config_file=None,
-                lease_ms=DEFAULT_LEASE_MS, user=None, password=None) -> zenoh.Config:
+                lease_ms=DEFAULT_LEASE_MS, user=None, password=None,
+                shm=True) -> zenoh.Config:
     """The one way every process builds its Zenoh config: the file's (if any),
-    then mode, endpoints, no scouting, the lease (None: the file's) and, for a
-    client, its credentials. A router ignores $SUBCDM_CONNECT and
-    $SUBCDM_ZENOH_CONFIG (the clients' variables)."""
+    then mode, endpoints, no scouting, the lease (None: the file's), for a
+    router the session limits of ``router_limits()`` (without a file; a file
+    has its own) and, for a client, its credentials. ``shm=False`` turns off
+    Zenoh's shared-memory extension (robots: see ``ROBOT_SHM``). A router
+    ignores $SUBCDM_CONNECT and $SUBCDM_ZENOH_CONFIG (the clients' variables)."""
     router = mode == "router"
     if not router:
         config_file = config_file or os.environ.get("SUBCDM_ZENOH_CONFIG") or None
@@ -97,7 +161,14 @@ def make_config(mode="client", connect=(), listen=(), config_file=None,
     if lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
         conf.insert_json5("transport/link/tx/keep_alive", "4")
-    if not router:
+    if router and not config_file:
+        for key, value in router_limits().items():
+            conf.insert_json5(f"transport/unicast/{key}", str(value))
+    if not shm:
+        conf.insert_json5("transport/shared_memory/enabled", "false")
+    if router:
+        raise_open_files()
+    else:
         add_auth(conf, user, password)
     return conf
 
@@ -116,12 +187,13 @@ def open_router(listen, lease_ms=DEFAULT_LEASE_MS, dictionary=None, access_contr
 
 
 def open_session(args=None, mode=None, connect=(), listen=(), config_file=None,
-                 lease_ms=DEFAULT_LEASE_MS, user=None, password=None) -> zenoh.Session:
+                 lease_ms=DEFAULT_LEASE_MS, user=None, password=None,
+                 shm=True) -> zenoh.Session:
     if args is not None:
         mode, connect, listen = args.mode, args.connect, args.listen
         config_file = args.zenoh_config
     return zenoh.open(make_config(mode or "client", connect, listen, config_file, lease_ms,
-                                  user, password))
+                                  user, password, shm))
 
 
 def blocking_publisher(session, key_expr):

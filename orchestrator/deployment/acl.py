@@ -133,12 +133,15 @@ def acl(robots: int, run: str = "*") -> dict:
 def router_config(robots: int = 100, run: str = "*", listen=("tcp/[::]:7447",),
                   dictionary: str = DICTIONARY, lease_ms: int = 1000) -> dict:
     """A zenohd (or orchestrator.deployment.router) config: router mode, no scouting,
-    a 1 s lease like the emulator's processes, usrpwd and the ACL."""
+    a 1 s lease like the emulator's processes, the session limits of
+    core.zenoh_session.router_limits (Zenoh's default admits 1000), usrpwd and the ACL."""
+    from core.zenoh_session import router_limits
     return {
         "mode": "router",
         "listen": {"endpoints": list(listen)},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
+            "unicast": router_limits(),
             "link": {"tx": {"lease": lease_ms, "keep_alive": 4}},
             "auth": {"usrpwd": {"dictionary_file": dictionary}},
         },

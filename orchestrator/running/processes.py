@@ -56,17 +56,24 @@ def check_room_for_robots(robots: int, embedded_router: bool = True):
             f"orchestrator), more than the {avail / 1024:.1f} GB available here (MemAvailable); "
             f"at most ~{fit} robots fit, or use `subcdm simulate` (one process)")
     if embedded_router:
-        # the embedded router holds one socket per robot in this process
-        import resource
-        soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-        want = robots + 256
-        if soft != resource.RLIM_INFINITY and soft < want:
-            if hard == resource.RLIM_INFINITY or hard >= want:
-                resource.setrlimit(resource.RLIMIT_NOFILE, (want, hard))
-            else:
-                raise ConfigError(
-                    f"'robots' = {robots}: the embedded router needs ~{want} open files, more "
-                    f"than this process may have (ulimit -n: {soft}, hard limit {hard})")
+        # the embedded router holds one socket per robot in its process (the
+        # gate's or this one: a child inherits the raised limit) and admits at
+        # most router_max_sessions() sessions (core/zenoh_session.py)
+        from core.zenoh_session import raise_open_files, router_max_sessions
+        sessions = robots + 4          # the robots, world, gate, orchestrator, recorder
+        try:
+            cap = router_max_sessions()
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        if sessions > cap:
+            raise ConfigError(
+                f"'robots' = {robots}: the embedded router admits at most {cap} sessions "
+                f"(SUBCDM_ROUTER_MAX_SESSIONS), fewer than the {sessions} this run opens; "
+                f"set SUBCDM_ROUTER_MAX_SESSIONS={sessions} or more")
+        try:
+            raise_open_files(robots + 256)
+        except ValueError as exc:
+            raise ConfigError(f"'robots' = {robots}: the embedded router {exc}") from None
 
 
 class ForkedProcess:
