@@ -5,13 +5,17 @@ and the in-process engine, in one run; robot memory (PSS/USS).
     python benchmarks/bench_emulator.py --robots 100 --seconds 30
     python benchmarks/bench_emulator.py --router both --reps 3     # router placements, alternating
     python benchmarks/bench_emulator.py --security both --reps 3   # auth + ACL on against off
+    python benchmarks/bench_emulator.py --robots 100,300,1000 --seconds 3 --no-inprocess
+                                                  # swarm sizes in one sitting, same density
 
 Prints the machine and its load, then per configuration the median ticks/s
 over the run (the first 10 ticks excluded: start-up), the real-time factor,
 CPU milliseconds per tick of each role (orchestrator with its embedded router
 if it has one, world, gate, all robots together; from /proc/<pid>/stat over
 the same ticks: less sensitive to other load than ticks/s), spawn to first
-tick and late robot-ticks. ``--floor`` adds benchmarks/bench_zenoh_floor.py
+tick and late robot-ticks. Several ``--robots`` counts run one after the
+other; the arena grows with the swarm to the paper's density (8 m for 100
+robots) unless ``--arena`` fixes it. ``--floor`` adds benchmarks/bench_zenoh_floor.py
 with the emulator's pattern (1 message in and 1 out per robot per tick);
 the in-process engine's ticks/s for the same config comes last. No
 recording: this measures the emulator itself.
@@ -145,10 +149,19 @@ def floor(robots: int, ticks: int) -> str:
     return (out.stdout.strip().splitlines() or [out.stderr.strip()[-200:]])[-1]
 
 
+def arena_for(robots: int, tile: float = 0.2) -> float:
+    """The arena edge that keeps the paper's density (100 robots on 8 m x 8 m),
+    in whole tiles: 17.8 m for 500 robots, 25.2 m for 1000."""
+    return round(round(8.0 * (robots / 100.0) ** 0.5 / tile) * tile, 6)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--robots", type=int, default=100)
+    ap.add_argument("--robots", default="100",
+                    help="robot processes; several, comma-separated, run one after the other")
+    ap.add_argument("--arena", type=float,
+                    help="arena edge in m (default: the paper's density, 8 m per 100 robots)")
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds")
     ap.add_argument("--strategy", default="distributed")
     ap.add_argument("--seed", type=int, default=7)
@@ -161,12 +174,23 @@ def main():
     ap.add_argument("--speed", default="1", help="realtime: multiples of 10 ticks/s, e.g. 1,2,4")
     ap.add_argument("--floor", action="store_true", help="also the Zenoh floor, 1 in + 1 out")
     ap.add_argument("--no-inprocess", action="store_true")
+    ap.add_argument("--start-timeout", type=float, default=600.0,
+                    help="seconds for every process to join (emulator.start_timeout_s)")
     args = ap.parse_args()
+    for n in [int(x) for x in args.robots.split(",") if x.strip()]:
+        bench(args, n)
+
+
+def bench(args, robots: int):
     from core.config import load
     from orchestrator.running.inprocess import InProcessEngine
-    cfg = load(None, {"strategy": args.strategy, "robots": args.robots, "seed": args.seed,
-                      "max_time": args.seconds, "black": 0.44,
+    from orchestrator.running.processes import check_room_for_robots
+    arena = args.arena or arena_for(robots)
+    cfg = load(None, {"strategy": args.strategy, "robots": robots, "seed": args.seed,
+                      "max_time": args.seconds, "black": 0.44, "arena": {"size": arena},
+                      "emulator": {"start_timeout_s": args.start_timeout},
                       "decision": {"hold_s": 1e6}})   # no early stop: a fixed length
+    check_room_for_robots(robots)    # memory, and the router's sessions and open files
     routers = ("orchestrator", "gate") if args.router == "both" else (args.router,)
     secure = args.security != "off"
     if args.clock == "realtime":
@@ -174,8 +198,8 @@ def main():
                         secure)
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.1f} at start")
-    print(f"config: {args.strategy}, {cfg.robots} robots, {cfg.max_ticks} ticks, lock-step, "
-          f"{args.reps} rep(s), routers {', '.join(routers)}")
+    print(f"config: {args.strategy}, {cfg.robots} robots, arena {arena:g} m, {cfg.max_ticks} "
+          f"ticks, lock-step, {args.reps} rep(s), routers {', '.join(routers)}")
     secures = {"on": (True,), "off": (False,), "both": (True, False)}[args.security]
     # Alternate the configurations within each repetition, so a change in the
     # machine's load falls on all of them alike.
@@ -191,10 +215,11 @@ def main():
         roles = xs[0]["cpu_ms"].keys()
         cpu = {k: statistics.median(x["cpu_ms"][k] for x in xs) for k in roles}
         cpu_txt = ", ".join(f"{k} {v:.2f}" for k, v in cpu.items())
-        print(f"emulator, router in {r}, auth+ACL {'on' if sec else 'off'}: {rate:7.1f} ticks/s ({rate / cfg.tick_rate:5.2f}x real "
-              f"time, median of {len(xs)}); CPU ms/tick: {cpu_txt} (total "
-              f"{sum(cpu.values()):.1f}); spawn to first tick {xs[0]['spawn_s']} s; late "
-              f"robot-ticks {xs[0]['late']}")
+        print(f"emulator, {cfg.robots} robots, router in {r}, auth+ACL {'on' if sec else 'off'}: "
+              f"{rate:7.1f} ticks/s ({rate / cfg.tick_rate:5.2f}x real "
+              f"time, {rate * cfg.robots:,.0f} robot-ticks/s, median of {len(xs)}); CPU ms/tick: "
+              f"{cpu_txt} (total {sum(cpu.values()):.1f}); spawn to first tick "
+              f"{xs[0]['spawn_s']} s; late robot-ticks {xs[0]['late']}")
         mem = xs[0]["mem"]
         if mem:
             pss = [m[0] / 1024 for m in mem.values()]
@@ -203,13 +228,13 @@ def main():
                   f"{sum(pss):.0f} MB; USS (private) median {statistics.median(uss):.1f} MB "
                   f"over {len(pss)} robot processes")
     if args.floor:
-        print(f"zenoh floor, 1 in + 1 out: {floor(args.robots, 300)}")
+        print(f"zenoh floor, 1 in + 1 out: {floor(robots, 300)}")
     if not args.no_inprocess:
         t0 = time.perf_counter()
         InProcessEngine(cfg).run()
         inproc = cfg.max_ticks / (time.perf_counter() - t0)
         print(f"in-process: {inproc:7.1f} ticks/s ({inproc / cfg.tick_rate:5.2f}x real time)")
-    print(f"load average {os.getloadavg()[0]:.1f} at end")
+    print(f"load average {os.getloadavg()[0]:.1f} at end", flush=True)
 
 
 if __name__ == "__main__":
