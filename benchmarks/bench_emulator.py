@@ -112,9 +112,12 @@ class Probe:
 def run_emulator(cfg, router: str, secure: bool = True) -> dict:
     from orchestrator.running.emulator import Emulator
     probe = Probe(cfg)
-    em = Emulator(cfg, observers=[probe], router=router, secure=secure)
+    em = Emulator(cfg, observers=[probe], router=router, secure=secure,
+                  log_dir=os.environ.get("BENCH_LOG_DIR"))
     probe.em = em
     res = em.run()
+    if res["status"] != "complete":
+        print(f"  run {res['status']}: {res.get('error')}", flush=True)
     s = probe.stamps[10:]
     rate = (len(s) - 1) / (s[-1] - s[0]) if len(s) > 1 else float("nan")
     (t0, c0), (t1, c1) = probe.cpu.get("start", (0, {})), probe.cpu.get("end", (0, {}))
