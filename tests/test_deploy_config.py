@@ -175,6 +175,24 @@ def containers(obj):
     return obj["spec"]["template"]["spec"]["containers"]
 
 
+def test_secret_volumes_are_owner_read_only(manifests):
+    """defaultMode 0400 on every secret volume; a pod that runs as a non-root
+    user also has that user's group as fsGroup (the kubelet adds group read on
+    a read-only volume, so the credential is 0440 root:<fsGroup>)."""
+    seen = 0
+    for (kind, name), o in manifests.items():
+        spec = o.get("spec", {}).get("template", {}).get("spec", {})
+        for v in spec.get("volumes", []):
+            if "secret" not in v:
+                continue
+            seen += 1
+            assert v["secret"].get("defaultMode") == 0o400, (name, v)
+            ctx = spec.get("securityContext", {})
+            if ctx.get("runAsUser"):
+                assert ctx.get("fsGroup") == ctx.get("runAsGroup"), (name, ctx)
+    assert seen >= 5
+
+
 def test_manifests_names_ports_and_generated_objects(manifests, kustomization):
     ns = kustomization["namespace"]
     assert ("Namespace", ns) in manifests

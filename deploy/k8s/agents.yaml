@@ -29,7 +29,7 @@ spec:
     metadata:
       labels: {app.kubernetes.io/name: subcdm, app.kubernetes.io/component: agent}
     spec:
-      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001}
+      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001, fsGroup: 10001}
       containers:
         - name: agent
           image: subcdm:latest
@@ -46,4 +46,4 @@ spec:
             - {name: credentials, mountPath: /etc/subcdm, readOnly: true}
       volumes:
         - name: credentials
-          secret: {secretName: subcdm-claim-credentials}
+          secret: {secretName: subcdm-claim-credentials, defaultMode: 0400}

@@ -30,7 +30,7 @@ spec:
         - name: config
           configMap: {name: subcdm-router-config}
         - name: credentials
-          secret: {secretName: subcdm-router-credentials}
+          secret: {secretName: subcdm-router-credentials, defaultMode: 0400}
 ---
 # Robots on machines outside the cluster connect to a node's port 30447
 # (or change the type to LoadBalancer).

@@ -24,7 +24,7 @@ spec:
       restartPolicy: Never
       # the image starts as root only to hand a compose secret over (deploy/entrypoint.sh);
       # here the secret volume is readable as is, so the pod runs as the image's user
-      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001}
+      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001, fsGroup: 10001}
       containers:
         - name: orchestrator
           image: subcdm:latest
@@ -40,7 +40,7 @@ spec:
             - {name: results, mountPath: /results}
       volumes:
         - name: credentials
-          secret: {secretName: subcdm-orchestrator-credentials}
+          secret: {secretName: subcdm-orchestrator-credentials, defaultMode: 0400}
         - name: results
           emptyDir: {}
 ---
@@ -59,7 +59,7 @@ spec:
       restartPolicy: Never
       # the image starts as root only to hand a compose secret over (deploy/entrypoint.sh);
       # here the secret volume is readable as is, so the pod runs as the image's user
-      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001}
+      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001, fsGroup: 10001}
       containers:
         - name: world
           image: subcdm:latest
@@ -72,7 +72,7 @@ spec:
             - {name: credentials, mountPath: /etc/subcdm, readOnly: true}
       volumes:
         - name: credentials
-          secret: {secretName: subcdm-world-credentials}
+          secret: {secretName: subcdm-world-credentials, defaultMode: 0400}
 ---
 apiVersion: batch/v1
 kind: Job
@@ -89,7 +89,7 @@ spec:
       restartPolicy: Never
       # the image starts as root only to hand a compose secret over (deploy/entrypoint.sh);
       # here the secret volume is readable as is, so the pod runs as the image's user
-      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001}
+      securityContext: {runAsNonRoot: true, runAsUser: 10001, runAsGroup: 10001, fsGroup: 10001}
       containers:
         - name: gate
           image: subcdm:latest
@@ -102,4 +102,4 @@ spec:
             - {name: credentials, mountPath: /etc/subcdm, readOnly: true}
       volumes:
         - name: credentials
-          secret: {secretName: subcdm-gate-credentials}
+          secret: {secretName: subcdm-gate-credentials, defaultMode: 0400}
