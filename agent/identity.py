@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import os
 import re
+import secrets
 import socket
 import time
-import uuid
 
 from core import protocol as P
 from core.zenoh_session import robot_user  # noqa: F401  (re-exported)
@@ -79,13 +79,37 @@ def parse_ids(spec: str) -> list:
     return sorted(ids)
 
 
+def claimant_nonce() -> str:
+    """This claimant's name: $SUBCDM_CLAIM_NONCE if set; else the one kept in
+    $SUBCDM_CLAIM_NONCE_FILE (made once, 0600, so a restarted container is the
+    same claimant); else a new one. A made nonce is ``secrets.token_hex(16)``:
+    128 random bits that another holder of the claim credential cannot guess
+    (with a guessable one, e.g. the host name, it could claim this robot's id
+    and password while the robot is not alive)."""
+    nonce = os.environ.get("SUBCDM_CLAIM_NONCE")
+    if nonce:
+        return nonce
+    path = os.environ.get("SUBCDM_CLAIM_NONCE_FILE")
+    if not path:
+        return secrets.token_hex(16)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        with open(path, encoding="ascii") as fh:
+            return fh.read().strip()
+    with os.fdopen(fd, "w", encoding="ascii") as fh:
+        nonce = secrets.token_hex(16)
+        fh.write(nonce + "\n")
+    return nonce
+
+
 def claim_id(session, run: str, want: int = -1, timeout_s: float = 60.0,
              nonce: str | None = None) -> dict:
     """Ask the orchestrator for a robot id; retries until it answers or the
     timeout. The reply: {"id": k, "user": "robot-k", "password": str or None}.
-    The nonce names the claimant: $SUBCDM_CLAIM_NONCE if set (stable across
-    a restart, so the robot gets its id back), else a random one."""
-    nonce = nonce or os.environ.get("SUBCDM_CLAIM_NONCE") or uuid.uuid4().hex
+    The nonce names the claimant (``claimant_nonce()``: stable across a
+    restart when set or kept in a file, so the robot gets its id back)."""
+    nonce = nonce or claimant_nonce()
     if not 8 <= len(nonce) <= 128:
         raise ValueError(f"SUBCDM_CLAIM_NONCE must have 8..128 characters, got {len(nonce)}")
     payload = P.encode("claim", run, 0, id=int(want), nonce=nonce)

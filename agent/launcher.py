@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import secrets
 import signal
 import subprocess
 import sys
 import threading
 import time
-import uuid
 
 from agent.identity import parse_ids
 from core.processes import die_with_parent, stop_all
@@ -55,7 +55,8 @@ class Launcher:
         self.env = dict(os.environ)
         self.env.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
         self.env.pop("SUBCDM_CLAIM_NONCE", None)   # never one claimant for several slots
-        self.token = uuid.uuid4().hex
+        self.env.pop("SUBCDM_CLAIM_NONCE_FILE", None)
+        self.token = secrets.token_hex(16)   # slot nonces no other claimant can guess
         self.logs = []
 
     def log(self, text):

@@ -74,9 +74,12 @@ case "$role" in
   agent)
     need_run; need_connect
     # one robot per container: the container is the claimant, so a restarted
-    # container claims its own id again (orchestrator/deployment/claims.py)
-    SUBCDM_CLAIM_NONCE="${SUBCDM_CLAIM_NONCE:-claimant-${HOSTNAME:-$(hostname)}}"
-    export SUBCDM_CLAIM_NONCE
+    # container claims its own id again (orchestrator/deployment/claims.py).
+    # Its nonce is random, made once and kept in this file (agent/identity.py
+    # claimant_nonce), not derived from the host name: another holder of the
+    # claim credential could guess that and take this robot's id and password.
+    SUBCDM_CLAIM_NONCE_FILE="${SUBCDM_CLAIM_NONCE_FILE:-${TMPDIR:-/tmp}/subcdm-claim-nonce}"
+    export SUBCDM_CLAIM_NONCE_FILE
     exec python -m agent "$@" ;;
   agents)
     need_run; need_connect

@@ -188,3 +188,42 @@ def test_launcher_runs_one_process_per_robot_and_stops_them(tmp_path, how):
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
+
+
+# -- claimant nonces that another credential holder cannot predict -----------------
+def test_a_claimant_nonce_is_random_unless_given_and_kept_in_its_file(tmp_path, monkeypatch):
+    import re
+    import socket
+    from agent.identity import claimant_nonce
+    monkeypatch.delenv("SUBCDM_CLAIM_NONCE", raising=False)
+    monkeypatch.delenv("SUBCDM_CLAIM_NONCE_FILE", raising=False)
+    a, b = claimant_nonce(), claimant_nonce()
+    assert a != b and re.fullmatch(r"[0-9a-f]{32}", a), a       # secrets.token_hex(16)
+    # a container's nonce: made once, 0600, the same after a restart of its process,
+    # and nothing of the host name or pid in it
+    path = tmp_path / "claim-nonce"
+    monkeypatch.setenv("SUBCDM_CLAIM_NONCE_FILE", str(path))
+    first = claimant_nonce()
+    assert re.fullmatch(r"[0-9a-f]{32}", first)
+    assert (path.stat().st_mode & 0o777) == 0o600
+    assert claimant_nonce() == first
+    assert socket.gethostname() not in first and str(os.getpid()) not in first
+    # an explicit one wins
+    monkeypatch.setenv("SUBCDM_CLAIM_NONCE", "given-nonce-1")
+    assert claimant_nonce() == "given-nonce-1"
+
+
+def test_the_image_and_the_launcher_make_no_guessable_nonce():
+    """The image's agent role used ``claimant-<host name>`` (a StatefulSet pod's
+    name is known to every other pod); the launcher's slot nonces are a
+    secrets.token_hex token and the slot."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    entry = open(os.path.join(root, "deploy", "entrypoint.sh")).read()
+    assert "claimant-${HOSTNAME" not in entry and "SUBCDM_CLAIM_NONCE_FILE" in entry
+    from agent.launcher import Launcher
+
+    class Args:
+        log_dir = None
+    one, two = Launcher(Args(), ["claim"]), Launcher(Args(), ["claim"])
+    assert len(one.token) == 32 and one.token != two.token
+    assert "SUBCDM_CLAIM_NONCE_FILE" not in one.env

@@ -39,11 +39,16 @@ spec:
           env:
             - {name: SUBCDM_ROBOT_ID, value: "claim:hostname"}
             - {name: SUBCDM_CREDENTIALS, value: /etc/subcdm/credentials.txt}
+            # the claimant's random nonce, kept across container restarts in the pod
+            - {name: SUBCDM_CLAIM_NONCE_FILE, value: /var/lib/subcdm/claim-nonce}
           resources:
             requests: {cpu: 20m, memory: 32Mi}
             limits: {memory: 128Mi}
           volumeMounts:
             - {name: credentials, mountPath: /etc/subcdm, readOnly: true}
+            - {name: state, mountPath: /var/lib/subcdm}
       volumes:
+        - name: state
+          emptyDir: {}
         - name: credentials
           secret: {secretName: subcdm-claim-credentials, defaultMode: 0400}

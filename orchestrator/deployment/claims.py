@@ -2,7 +2,7 @@
 
 A robot process started with ``--id claim`` (or ``claim:<wanted id>``) asks
 this queryable for an id. A claimant is its nonce (random per process, or
-$SUBCDM_CLAIM_NONCE: the launcher's slot, a container's host name, so that a
+$SUBCDM_CLAIM_NONCE: random per launcher slot, or kept in $SUBCDM_CLAIM_NONCE_FILE by a container, so that a
 restarted robot is the same claimant). The rules:
 - an id is handed out only if it is unclaimed (never granted to another
   claimant in this run, however long that one takes to join) and no robot of
