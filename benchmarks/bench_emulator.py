@@ -180,6 +180,8 @@ def main():
     ap.add_argument("--start-timeout", type=float, default=600.0,
                     help="seconds for every process to join (emulator.start_timeout_s)")
     args = ap.parse_args()
+    import zenoh
+    zenoh.init_log_from_env_or("error")   # this process hosts the orchestrator's session
     for n in [int(x) for x in args.robots.split(",") if x.strip()]:
         bench(args, n)
 

@@ -24,6 +24,9 @@ from core.faults import fault_schedule, longest_down_s
 from core.initial import initial_leader, initial_opinions
 from core.seeding import derive_seed
 
+# the Zenoh lease grows with the swarm: at least this many ms per robot (robot_lease_ms)
+SCALE_LEASE_MS_PER_ROBOT = 10
+
 
 def leader_of(cfg):
     """The initial leader, or None (not leader-based, or elected from the start)."""
@@ -80,6 +83,12 @@ class RunPlan:
         return cls(from_dict(msg["config"]), msg.get("leader_id"), down)
 
     @property
+    def lease_ms(self) -> int:
+        """The Zenoh lease of the world (and of a gate that hosts no router):
+        emulator.lease_ms, at least SCALE_LEASE_MS_PER_ROBOT per robot."""
+        return max(self.cfg.emulator.lease_ms, SCALE_LEASE_MS_PER_ROBOT * self.cfg.robots)
+
+    @property
     def robot_lease_ms(self) -> int:
         """A frozen robot must keep its Zenoh session: its lease outlasts the
         longest scheduled malfunction even at a slow lock-step pace (5 ticks/s).
@@ -87,12 +96,18 @@ class RunPlan:
         router for as long as it was frozen; with the router's lease as long
         as the robots' it does not drop its session on waking.)"""
         cfg = self.cfg
+        # At scale, at least 10 ms per robot: the router lives in a Python
+        # process (the gate's), and while its threads wait for the GIL or the
+        # CPU (1000 robots joining on 2 cores) no lease is checked or renewed;
+        # when they run again every link looks expired at once (seen: 775 of
+        # 1000 closed in the same millisecond with a 1 s lease). 100 robots: 1 s.
+        base = self.lease_ms
         down_s = longest_down_s(self.schedule, cfg.tick_rate)
         if not down_s:
-            return cfg.emulator.lease_ms
+            return base
         wall = down_s * cfg.tick_rate / 5.0 if cfg.emulator.clock == "lockstep" \
             else down_s / cfg.emulator.speed
-        return max(cfg.emulator.lease_ms, int((wall + 10.0) * 1000))
+        return max(base, int((wall + 10.0) * 1000))
 
     def to_message(self) -> dict:
         """The body of the ``config`` message (core/protocol.py)."""

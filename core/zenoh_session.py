@@ -209,10 +209,14 @@ def fetch_config(session, key_expr, timeout_s=None) -> bytes:
         timeout_s = float(os.environ.get("SUBCDM_CONFIG_TIMEOUT_S") or 30.0)
     deadline = time.monotonic() + timeout_s
     last_error = "no reply"
+    wait = 2.0
     while time.monotonic() < deadline:
-        for reply in session.get(key_expr, timeout=2.0):
+        # each try waits longer (2, 4, 8, 10 s): a loaded orchestrator still
+        # answers, and a thousand robots do not re-ask every 2 s meanwhile
+        for reply in session.get(key_expr, timeout=max(0.5, min(wait, deadline - time.monotonic()))):
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
             last_error = str(reply.err.payload.to_string()) if reply.err else last_error
+        wait = min(2 * wait, 10.0)
         time.sleep(0.2)
     raise TimeoutError(f"no configuration at {key_expr} after {timeout_s} s ({last_error})")

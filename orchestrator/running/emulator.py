@@ -194,8 +194,14 @@ class Emulator:
 
     # -- processes -------------------------------------------------------
     def child_env(self, user) -> dict:
-        """A child's environment (orchestrator/running/credentials.py child_env)."""
-        return child_env(self.credentials, self.router == "external", user)
+        """A child's environment (orchestrator/running/credentials.py child_env).
+        The run's own processes wait for its config as long as the run waits
+        for them (emulator.start_timeout_s; $SUBCDM_CONFIG_TIMEOUT_S wins): with
+        1000 robots starting on 2 cores the answer took more than the 30 s
+        default, and a robot that gave up failed the run."""
+        env = child_env(self.credentials, self.router == "external", user)
+        env.setdefault("SUBCDM_CONFIG_TIMEOUT_S", f"{self.cfg.emulator.start_timeout_s:g}")
+        return env
 
     def _spawn_router_gate(self):
         """router = "gate": the gate process hosts the router, so it starts
@@ -214,7 +220,7 @@ class Emulator:
         if self.router != "gate":
             self._t_spawn = time.perf_counter()
         common = ["--connect", self.endpoint, "--run", self.run_id,
-                  "--lease-ms", str(self.cfg.emulator.lease_ms)]
+                  "--lease-ms", str(self.plan.lease_ms)]
         self.procs.spawn("world", "world", common, env=self.child_env("world"))
         if self.router != "gate":
             self.procs.spawn("gate", "world.gate_node", common, env=self.child_env("gate"))
