@@ -1,0 +1,193 @@
+"""The container deployment over two "machines" (issue 21): two network
+namespaces joined only by their veth link (198.18.0.0/15, created and removed
+by the test). Host "core" runs a real zenohd with the deploy/ config (access
+control, user/password), the orchestrator, the world and the range gate;
+host "hb" runs two robot containers (podman, ``--network ns:`` hb's namespace,
+the image of deploy/containers.sh, ``agents`` role: agent.launcher) of ten
+robot processes each, reaching the router only over the link.
+
+- In lock-step the trace equals the in-process engine's, also with hb's
+  uplink shaped by ``tc`` (htb at 4 Mbit/s: this kernel has no netem, see
+  SHAPE); its cost in speed is measured.
+- hb's link is cut for 3 s mid-run: its robots are reported lost, the
+  link comes back and they rejoin, and the result says so per robot.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+
+import pytest
+
+import netns
+from deploy_support import credentials, measured, router_argv, subset
+from deploy_support import zenohd  # noqa: F401  (fixture)
+from orchestrator.running.inprocess import InProcessEngine
+from proctable import processes_with
+from test_deploy_containers import images  # noqa: F401  (fixture: containers.sh build)
+from test_deploy_multihost import ROBOTS, Orchestrator, cfg_flags, cfg_of
+
+REASON = netns.available()
+pytestmark = [pytest.mark.skipif(REASON is not None, reason=f"network namespaces: {REASON}"),
+              pytest.mark.slow]
+
+PORT = 7447
+CONTAINERS = {"c0": range(0, 10), "c1": range(10, 20)}
+assert sum(len(r) for r in CONTAINERS.values()) == ROBOTS
+# tc netem (delay, loss) is what the issue asks for; this machine's kernel has no
+# sch_netem ("Specified qdisc kind is unknown"), so the link is shaped with what
+# it has: htb, hb's uplink capped at RATE (queueing delay; TCP loses nothing)
+RATE = "4mbit"
+SHAPE = [["tc", "qdisc", "add", "dev", "eth0", "root", "handle", "1:", "htb", "default", "10"],
+         ["tc", "class", "add", "dev", "eth0", "parent", "1:", "classid", "1:10", "htb",
+          "rate", RATE, "ceil", RATE]]
+
+
+def podman(*args, **kw):
+    return subprocess.run(["podman", *args], capture_output=True, text=True, **kw)
+
+
+class RobotContainers:
+    """The robot containers of one run on host hb (podman inside its namespace)."""
+
+    def __init__(self, net, image, endpoint, run_id, creds, tmp_path):
+        self.net, self.names, self.procs = net, [], {}
+        for cname, ids in CONTAINERS.items():
+            path = subset(creds["router"], tmp_path / f"{cname}-{run_id}.txt",
+                          [f"robot-{i}" for i in ids])
+            os.chown(path, 10001, 10001)        # the image's user reads it, 0600
+            name = f"{run_id}-{cname}"
+            self.names.append(name)
+            log = open(tmp_path / f"{name}.log", "wb")
+            # podman on this host, the container in hb's network namespace (inside
+            # ``ip netns exec`` runc finds no cgroup mount: it remounts /sys)
+            self.procs[cname] = subprocess.Popen([
+                "podman", "--runtime", "runc", "run", "--rm", "--name", name,
+                "--network", f"ns:/run/netns/{net.ns['hb']}", "--ulimit", "nofile=4096:4096",
+                "--ulimit", "nproc=4096:4096",
+                "-v", f"{path}:/etc/subcdm/credentials.txt:ro",
+                "-e", "SUBCDM_CREDENTIALS=/etc/subcdm/credentials.txt",
+                "-e", f"SUBCDM_CONNECT={endpoint}", "-e", f"SUBCDM_RUN={run_id}",
+                image, "agents", "--ids", f"{ids.start}-{ids.stop - 1}"],
+                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+
+    def wait(self, timeout_s=60.0) -> dict:
+        codes = {}
+        for cname, p in self.procs.items():
+            try:
+                p.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                pass
+            codes[cname] = p.poll()
+        return codes
+
+    def remove(self):
+        for name in self.names:
+            podman("rm", "-f", "-t", "2", name, timeout=60)
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.kill()
+            p.wait(10)
+
+
+@pytest.fixture
+def network():
+    with netns.Network(["core", "hb"]) as net:
+        yield net
+    left = [ns for ns in netns.leftover_namespaces() if net.tag in ns]
+    assert not left, f"namespaces left behind: {left}"
+
+
+def lockstep_run(net, image, endpoint, creds, core_env, tmp_path, name, max_time):
+    cfg = cfg_of(max_time)
+    run_id = f"th-{name}-{net.tag}"
+    orch = Orchestrator(net, endpoint, run_id, tmp_path / name, cfg_flags(cfg) + ["--quiet"],
+                        core_env)
+    robots = RobotContainers(net, image, endpoint, run_id, creds, tmp_path)
+    try:
+        result = orch.result(timeout_s=300)
+        codes = robots.wait()
+    finally:
+        robots.remove()
+    return cfg, run_id, result, codes
+
+
+@pytest.mark.timeout(3600)   # a fresh machine first builds the images and zenohd
+def test_robot_containers_on_a_second_host(network, images, zenohd, tmp_path):  # noqa: F811
+    net = network
+    image = images["SUBCDM_IMAGE"]
+    creds = credentials(tmp_path)
+    endpoint = f"tcp/{net.addr('core')}:{PORT}"
+    router = net.popen("core", router_argv("zenohd", endpoint, creds["router"], zenohd),
+                       stdout=open(tmp_path / "zenohd.log", "wb"), stderr=subprocess.STDOUT)
+    end = time.monotonic() + 20
+    while not net.run("core", ["ss", "-Hltn", f"( sport = :{PORT} )"]).stdout.strip():
+        assert router.poll() is None and time.monotonic() < end, "zenohd did not start"
+        time.sleep(0.1)
+    # hb reaches core only over its link: no route to the host's own addresses
+    assert "default" not in net.run("hb", ["ip", "route"]).stdout
+    core_env = dict(os.environ, SUBCDM_CREDENTIALS=subset(
+        creds["router"], tmp_path / "core.txt", ["orchestrator", "world", "gate"]))
+    run_ids, rates = [], {}
+
+    # -- 1. lock-step, plain link, then with delay and loss: the engine's trace --
+    for case, qdisc in (("plain", None), ("shaped", SHAPE)):
+        for cmd in qdisc or ():
+            r = net.run("hb", cmd)
+            assert r.returncode == 0, r.stderr
+        cfg, run_id, result, codes = lockstep_run(net, image, endpoint, creds, core_env,
+                                                  tmp_path, case, 30.0)
+        run_ids.append(run_id)
+        if qdisc:
+            stats = net.run("hb", ["tc", "-s", "class", "show", "dev", "eth0"]).stdout
+            net.run("hb", ["tc", "qdisc", "del", "dev", "eth0", "root"])
+        assert result["status"] == "complete", result.get("error")
+        assert result["trace_sha256"] == InProcessEngine(cfg).run()["trace_sha256"], case
+        assert result["ticks"] == cfg.max_ticks
+        assert result["lost_robots"] == [], case
+        assert result["dropped_messages"]["agents_reporting"] == ROBOTS
+        assert codes == {c: 0 for c in CONTAINERS}, codes
+        run_s = result["wall_time_s"] - result["timings"]["startup_s"]
+        rates[case] = result["ticks"] / max(run_s, 1e-3)
+        measured(f"2-host run, {case} link (20 robots in 2 containers, 300 ticks, zenohd)",
+                 f"{rates[case]:.1f} ticks/s, start-up {result['timings']['startup_s']} s, "
+                 f"load average {os.getloadavg()[0]:.1f}"
+                 + (f"; hb uplink htb {RATE}: {' '.join(stats.split())[:300]}"
+                    if qdisc else ""))
+    measured(f"2-host run: cost of the {RATE} uplink", f"{rates['shaped'] / rates['plain']:.2f}x "
+             f"the plain link's ticks/s")
+
+    # -- 2. cut hb's link for 3 s mid-run: lost, then rejoined --------------------
+    ticks = int(min(3000, max(600, rates["plain"] * 24)))
+    cfg2 = cfg_of(ticks / 10.0)
+    toml = tmp_path / "nodecision.toml"
+    toml.write_text("[decision]\nhold_s = 1000000.0\n")
+    run_id = f"th-cut-{net.tag}"
+    run_ids.append(run_id)
+    orch = Orchestrator(net, endpoint, run_id, tmp_path / "cut",
+                        cfg_flags(cfg2) + ["--config", str(toml)], core_env)
+    robots = RobotContainers(net, image, endpoint, run_id, creds, tmp_path)
+    try:
+        orch.wait_sim_time(10.0, timeout_s=180)
+        net.cut("hb")
+        time.sleep(3.0)
+        t_restore = time.time()
+        net.restore("hb")
+        result = orch.result(timeout_s=300)
+        codes = robots.wait()
+    finally:
+        robots.remove()
+    assert result["status"] == "complete", result.get("error")
+    assert result["ticks"] == cfg2.max_ticks, "the run went on to its end"
+    lost = {x["id"] for x in result["lost_robots"]}
+    assert lost == set(range(ROBOTS)), lost
+    assert result["lost_robot_outcomes"] == {str(i): "rejoined" for i in range(ROBOTS)}
+    back = sorted(x["seen_at"] - t_restore for x in result["rejoined_robots"])
+    measured("2-host run: rejoined after the 3 s cut",
+             f"{len(back)} robots, {back[0]:.2f}-{back[-1]:.2f} s after the link came back")
+    assert codes == {c: 0 for c in CONTAINERS}, codes
+    net.stop_all()
+    for rid in run_ids:
+        assert not processes_with(rid), f"processes of {rid} left"
+        assert not podman("ps", "-aq", "--filter", f"name={rid}").stdout.strip()
