@@ -7,8 +7,9 @@ the image of deploy/containers.sh, ``agents`` role: agent.launcher) of ten
 robot processes each, reaching the router only over the link.
 
 - In lock-step the trace equals the in-process engine's, also with hb's
-  uplink shaped by ``tc`` (htb at 4 Mbit/s: this kernel has no netem, see
-  SHAPE); its cost in speed is measured.
+  uplink shaped by ``tc`` (htb at 4 Mbit/s) and with 5 ms added each way by a
+  relay on core (this kernel has no netem, see SHAPE); the cost in speed of
+  both is measured.
 - hb's link is cut for 3 s mid-run: its robots are reported lost, the
   link comes back and they rejoin, and the result says so per robot.
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import time
 
 import pytest
@@ -42,6 +44,55 @@ RATE = "4mbit"
 SHAPE = [["tc", "qdisc", "add", "dev", "eth0", "root", "handle", "1:", "htb", "default", "10"],
          ["tc", "class", "add", "dev", "eth0", "parent", "1:", "classid", "1:10", "htb",
           "rate", RATE, "ceil", RATE]]
+
+
+# Delay on the link: with no netem here, a relay on the core host adds DELAY_MS
+# to every byte each way (ordered, per connection); hb's robots connect to it.
+DELAY_MS = 5
+RELAY = """
+import asyncio, sys, time
+listen_host, listen_port, to_host, to_port, delay = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[4]), float(sys.argv[5]) / 1000
+
+async def pump(reader, writer):
+    q = asyncio.Queue()
+    async def send():
+        while True:
+            due, data = await q.get()
+            if data is None:
+                break
+            wait = due - time.monotonic()
+            if wait > 0:
+                await asyncio.sleep(wait)
+            writer.write(data)
+            await writer.drain()
+        writer.close()
+    task = asyncio.ensure_future(send())
+    try:
+        while True:
+            data = await reader.read(65536)
+            if not data:
+                break
+            q.put_nowait((time.monotonic() + delay, data))
+    finally:
+        q.put_nowait((0, None))
+        await task
+
+async def handle(r1, w1):
+    try:
+        r2, w2 = await asyncio.open_connection(to_host, to_port)
+    except OSError:
+        w1.close()
+        return
+    await asyncio.gather(pump(r1, w2), pump(r2, w1), return_exceptions=True)
+
+async def main():
+    server = await asyncio.start_server(handle, listen_host, listen_port)
+    print("ready", flush=True)
+    async with server:
+        await server.serve_forever()
+
+asyncio.run(main())
+"""
 
 
 def podman(*args, **kw):
@@ -99,12 +150,13 @@ def network():
     assert not left, f"namespaces left behind: {left}"
 
 
-def lockstep_run(net, image, endpoint, creds, core_env, tmp_path, name, max_time):
+def lockstep_run(net, image, endpoint, creds, core_env, tmp_path, name, max_time,
+                 robot_endpoint=None):
     cfg = cfg_of(max_time)
     run_id = f"th-{name}-{net.tag}"
     orch = Orchestrator(net, endpoint, run_id, tmp_path / name, cfg_flags(cfg) + ["--quiet"],
                         core_env)
-    robots = RobotContainers(net, image, endpoint, run_id, creds, tmp_path)
+    robots = RobotContainers(net, image, robot_endpoint or endpoint, run_id, creds, tmp_path)
     try:
         result = orch.result(timeout_s=300)
         codes = robots.wait()
@@ -132,12 +184,19 @@ def test_robot_containers_on_a_second_host(network, images, zenohd, tmp_path):  
     run_ids, rates = [], {}
 
     # -- 1. lock-step, plain link, then with delay and loss: the engine's trace --
-    for case, qdisc in (("plain", None), ("shaped", SHAPE)):
+    relay_port = PORT + 1
+    relay = net.popen("core", [sys.executable, "-c", RELAY, net.addr("core"), str(relay_port),
+                               net.addr("core"), str(PORT), str(DELAY_MS)],
+                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    assert relay.stdout.readline().strip() == b"ready"
+    delayed = f"tcp/{net.addr('core')}:{relay_port}"
+    for case, qdisc, robot_endpoint in (("plain", None, endpoint), ("shaped", SHAPE, endpoint),
+                                        ("delayed", None, delayed)):
         for cmd in qdisc or ():
             r = net.run("hb", cmd)
             assert r.returncode == 0, r.stderr
         cfg, run_id, result, codes = lockstep_run(net, image, endpoint, creds, core_env,
-                                                  tmp_path, case, 30.0)
+                                                  tmp_path, case, 30.0, robot_endpoint)
         run_ids.append(run_id)
         if qdisc:
             stats = net.run("hb", ["tc", "-s", "class", "show", "dev", "eth0"]).stdout
@@ -157,6 +216,12 @@ def test_robot_containers_on_a_second_host(network, images, zenohd, tmp_path):  
                     if qdisc else ""))
     measured(f"2-host run: cost of the {RATE} uplink", f"{rates['shaped'] / rates['plain']:.2f}x "
              f"the plain link's ticks/s")
+    measured(f"2-host run: cost of {DELAY_MS} ms each way (relay)",
+             f"{rates['delayed'] / rates['plain']:.2f}x the plain link's ticks/s "
+             f"(lock-step: at least {2 * DELAY_MS} ms per tick, at most "
+             f"{1000 / (2 * DELAY_MS):.0f} ticks/s)")
+    relay.kill()
+    relay.wait(10)
 
     # -- 2. cut hb's link for 3 s mid-run: lost, then rejoined --------------------
     ticks = int(min(3000, max(600, rates["plain"] * 24)))
