@@ -224,14 +224,18 @@ def test_robot_containers_on_a_second_host(network, images, zenohd, tmp_path):  
     relay.wait(10)
 
     # -- 2. cut hb's link for 3 s mid-run: lost, then rejoined --------------------
-    ticks = int(min(3000, max(600, rates["plain"] * 24)))
-    cfg2 = cfg_of(ticks / 10.0)
+    # on the real-time clock: every robot is on hb, so once they are lost a
+    # lock-step gate has nobody to wait for and races to the run's end before
+    # they can rejoin (it did on an idle machine); at 10 ticks/s the 30 s run
+    # goes on ~17 s after the link is back
+    cfg2 = cfg_of(30.0)
     toml = tmp_path / "nodecision.toml"
     toml.write_text("[decision]\nhold_s = 1000000.0\n")
     run_id = f"th-cut-{net.tag}"
     run_ids.append(run_id)
     orch = Orchestrator(net, endpoint, run_id, tmp_path / "cut",
-                        cfg_flags(cfg2) + ["--config", str(toml)], core_env)
+                        cfg_flags(cfg2) + ["--config", str(toml), "--clock", "realtime"],
+                        core_env)
     robots = RobotContainers(net, image, endpoint, run_id, creds, tmp_path)
     try:
         orch.wait_sim_time(10.0, timeout_s=180)
