@@ -19,6 +19,7 @@ import numpy as np
 
 from orchestrator.experiments.sweep_spec import fixed_s_of
 from orchestrator.experiments.sweep_store import black_white_ratio
+from orchestrator.reports.rows import STRATEGY_LABEL as LABEL, decision_time
 from orchestrator.reports.stats import (ALPHA, PERMUTATIONS, Paired, linear_fit, newcombe,  # noqa: F401
                                         p_text, slope, spearman_trend, spread, wilson)
 
@@ -49,7 +50,6 @@ CLAIMS = {
                            "(p_i = 0.1 s_i).",
     "convergence": "The whole swarm converges faster than either subset strategy.",
 }
-LABEL = {"leader": "leader-based", "distributed": "distributed", "swarm": "whole swarm"}
 
 
 # ------------------------------------------------------------------ claims
@@ -287,15 +287,6 @@ def _plateau_verdict(fixed, med, g, note, detail):
     return verdict + _indicative(g), measured + f" ({note})", detail
 
 
-def time_to_decision(row) -> float:
-    """Decision time, an undecided run counted at its limit (censored: the
-    comparison it enters is then conservative for the faster side)."""
-    t = row.get("decision_time_s")
-    if t is not None:
-        return float(t)
-    return float((row.get("config") or {}).get("max_time") or row.get("sim_time_s") or math.nan)
-
-
 def pairs(rows_a, rows_b, value, key=lambda r: (r["black"], r["seed"])):
     """(a values, b values) of the runs of the two lists that share a key (by
     default black fraction and seed: the same floor and start)."""
@@ -346,7 +337,7 @@ def claim_convergence(rows):
         sub = [r for r in rows if r["strategy"] == s]
         if not sub:
             continue
-        pr = Paired(*pairs(sub, swarm, time_to_decision))
+        pr = Paired(*pairs(sub, swarm, decision_time))
         paired.append(f"{LABEL[s]} - whole swarm {pr.text(' s', 0)}")
         if not pr.up:
             weak.append(f"{LABEL[s]} (p {p_text(pr.p_up)})")

@@ -34,8 +34,8 @@ from orchestrator.observing.coverage import MORAN_WEIGHTS
 from orchestrator.observing.moran import moran_i
 from orchestrator.experiments.sweep_spec import fixed_s_of
 from orchestrator.experiments.sweep_store import black_white_ratio
-from orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, by, common_blacks, pct,
-                                       scenario_of, strategies_in)
+from orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, by, common_blacks,
+                                       decision_time, pct, scenario_of, strategies_in)
 from orchestrator.reports.stats import wilson
 
 COLOURS = {"leader": "tab:blue", "distributed": "tab:orange", "swarm": "tab:green"}
@@ -258,7 +258,6 @@ def fig_robustness(rows, path):
     """The paper's robustness figure: per disturbance, DM robots at steady
     state and decision time (box plots; undecided runs at their limit) and
     accuracy (95 % Wilson interval), each strategy, one column per black."""
-    from orchestrator.reports.robustness import decision_time
     plt = _plt()
     adaptive = common_blacks(rows)
     blacks = sorted({r["black"] for r in adaptive})

@@ -29,7 +29,8 @@ import numpy as np
 
 from orchestrator.experiments.sweep_spec import fixed_s_of
 from orchestrator.observing.moran import moran_i
-from orchestrator.reports.rows import STRATEGY_LABEL as LABEL, ends_at_decision, scenario_of
+from orchestrator.reports.rows import (STRATEGY_LABEL as LABEL, accuracy, decision_time,
+                                       ends_at_decision, scenario_of)
 from orchestrator.reports.stats import ALPHA, Paired, newcombe, p_text, spearman_trend
 
 ROBUSTNESS_REPS = 20             # pairs per (strategy, scenario, black) for a verdict
@@ -75,11 +76,6 @@ def noise_level(row):
 
 def dm(row):
     return row.get("dm_robots_steady")
-
-
-def decision_time(row):
-    t = row.get("decision_time_s")
-    return float(t) if t is not None else float(_cfg(row).get("max_time") or row["sim_time_s"])
 
 
 def correct(row):
@@ -150,10 +146,6 @@ def _indicative(n: int, need: int, what: str) -> str:
     return "" if n >= need else f"; indicative only: {n} {what} at the thinnest cell (< {need})"
 
 
-def _acc(rows):
-    return sum(1 for r in rows if r.get("correct") is True), len(rows)
-
-
 # ----------------------------------------------------------------------- R1
 
 def claim_noise(rows):
@@ -180,7 +172,7 @@ def claim_noise(rows):
                 lr = [r for r in br if noise_level(r) == lv]
                 if not lr:
                     continue
-                k, n = _acc(lr)
+                k, n = accuracy(lr)[1:]
                 least = n if least is None else min(least, n)
                 detail.append(f"| {LABEL[s]} | {black:.2f} | {lv:.2f} | {n} | "
                               f"{np.median([dm(r) for r in lr]):.1f} | "
@@ -200,8 +192,8 @@ def claim_noise(rows):
             base = [r for r in br if noise_level(r) == 0.0]
             low = [r for r in br if 0.0 < noise_level(r) <= MODERATE_NOISE]
             if base and low:
-                kl, nl = _acc(low)
-                kb, nb = _acc(base)
+                kl, nl = accuracy(low)[1:]
+                kb, nb = accuracy(base)[1:]
                 d, lo, hi = newcombe(kl, nl, kb, nb)
                 measured.append(f"{tag}: accuracy at noise <= {MODERATE_NOISE:.2f} {kl}/{nl} against "
                                 f"{kb}/{nb} at none ({100 * d:+.0f} points [{100 * lo:+.0f}, "

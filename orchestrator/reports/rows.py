@@ -95,6 +95,15 @@ def pct(values, q):
     return float(np.percentile(v, q)) if v else math.nan
 
 
+def decision_time(row) -> float:
+    """Decision time, an undecided run counted at its limit (censored: a
+    comparison it enters is then conservative for the faster side)."""
+    t = row.get("decision_time_s")
+    if t is not None:
+        return float(t)
+    return float((row.get("config") or {}).get("max_time") or row.get("sim_time_s") or math.nan)
+
+
 def accuracy(rows):
     n = len(rows)
     k = sum(1 for r in rows if r.get("correct") is True)
