@@ -110,16 +110,19 @@ BROADCAST_SHAPES = {
 }
 
 
-def broadcast_problems(payload: dict) -> list:
+def broadcast_problems(payload: dict, shapes: dict = None) -> list:
     """What in a broadcast payload (as JSON gives it back) is not in the
     contract: unknown keys, values of the wrong shape. The gate carries
-    payloads unchecked (a robot's own business); the tests use this."""
+    payloads unchecked (a robot's own business); the tests use this.
+    ``shapes``: key -> (shape, check), default the built-in table (a
+    plugin adds its own keys: core/strategies.py)."""
+    shapes = BROADCAST_SHAPES if shapes is None else shapes
     out = []
     for k, v in payload.items():
-        if k not in BROADCAST_SHAPES:
+        if k not in shapes:
             out.append(f"{k!r} is not in BROADCAST_FIELDS")
-        elif not BROADCAST_SHAPES[k][1](v):
-            out.append(f"{k!r} = {v!r} is not {BROADCAST_SHAPES[k][0]}")
+        elif not shapes[k][1](v):
+            out.append(f"{k!r} = {v!r} is not {shapes[k][0]}")
     return out
 
 

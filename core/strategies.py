@@ -15,7 +15,11 @@ The contract of a strategy class (README, "Write your own strategy"):
     ``Telemetry`` (opinion 0/1, role: ROLE_DM or ROLE_LEADER for a
     decision-making robot, s >= 0, alpha or None, final or None);
   - optional ``Params``: a dataclass (every field with a default) holding the
-    keys of its ``[strategy.<name>]`` config section.
+    keys of its ``[strategy.<name>]`` config section;
+  - optional ``BROADCAST_FIELDS``: the strategy's own broadcast keys, beside
+    the built-in ones, as ``{key: (shape, check)}``: a description and a
+    predicate on the value as JSON gives it back. A key may not redefine a
+    built-in one (its meaning is fixed for every listener).
 ``check`` builds one robot of a strategy and steps it on a few synthetic
 ticks, so a plugin that cannot be imported or breaks the contract is a
 ``StrategyError`` naming it before any process starts. (Built-ins may build
@@ -50,6 +54,11 @@ class Strategy(NamedTuple):
     name: str                 # as given: an entry-point name or module:Class
     cls: Any                  # the controller class
     params: Optional[type]    # its Params dataclass, or None
+    shapes: dict = P.BROADCAST_SHAPES   # broadcast key -> (shape, check): built-in + its own
+
+    def broadcast_problems(self, payload: dict) -> list:
+        """``core.protocol.broadcast_problems`` with this strategy's own keys too."""
+        return P.broadcast_problems(payload, self.shapes)
 
     def build(self, setup: RobotSetup):
         """One robot's controller."""
@@ -145,9 +154,34 @@ def resolve(name: str) -> Strategy:
         if missing:
             raise StrategyError(f"strategy {name!r}: {cls.__name__}.Params fields need "
                                 f"defaults: {', '.join(missing)}")
-    got = Strategy(name, cls, params)
+    got = Strategy(name, cls, params, _shapes_of(name, cls))
     _resolved[name] = got
     return got
+
+
+def _shapes_of(name: str, cls) -> dict:
+    """The built-in broadcast shapes plus the class's own BROADCAST_FIELDS
+    (checked: a new non-empty key, a description, a predicate)."""
+    own = getattr(cls, "BROADCAST_FIELDS", None)
+    if own is None:
+        return P.BROADCAST_SHAPES
+    where = f"strategy {name!r}: {cls.__name__}.BROADCAST_FIELDS"
+    if not isinstance(own, dict):
+        raise StrategyError(f"{where} must be a dict {{key: (shape, check)}}, "
+                            f"got {type(own).__name__}")
+    shapes = dict(P.BROADCAST_SHAPES)
+    for key, entry in own.items():
+        if not isinstance(key, str) or not key:
+            raise StrategyError(f"{where}: key {key!r} is not a non-empty string")
+        if key in P.BROADCAST_SHAPES:
+            raise StrategyError(f"{where}: {key!r} is a built-in key "
+                                f"({P.BROADCAST_FIELDS[key]}); choose another")
+        if (not isinstance(entry, tuple) or len(entry) != 2 or not isinstance(entry[0], str)
+                or not callable(entry[1])):
+            raise StrategyError(f"{where}[{key!r}] must be (shape description, check), "
+                                f"a string and a predicate; got {entry!r}")
+        shapes[key] = entry
+    return shapes
 
 
 def import_root(name: str) -> Optional[str]:
@@ -185,7 +219,7 @@ def _synthetic_ticks():
             (tuple(heard),) if t else ()
 
 
-def _output_problem(out) -> Optional[str]:
+def _output_problem(out, strategy: Strategy) -> Optional[str]:
     if not isinstance(out, Output):
         return (f"step returned {type(out).__name__}, not core.messages.Output"
                 f"(command, broadcast, Telemetry(...))")
@@ -202,10 +236,16 @@ def _output_problem(out) -> Optional[str]:
         return f"{exc} (got command {out.command!r}, telemetry {tuple(out.telemetry)!r})"
     b = out.broadcast
     if b is not None:
-        problems = P.broadcast_problems(b)
+        if not isinstance(b, dict):
+            return f"its broadcast {b!r} is not a dict (or None)"
+        try:
+            problems = strategy.broadcast_problems(b)
+        except Exception as exc:   # the plugin's own check raised
+            problems = [f"checking it raised {type(exc).__name__}: {exc}"]
         if problems:
             return (f"its broadcast {b!r} is outside the contract "
-                    f"(core/protocol.py BROADCAST_FIELDS): {'; '.join(problems)}")
+                    f"(core/protocol.py BROADCAST_FIELDS and the strategy's own): "
+                    f"{'; '.join(problems)}")
         if orjson.loads(orjson.dumps(b)) != b:
             return (f"its broadcast {b!r} does not come back from JSON unchanged "
                     f"(lists, not tuples): the engines would differ")
@@ -235,7 +275,7 @@ def check(name: str, controller_params, strategy_params=None, robots: int = 2):
         except Exception as exc:
             raise StrategyError(f"{where}: step failed at synthetic tick {sense.tick}: "
                                 f"{type(exc).__name__}: {exc}") from None
-        problem = _output_problem(out)
+        problem = _output_problem(out, strategy)
         if problem:
             raise StrategyError(f"{where}: at synthetic tick {sense.tick}, {problem}")
     _checked.add(key)

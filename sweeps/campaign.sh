@@ -7,6 +7,11 @@
 # resuming it. JOBS (default: the cores) is read again before every step.
 #
 #   sweeps/campaign.sh            # all of it: about 6-7 h of 2 cores
+#
+# The reference-code profile's robustness step is trimmed to the cells its
+# verdicts need (baseline, noise 20/40 %, both reduced-communication
+# scenarios that are not drops, faulty robots) at 20 repetitions; it runs
+# before that profile's ratio sweep. Add the other scenarios with --scenario.
 #   then: see docs/fidelity.md for the report command
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -28,6 +33,6 @@ step sweeps/fixed-s.toml --reps 20 --out docs/sweep/fixed-s.jsonl
 step sweeps/fixed-s-tail.toml --out docs/sweep/fixed-s.jsonl
 # the reference-code profile (the authors' ARGoS values): the same verdicts
 step sweeps/disturbances.toml --profile reference-code \
-    --scenario baseline,noise-10,noise-20,noise-30,noise-40,comm-period-10,comm-reduced,faulty-robots \
+    --scenario baseline,noise-20,noise-40,comm-period-10,comm-reduced,faulty-robots \
     --out docs/sweep/robustness-reference.jsonl
 step sweeps/paper-ratio.toml --reps 20 --profile reference-code --out docs/sweep/ratio-reference.jsonl

@@ -92,7 +92,61 @@ BROKEN = {
                       "        return Output((0.0, 0.0), {'o': 1, 'zz': 3},\n"
                       "                      Telemetry(1, 1, 0, None, None))\n",
                       "outside the contract", "'zz' is not in BROADCAST_FIELDS"),
+    "own key of the wrong shape": ("from subcdm.strategy import Output, Telemetry\n"
+                                   "class Broken:\n"
+                                   "    BROADCAST_FIELDS = {'hd': ('heading, degrees', "
+                                   "lambda v: type(v) is int and 0 <= v < 360)}\n"
+                                   "    def __init__(self, setup): pass\n"
+                                   "    def step(self, sense, inbox):\n"
+                                   "        return Output((0.0, 0.0), {'hd': 400},\n"
+                                   "                      Telemetry(1, 1, 0, None, None))\n",
+                                   "outside the contract", "'hd' = 400 is not heading, degrees"),
+    "own key redefining a built-in": ("class Broken:\n"
+                                      "    BROADCAST_FIELDS = {'o': ('my opinion', bool)}\n"
+                                      "    def __init__(self, setup): pass\n"
+                                      "    def step(self, sense, inbox): pass\n",
+                                      "BROADCAST_FIELDS", "'o' is a built-in key"),
 }
+
+HEADING = """\
+from subcdm.strategy import Output, RandomWalk, Telemetry, ROLE_IDLE
+
+class Heading:
+    \"\"\"Broadcasts a key of its own ('hd', a count of ticks) and keeps the
+    largest one it hears (its opinion: 1 once it heard one): a
+    plugin-declared key end to end.\"\"\"
+    BROADCAST_FIELDS = {"hd": ("an integer >= 0", lambda v: type(v) is int and v >= 0)}
+
+    def __init__(self, setup):
+        self.id, self.seen = setup.robot_id, 0
+        self.walk = RandomWalk(setup.params.walk, setup.rng, setup.params.tick_rate)
+
+    def step(self, sense, inbox):
+        for _sender, _rng, _bearing, payload in inbox:
+            self.seen = max(self.seen, payload.get("hd", 0))
+        return Output(self.walk.step(sense.proximity), {"hd": sense.tick + self.id},
+                      Telemetry(1 if self.seen else 0, ROLE_IDLE, 0, None, None))
+"""
+
+
+def test_a_plugin_may_declare_broadcast_keys_of_its_own(tmp_path, monkeypatch):
+    """Its own keys pass the check and reach its neighbours, in both engines."""
+    (tmp_path / "heading_plugin.py").write_text(HEADING)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    name = "heading_plugin:Heading"
+    assert "hd" in strategies.resolve(name).shapes
+    assert strategies.resolve(name).broadcast_problems({"hd": -1}) == [
+        "'hd' = -1 is not an integer >= 0"]
+    assert "hd" not in strategies.resolve("leader").shapes     # the built-ins' table is untouched
+    cfg = build({"strategy": name, "robots": 10, "seed": 3, "max_time": 10.0,
+                 "arena": {"size": 2.0}, "decision": {"hold_s": 1000.0}})
+    reference = InProcessEngine(cfg).run()
+    assert reference["ticks"] == 100
+    heard = reference["white_share_all_per_s"]
+    assert heard[0] < 1 and heard[-1] > 0, heard       # the key went from robot to robot
+    result = Emulator(cfg, log_dir=str(tmp_path / "logs")).run()
+    assert result["status"] == "complete", result.get("error")
+    assert result["trace_sha256"] == reference["trace_sha256"]
 
 
 @pytest.mark.parametrize("case", list(BROKEN))
