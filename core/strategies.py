@@ -203,6 +203,82 @@ def import_root(name: str) -> Optional[str]:
     return here
 
 
+def _top_module(name: str):
+    """The top-level module (or package) a plugin's class lives in."""
+    import sys
+    cls = resolve(name).cls
+    return sys.modules[cls.__module__.split(".")[0]]
+
+
+def _sources(mod) -> list:
+    """[(path relative to the directory the top-level module is in, its
+    bytes)] of a module, or of every .py file of a package, sorted; read
+    through importlib.resources, so a package on the path as a zip (shipped
+    to a Dask worker) reads as one in a directory."""
+    from importlib import resources
+    spec = getattr(mod, "__spec__", None)
+    if spec is None or spec.origin is None:
+        return []
+    if not spec.submodule_search_locations:           # a single module
+        return [(f"{mod.__name__}.py", spec.loader.get_data(spec.origin))]
+    out = []
+
+    def walk(node, rel):
+        for child in sorted(node.iterdir(), key=lambda c: c.name):
+            if child.is_dir():
+                if child.name != "__pycache__":
+                    walk(child, f"{rel}/{child.name}")
+            elif child.name.endswith(".py"):
+                out.append((f"{rel}/{child.name}", child.read_bytes()))
+    walk(resources.files(mod), mod.__name__)
+    return out
+
+
+def plugin_code(name: str) -> Optional[str]:
+    """For a plugin (not a built-in), a hash of its top-level package's
+    source as this process imports it; None for a built-in (the project's own
+    code, whose fingerprint is checked apart). A cluster worker with another
+    version of a plugin would give other rows for the same run key."""
+    import hashlib
+    if resolve(name).cls.__module__.split(".")[0] in ("agent", "core"):
+        return None
+    h = hashlib.sha256()
+    for rel, data in _sources(_top_module(name)):
+        h.update(rel.encode() + b"\0" + data + b"\0")
+    return h.hexdigest()[:16]
+
+
+def plugin_archive(name: str, directory: str) -> Optional[str]:
+    """A ``module:Class`` plugin that is not installed (its top-level package
+    is not under site-packages) zipped into ``directory``, its top-level
+    package or module at the archive's root, for a Dask cluster to put on its
+    workers' sys.path (``Client.upload_file``); None for a built-in or an
+    installed plugin (every worker must have that installed itself)."""
+    import os
+    import site
+    import sysconfig
+    import zipfile
+    if ":" not in name or plugin_code(name) is None:
+        return None
+    mod = _top_module(name)
+    origin = getattr(getattr(mod, "__spec__", None), "origin", None)
+    if not origin or not os.path.exists(origin):
+        return None                                     # not from a plain directory
+    base = os.path.dirname(origin)
+    if os.path.basename(origin) == "__init__.py":
+        base = os.path.dirname(base)
+    paths = sysconfig.get_paths()
+    installed = {os.path.realpath(p) for p in (paths["purelib"], paths["platlib"],
+                                                *site.getsitepackages())}
+    if os.path.realpath(base) in installed:
+        return None
+    path = os.path.join(directory, f"subcdm-plugin-{mod.__name__}-{plugin_code(name)}.zip")
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        for rel, data in _sources(mod):
+            z.writestr(rel, data)
+    return path
+
+
 def safe_name(name: str) -> str:
     """A strategy's name in run ids and file names (module:Class -> module-Class)."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", name)

@@ -314,6 +314,111 @@ def test_emulator_engine_on_the_cluster_matches_the_local_emulator(hosts, cluste
         {k: v["trace_sha256"] for k, v in local.items()}
 
 
+EXAMPLE = os.path.join(ROOT, "examples", "subcdm-random-subset")
+PLUGIN = "subcdm_random_subset:RandomSubset"
+
+
+@pytest.mark.slow
+def test_a_plugin_not_installed_on_the_workers_is_shipped_to_them(hosts, cluster, tmp_path):
+    """The example plugin, on the client's PYTHONPATH only (the workers, on
+    their own hosts, have never seen it): its code goes to the workers and
+    the rows are those of a local sweep."""
+    args = ["--strategy", PLUGIN, "--robots", "20", "--max-time", "40", "--reps", "2",
+            "--seed0", "4"]
+    out = tmp_path / "plugin.jsonl"
+    env = dict(os.environ, PYTHONPATH=EXAMPLE)
+    r = hosts.run("head", sweep_argv(args, out, cluster.address), env=env)
+    assert r.returncode == 0, r.stderr + cluster.logs()
+    assert f"strategy {PLUGIN}: its code shipped to the workers" in r.stderr, r.stderr
+    remote = keyed(out)
+    sys.path.insert(0, EXAMPLE)
+    try:
+        local = local_rows({"strategy": PLUGIN, "robots": "20", "max_time": "40"},
+                           {"reps": 2, "seed0": 4}, tmp_path / "local.jsonl")
+    finally:
+        sys.path.remove(EXAMPLE)
+    assert len(local) == 2 and {k: v["trace_sha256"] for k, v in remote.items()} == \
+        {k: v["trace_sha256"] for k, v in local.items()}
+
+
+PLUGIN_SOURCE = """\
+from subcdm.strategy import Output, RandomWalk, Telemetry, ROLE_IDLE
+VERSION = {v}
+class Walker:
+    def __init__(self, setup):
+        self.walk = RandomWalk(setup.params.walk, setup.rng, setup.params.tick_rate)
+    def step(self, sense, inbox):
+        return Output(self.walk.step(sense.proximity), None, Telemetry(1, ROLE_IDLE, 0, None, None))
+"""
+
+
+def test_a_worker_without_the_clients_plugin_code_is_refused(tmp_path, monkeypatch):
+    """A real local Dask worker holding version 1 of a plugin, the client
+    version 2: shipped, the worker runs version 2; not shipped (as for a
+    plugin installed on the client, which every worker must install itself),
+    the sweep is refused before any run, naming the worker and the plugin,
+    and so is a worker that cannot import it at all."""
+    distributed = pytest.importorskip("distributed")
+    import importlib
+    import logging
+    import uuid
+    from core import strategies
+    from orchestrator.experiments import sweep_cluster
+    from orchestrator.experiments.sweep_cluster import ClusterError
+    module = f"walker_{uuid.uuid4().hex[:8]}"
+    old, new, none = tmp_path / "v1", tmp_path / "v2", tmp_path / "none"
+    for d, v in ((old, 1), (new, 2)):
+        d.mkdir()
+        (d / f"{module}.py").write_text(PLUGIN_SOURCE.format(v=v))
+    name = f"{module}:Walker"
+    spec = load_spec(None, {"strategy": name, "robots": "6", "max_time": "5"}, {"reps": 1})
+
+    def sweep(cluster, out):
+        return run_sweep(spec, str(tmp_path / out), quiet=True, cluster=cluster.scheduler_address)
+
+    def fresh_client_code(path):
+        sys.modules.pop(module, None)
+        strategies._resolved.pop(name, None)
+        monkeypatch.syspath_prepend(str(path))
+        importlib.invalidate_caches()
+
+    # the worker process starts with version 1 on its path (spawn hands it sys.path)
+    monkeypatch.syspath_prepend(str(old))
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+        sys.path.remove(str(old))
+        fresh_client_code(new)
+        assert importlib.import_module(module).VERSION == 2
+        with monkeypatch.context() as m:
+            m.setattr(strategies, "plugin_archive", lambda n, d: None)
+            with pytest.raises(ClusterError) as err:
+                sweep(cluster, "refused.jsonl")
+            assert f"has other code for strategy {name!r}" in str(err.value)
+            assert "deploy/containers.sh build --with PATH" in str(err.value)
+            assert lines(tmp_path / "refused.jsonl") == 0
+        s = sweep(cluster, "shipped.jsonl")               # shipped: version 2 everywhere
+        assert s["failed"] == 0 and lines(tmp_path / "shipped.jsonl") == 1
+        with distributed.Client(cluster.scheduler_address, set_as_default=False) as c:
+            codes = c.run(sweep_cluster.plugin_codes, [name])
+            assert [v[name] for v in codes.values()] == [strategies.plugin_code(name)]
+    # a worker that cannot import it at all (another module: a LocalCluster's
+    # scheduler runs in this process, and the upload above reached it too)
+    other = f"{module}_b"
+    none.mkdir()
+    (none / f"{other}.py").write_text(PLUGIN_SOURCE.format(v=3))
+    spec = load_spec(None, {"strategy": f"{other}:Walker", "robots": "6", "max_time": "5"},
+                     {"reps": 1})
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+        monkeypatch.syspath_prepend(str(none))           # after the worker started
+        with monkeypatch.context() as m:
+            m.setattr(strategies, "plugin_archive", lambda n, d: None)
+            with pytest.raises(ClusterError) as err:
+                sweep(cluster, "unknown.jsonl")
+        assert f"cannot load strategy '{other}:Walker'" in str(err.value), str(err.value)
+        assert "cannot import module" in str(err.value)
+
+
 KILL = ["--strategy", "leader,distributed", "--robots", "40", "--max-time", "150",
         "--black", "0.48", "--reps", "3", "--seed0", "9"]
 

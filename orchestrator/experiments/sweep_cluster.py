@@ -101,6 +101,21 @@ def code_fingerprint() -> str:
     return _FINGERPRINT
 
 
+def plugin_codes(names: list) -> dict:
+    """On a worker: each plugin strategy's code hash (core.strategies.plugin_code),
+    or why it cannot be loaded there."""
+    from core.strategies import StrategyError, plugin_code
+    out = {}
+    for name in names:
+        try:
+            out[name] = plugin_code(name)
+        except StrategyError as exc:
+            out[name] = f"error: {exc}"
+        except Exception as exc:     # its source unreadable here: say so, do not crash the check
+            out[name] = f"error: reading its code: {type(exc).__name__}: {exc}"
+    return out
+
+
 def cluster_task(task: dict, fingerprint: str) -> dict:
     """One run on a worker: ``run_task``, if this worker has the client's code."""
     from orchestrator.experiments.sweep_runner import failed_row, run_task
@@ -118,8 +133,10 @@ def cluster_task(task: dict, fingerprint: str) -> dict:
 class ClusterRunner:
     """The connection to a scheduler (or a LocalCluster started here) for one sweep."""
 
-    def __init__(self, target: str, engine: str, stream=None, quiet: bool = False):
+    def __init__(self, target: str, engine: str, stream=None, quiet: bool = False,
+                 strategies: tuple = ()):
         self.kind, self.arg = parse_target(target)
+        self.strategies = tuple(strategies)   # the sweep's: plugins among them are checked
         self.engine = engine
         self.stream = stream
         self.quiet = quiet
@@ -212,6 +229,39 @@ class ClusterRunner:
             raise ClusterError(f"workers {', '.join(other)} run other SubCDM code than this "
                                f"client (code fingerprint {self.fingerprint}): install the same "
                                f"version on every worker")
+        self._check_plugins()
+
+    def _check_plugins(self):
+        """Every plugin strategy of the sweep, with the client's code, on every
+        worker. A ``module:Class`` plugin that is not installed here is shipped
+        (zipped, ``Client.upload_file``: the workers of now and later put it on
+        their sys.path); an installed one must be installed on the workers too."""
+        import tempfile
+        from core.strategies import plugin_archive, plugin_code
+        mine = {n: plugin_code(n) for n in self.strategies}
+        mine = {n: c for n, c in mine.items() if c is not None}
+        if not mine:
+            return
+        with tempfile.TemporaryDirectory(prefix="subcdm-plugin-") as tmp:
+            for name in sorted(mine):
+                archive = plugin_archive(name, tmp)
+                if archive is not None:
+                    self.client.upload_file(archive)
+                    self._say(f"sweep: strategy {name}: its code shipped to the workers "
+                              f"({os.path.basename(archive)})")
+        theirs = self.client.run(plugin_codes, sorted(mine))
+        for addr, codes in sorted(theirs.items()):
+            for name, code in sorted(mine.items()):
+                got = codes.get(name)
+                if got == code:
+                    continue
+                how = (f"install it on every worker host (pip install PATH), or build the "
+                       f"image with it: deploy/containers.sh build --with PATH")
+                if isinstance(got, str) and got.startswith("error: "):
+                    raise ClusterError(f"worker {addr} cannot load strategy {name!r} "
+                                       f"({got[7:]}): {how}")
+                raise ClusterError(f"worker {addr} has other code for strategy {name!r} "
+                                   f"(plugin code {got}, the client's {code}): {how}")
 
     def describe(self) -> str:
         workers = self.workers()

@@ -177,7 +177,7 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
     then says why the cluster stopped running it, if it did (the scheduler lost)."""
     stream = stream or sys.stderr
     tasks = expand(spec)
-    validate(tasks, this_host=cluster is None)
+    strategies = validate(tasks, this_host=cluster is None)
     existing = read_rows(out, repair=True)
     done_keys = {r.get("key") for r in existing if r.get("status") == "complete"}
     wanted = {t["key"] for t in tasks}
@@ -188,7 +188,8 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
         # connect (or start the local cluster) before anything is written: no
         # scheduler, no worker or no emulator worker is a ClusterError here
         from orchestrator.experiments.sweep_cluster import ClusterRunner
-        runner = ClusterRunner(cluster, spec.engine, stream, quiet).__enter__()
+        runner = ClusterRunner(cluster, spec.engine, stream, quiet,
+                               strategies=strategies).__enter__()
         try:
             jobs = runner.threads()
             where = f"on {runner.describe()}"

@@ -293,16 +293,19 @@ def validate(tasks: list, this_host: bool = True):
     """Build the config of every distinct point once: a bad setting or scenario
     fails before any run starts (ConfigError naming the key). ``this_host``:
     the runs are to run here, so an emulator run's processes must fit (on a
-    cluster each worker checks its own host when it starts a run)."""
-    seen = set()
+    cluster each worker checks its own host when it starts a run). Returns
+    the sorted names of the strategies the runs use."""
+    seen, strategies = set(), set()
     for t in tasks:
         k = canonical(t["point"])
         if k not in seen:
             seen.add(k)
             cfg = config_for(t)
+            strategies.add(cfg.strategy)
             if t["engine"] == "emulator" and this_host:     # one robot process each
                 from orchestrator.running.processes import check_room_for_robots
                 check_room_for_robots(cfg.robots)
+    return sorted(strategies)
 
 
 def fixed_s_of(row: dict) -> int:
