@@ -3,6 +3,8 @@
 #
 #   deploy/containers.sh deps    # apt-get install podman, runc, mmdebstrap, ... (root, Debian 12)
 #   deploy/containers.sh build   # base image, wheels, the subcdm image and a zenohd router image
+#   deploy/containers.sh build --with PATH   # ... with a strategy plugin installed (repeatable;
+#                                # PATH: a Python project directory or a .whl)
 #   deploy/containers.sh up      # credentials (once), then podman-compose -f deploy/compose.yaml up -d
 #   deploy/containers.sh test    # build, a lock-step run in containers == the in-process engine, down
 #   deploy/containers.sh down    # podman-compose down: no container, network or volume left
@@ -112,6 +114,17 @@ print("\n".join(project["project"]["dependencies"] + project["project"]["optiona
 PY
 }
 
+# pip download for the image's Python: pip takes the platform tags literally,
+# so every manylinux one glibc 2.36 runs
+pip_download_for_image() {
+  local dest="$1" platforms=() v
+  shift
+  for v in $(seq 36 -1 17); do platforms+=(--platform "manylinux_2_${v}_x86_64"); done
+  platforms+=(--platform manylinux2014_x86_64 --platform manylinux2010_x86_64 --platform manylinux1_x86_64)
+  "$PYTHON" -m pip download --quiet --dest "$dest" --only-binary=:all: \
+    --python-version 3.11 --implementation cp --abi cp311 "${platforms[@]}" "$@" >&2
+}
+
 build_wheels() {
   local reqs dir
   reqs="$(requirements)"
@@ -125,13 +138,7 @@ build_wheels() {
     rm -rf "$dir.partial"
     mkdir -p "$dir.partial"
     printf '%s\n' "$reqs" > "$dir.partial/requirements.txt"
-    # pip takes the platform tags literally: every manylinux one glibc 2.36 runs
-    local platforms=() v
-    for v in $(seq 36 -1 17); do platforms+=(--platform "manylinux_2_${v}_x86_64"); done
-    platforms+=(--platform manylinux2014_x86_64 --platform manylinux2010_x86_64 --platform manylinux1_x86_64)
-    "$PYTHON" -m pip download --quiet --dest "$dir.partial" --only-binary=:all: \
-      --python-version 3.11 --implementation cp --abi cp311 "${platforms[@]}" \
-      -r "$dir.partial/requirements.txt" >&2
+    pip_download_for_image "$dir.partial" -r "$dir.partial/requirements.txt"
     touch "$dir.partial/.complete"
     rm -rf "$dir"
     mv "$dir.partial" "$dir"
@@ -171,12 +178,83 @@ build_router_image() {
   log "router image $SUBCDM_ROUTER_IMAGE ($bin)"
 }
 
+# --with PATH: strategy plugins (issue 19) on top of the plain image, under the
+# same tag, so compose, Kubernetes and Dask workers run them unchanged. A PATH
+# is a Python project directory (copied in and built inside the image, with
+# the image's setuptools: nothing to build on this machine) or a .whl. The
+# plugins' own dependencies, other than this project, are downloaded here for
+# the image's Python; pip installs offline inside; then every strategy the
+# image knows is loaded, so a plugin that cannot be imported fails the build.
+build_plugins() {
+  local ctx p name items=()
+  ctx="$(mktemp -d)"
+  mkdir "$ctx/plugins" "$ctx/src"
+  for p in "$@"; do
+    if [[ "$p" == *.whl && -f "$p" ]]; then
+      cp "$p" "$ctx/plugins/"
+      items+=("/tmp/plugins/$(basename "$p")")
+    else                               # a project directory (cmd_build checked)
+      name="$(basename "$(cd "$p" && pwd)")"
+      [[ ! -e "$ctx/src/$name" ]] || { rm -rf "$ctx"; die "build --with: two plugins named $name"; }
+      tar -C "$p" --exclude=.git --exclude=__pycache__ --exclude='*.egg-info' --exclude=build \
+        --exclude=dist --exclude=.venv -cf - . | (mkdir "$ctx/src/$name" && tar -C "$ctx/src/$name" -xf -)
+      items+=("/tmp/src/$name")
+    fi
+  done
+  # their requirements (a project's [project] dependencies, a wheel's
+  # Requires-Dist), without this project itself: the image has it
+  "$PYTHON" - "$ctx" > "$ctx/requirements.txt" <<'PY'
+import email.parser, glob, os, re, sys, tomllib, zipfile
+reqs = []
+for whl in glob.glob(os.path.join(sys.argv[1], "plugins", "*.whl")):
+    with zipfile.ZipFile(whl) as z:
+        meta = next(n for n in z.namelist() if n.endswith(".dist-info/METADATA"))
+        reqs += email.parser.Parser().parsestr(z.read(meta).decode()).get_all("Requires-Dist") or []
+for proj in glob.glob(os.path.join(sys.argv[1], "src", "*", "pyproject.toml")):
+    with open(proj, "rb") as fh:
+        reqs += tomllib.load(fh).get("project", {}).get("dependencies", [])
+for req in reqs:
+    name = re.split(r"[\s\[<>=!~;(]", req, maxsplit=1)[0]
+    if "extra ==" not in req and re.sub(r"[-_.]+", "-", name).lower() != "subcdm":
+        print(req)
+PY
+  if [[ -s "$ctx/requirements.txt" ]]; then
+    log "plugins: their dependencies: $(paste -sd ' ' "$ctx/requirements.txt")"
+    pip_download_for_image "$ctx/plugins" -r "$ctx/requirements.txt" --find-links "$WHEELS" \
+      || { rm -rf "$ctx"; die "build --with: cannot download the plugins' dependencies (above)"; }
+  fi
+  printf '%s\n' "${items[@]}" > "$ctx/plugins.txt"
+  local t0=$SECONDS
+  pm build --quiet --pull=never -f "$HERE/plugins.Dockerfile" -t "$SUBCDM_IMAGE" \
+    --build-arg IMAGE="$SUBCDM_IMAGE" --label "io.subcdm.plugins=$*" \
+    --volume "$WHEELS:/wheels:ro" "$ctx" >/dev/null \
+    || { rm -rf "$ctx"; die "build --with: the plugin layer failed (above): $*"; }
+  rm -rf "$ctx"
+  log "image $SUBCDM_IMAGE with the plugins $* in $((SECONDS - t0)) s"
+}
+
 cmd_build() {
+  local plugins=()
+  while (($#)); do
+    case "$1" in
+      --with) [[ $# -ge 2 ]] || die "build --with needs a PATH"; plugins+=("$2"); shift 2 ;;
+      --with=*) plugins+=("${1#--with=}"); shift ;;
+      *) die "build: unknown option $1 (build [--with PATH]...)" ;;
+    esac
+  done
+  local p
+  for p in "${plugins[@]}"; do        # before anything is built
+    [[ ( "$p" == *.whl && -f "$p" ) || -f "$p/pyproject.toml" || -f "$p/setup.py" ]] \
+      || die "build --with $p: not a Python project (no pyproject.toml or setup.py there) nor a .whl file"
+  done
   need_python
   cmd_deps
   build_base
   build_wheels
   build_image
+  if ((${#plugins[@]})); then
+    build_plugins "${plugins[@]}"
+  fi
   build_router_image
 }
 
@@ -249,7 +327,7 @@ main() {
     logs) compose logs "$@" ;;
     compose) compose "$@" ;;
     test) cd "$ROOT" && exec "$PYTHON" -m pytest -q -s tests/test_deploy_containers.py "$@" ;;
-    help|-h|--help) sed -n '2,9p' "$0" ;;
+    help|-h|--help) sed -n '2,11p' "$0" ;;
     *) die "unknown command $cmd (deps|build|up|test|down|status|logs|compose)" ;;
   esac
 }

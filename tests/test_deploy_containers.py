@@ -353,3 +353,63 @@ def test_compose_run_in_containers(images, tmp_path):
         assert r.returncode == 0, (name, r.stderr[-2000:])
     assert not any(left.values()), f"left behind: {left}"
     assert not new_volumes, f"volumes left behind: {new_volumes}"
+
+
+EXAMPLE = os.path.join(os.path.dirname(DEPLOY), "examples", "subcdm-random-subset")
+BROKEN_PLUGIN = """\
+[build-system]
+requires = ["setuptools>=61"]
+build-backend = "setuptools.build_meta"
+[project]
+name = "subcdm-broken-plugin"
+version = "0.1.0"
+dependencies = ["subcdm"]
+[project.entry-points."subcdm.strategies"]
+broken = "subcdm_broken_plugin_missing:Broken"
+[tool.setuptools]
+py-modules = []
+"""
+
+
+def test_build_with_a_plugin_runs_it_in_the_container(images, tmp_path):
+    """containers.sh build --with PATH: the example plugin installed in the
+    image under its entry-point name; a run of it in a container has the
+    host's trace (the plugin from its source directory). A plugin that cannot
+    be imported fails the build naming it; a PATH that is no project is a
+    clear error."""
+    tag = "localhost/subcdm:test-plugins"
+    env = dict(images, SUBCDM_IMAGE=tag)
+    try:
+        t0 = time.monotonic()
+        r = subprocess.run([SCRIPT, "build", "--with", EXAMPLE], env=env, capture_output=True,
+                           text=True, timeout=1800)
+        assert r.returncode == 0, r.stderr[-4000:]
+        measured("containers.sh build --with examples/subcdm-random-subset",
+                 f"{time.monotonic() - t0:.0f} s")
+        assert podman("image", "inspect", tag, "--format",
+                      '{{index .Labels "io.subcdm.plugins"}}') == EXAMPLE
+        code = ("import subcdm; r = subcdm.simulate(strategy={!r}, robots=20, max_time=30, "
+                "seed=3, black=0.44); print(r.trace_sha256, r.dm_robots_steady)")
+        inside = podman("run", "--rm", tag, "python", "-c", code.format("random-subset"))
+        sys.path.insert(0, EXAMPLE)
+        try:
+            import subcdm
+            here = subcdm.simulate(strategy="subcdm_random_subset:RandomSubset", robots=20,
+                                   max_time=30, seed=3, black=0.44)
+        finally:
+            sys.path.remove(EXAMPLE)
+        assert inside.split()[0] == here.trace_sha256, (inside, here.trace_sha256)
+        # a plugin whose entry point names a module that is not there
+        broken = tmp_path / "broken-plugin"
+        broken.mkdir()
+        (broken / "pyproject.toml").write_text(BROKEN_PLUGIN)
+        r = subprocess.run([SCRIPT, "build", "--with", str(broken)], env=env, capture_output=True,
+                           text=True, timeout=1800)
+        assert r.returncode != 0 and "strategy 'broken'" in r.stderr, r.stderr[-3000:]
+        assert "cannot import module 'subcdm_broken_plugin_missing'" in r.stderr
+        assert "the plugin layer failed" in r.stderr
+        r = subprocess.run([SCRIPT, "build", "--with", str(tmp_path / "nothing")], env=env,
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 2 and "not a Python project" in r.stderr, r.stderr[-2000:]
+    finally:
+        podman("rmi", "--force", tag, check=False)
