@@ -36,3 +36,7 @@ step sweeps/disturbances.toml --profile reference-code \
     --scenario baseline,noise-20,noise-40,comm-period-10,comm-reduced,faulty-robots \
     --out docs/sweep/robustness-reference.jsonl
 step sweeps/paper-ratio.toml --reps 20 --profile reference-code --out docs/sweep/ratio-reference.jsonl
+# DMMD (the majority rule) against DMVD, the same seeds as the ratio sweep's
+# first 20 repetitions at three black fractions (issue 19's fidelity note)
+step sweeps/paper-ratio.toml --reps 20 --black 0.40,0.44,0.48 --set dmvd.method=dmmd \
+    --out docs/sweep/dmmd.jsonl

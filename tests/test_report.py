@@ -105,6 +105,40 @@ def test_report_only_what_the_rows_hold(tmp_path):
     assert main(["report", src, "--out", str(tmp_path / "x"), "--figures", "nosuch"]) == 2
 
 
+def test_another_decision_method_is_compared_apart_not_mixed_in(tmp_path):
+    """Runs of dmvd.method = "dmmd" beside the DMVD ones: the verdicts and
+    figures stay those of the DMVD runs (fidelity.md as without them), and
+    report.md pairs them by seed in a table of their own. Negative control:
+    the DMMD copies are all wrong, which must show there and only there."""
+    plain = tmp_path / "plain.jsonl"
+    rows = fake_results(plain)
+    mixed = tmp_path / "mixed.jsonl"
+    with open(mixed, "w") as fh:
+        for r in rows:
+            fh.write(json.dumps(r) + "\n")
+        for r in rows:
+            if r["point"].get("fixed_s"):
+                continue
+            m = json.loads(json.dumps(r))
+            m["key"] += "-dmmd"
+            m["config"]["controller"]["dmvd"] = {"method": "dmmd"}
+            m["point"]["dmvd.method"] = "dmmd"
+            m["decision"], m["correct"] = 0, False
+            fh.write(json.dumps(m) + "\n")
+    write_report(str(plain), str(tmp_path / "a"))
+    write_report(str(mixed), str(tmp_path / "b"))
+    fa, fb = ((tmp_path / d / "fidelity.md").read_text().split("\n", 3)[3] for d in "ab")
+    assert fa == fb
+    md = (tmp_path / "b" / "report.md").read_text()
+    assert "## Decision methods: dmmd against dmvd" in md
+    leader = next(line for line in md.splitlines() if line.startswith("| leader-based | dmmd |"))
+    cells = [c.strip() for c in leader.strip("|").split("|")]
+    k = sum(1 for r in rows if r["strategy"] == "leader" and not r["point"].get("fixed_s")
+            and r["correct"])
+    assert cells[3] == "15" and cells[4] == f"{k}/15" and cells[5] == "0/15", cells
+    assert "Decision methods" not in (tmp_path / "a" / "report.md").read_text()
+
+
 def test_accuracy_counts_undecided_as_wrong_and_wilson_band():
     rows = [{"correct": True}, {"correct": False}, {"correct": None}, {"correct": True}]
     assert accuracy(rows) == (0.5, 2, 4)

@@ -14,8 +14,11 @@ from orchestrator.observing.coverage import MORAN_WEIGHTS
 from orchestrator.reports.figures import (fig_accuracy, fig_bands, fig_coverage, fig_disturbance,
                                           fig_dm_over_time, fig_moran, fig_robustness,
                                           interior_moran, occupancy)
+from orchestrator.reports.fidelity import profile_order
+from orchestrator.reports.methods import methods_markdown
 from orchestrator.reports.rows import (STRATEGY_LABEL, STRATEGY_ORDER, accuracy, by,
-                                       common_blacks, load_rows, pct, ratio_rows, scenario_of)
+                                       common_blacks, load_rows, method_of, pct, profile_of,
+                                       ratio_rows, scenario_of)
 
 
 # --------------------------------------------------------------------- tables
@@ -120,9 +123,18 @@ def write_report(paths, out_dir: str, only=None) -> dict:
         if unknown:
             raise ValueError(f"unknown figure(s) {', '.join(sorted(unknown))}; "
                              f"known: {', '.join(FIGURES)}")
-    rows = load_rows(paths)
-    if not rows:
+    loaded = load_rows(paths)
+    if not loaded:
         raise ValueError(f"no complete runs in {', '.join([paths] if isinstance(paths, str) else paths)}")
+    # the verdicts and figures are of one decision method (DMVD, the paper's,
+    # when there are such runs); runs of another are compared with it apart
+    methods = sorted({method_of(r) for r in loaded}, key=lambda m: (m != "dmvd", m))
+    rows = [r for r in loaded if method_of(r) == methods[0]]
+    # the figures and tables are of one profile (the first of profile_order,
+    # the paper's when present); fidelity.md has a column per profile
+    profiles = profile_order(rows)
+    verdict_rows = rows
+    rows = [r for r in rows if profile_of(r) == profiles[0]]
     os.makedirs(out_dir, exist_ok=True)
     figures = []
 
@@ -151,13 +163,19 @@ def write_report(paths, out_dir: str, only=None) -> dict:
         emit("robustness.png", fig_robustness, rows)
     sources = [paths] if isinstance(paths, str) else list(paths)
     md = markdown(rows, figures, sources)
+    if len(profiles) > 1:
+        md += (f"\nThe tables and figures are of the `{profiles[0]}` profile's runs; "
+               f"[fidelity.md](fidelity.md) has the verdicts of every profile "
+               f"({', '.join(profiles)}).\n")
+    if len(methods) > 1:
+        md += "\n" + "\n".join(methods_markdown(loaded, methods)) + "\n"
     md_path = os.path.join(out_dir, "report.md")
     with open(md_path, "w") as fh:
         fh.write(md)
     from orchestrator.reports.fidelity import fidelity_markdown   # (it imports no figure code)
     fidelity_path = os.path.join(out_dir, "fidelity.md")
     with open(fidelity_path, "w") as fh:
-        fh.write(fidelity_markdown(rr, rows, sources) + "\n")
+        fh.write(fidelity_markdown(ratio_rows(verdict_rows), verdict_rows, sources) + "\n")
     summary = {"rows": len(rows), "figures": [os.path.join(out_dir, f) for f in figures],
                "markdown": md_path, "fidelity": fidelity_path}
     with open(os.path.join(out_dir, "report.json"), "w") as fh:

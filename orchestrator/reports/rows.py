@@ -26,6 +26,12 @@ def profile_of(row) -> str:
     return row.get("profile") or (row.get("config") or {}).get("profile") or "paper"
 
 
+def method_of(row) -> str:
+    """The run's decision method (dmvd.method: dmvd, the default, or dmmd)."""
+    ctrl = (row.get("config") or {}).get("controller") or {}
+    return (ctrl.get("dmvd") or {}).get("method") or "dmvd"
+
+
 def _same_run(row):
     """Rows of one run stored by two sweeps (the ratio sweep's baseline at 0.44
     and the disturbance sweep's, say: same settings, same seed, so the same

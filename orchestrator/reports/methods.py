@@ -1,0 +1,56 @@
+"""Decision methods side by side (issue 19): the runs of another method
+(``dmvd.method = "dmmd"``, the majority rule) against the DMVD runs of the
+same strategy, black fraction, profile, scenario and seed: paired, so the
+floor and the start are the same and only the rule at the end of a
+dissemination bout differs."""
+from __future__ import annotations
+
+from orchestrator.reports.rows import (STRATEGY_LABEL, decision_time, method_of, profile_of,
+                                       scenario_of, strategies_in)
+from orchestrator.reports.stats import Paired, newcombe
+
+
+def _key(row):
+    return (row["strategy"], row["black"], row["seed"], profile_of(row), scenario_of(row),
+            bool((row.get("config") or {}).get("decision", {}).get("min_time_s")))
+
+
+def _acc(rows) -> tuple:
+    return sum(1 for r in rows if r.get("correct")), len(rows)
+
+
+def methods_markdown(rows, methods) -> list:
+    """A markdown section: per strategy, each other method against the first
+    (DMVD) on the pairs both have: accuracy (k/n each, Newcombe interval of
+    the difference), decision time and DM robots at steady state (paired mean
+    difference, 95 % bootstrap interval, relative change)."""
+    base_method = methods[0]
+    base = {_key(r): r for r in rows if method_of(r) == base_method}
+    out = [f"## Decision methods: {', '.join(methods[1:])} against {base_method}", "",
+           f"Each run paired with the {base_method} run of the same strategy, black fraction, "
+           "profile, scenario and seed. Accuracy: correct/runs each, and the 95 % Newcombe "
+           "interval of the difference (points); decision time (undecided runs at their limit) "
+           "and DM robots at steady state: paired mean difference [95 % bootstrap], relative "
+           "change.", "",
+           f"| strategy | method | black fractions | pairs | accuracy, {base_method} | "
+           "accuracy, method | difference (points) | decision time (s) | DM robots steady |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for method in methods[1:]:
+        other = [r for r in rows if method_of(r) == method]
+        for strategy in strategies_in(other):
+            pairs = [(r, base[_key(r)]) for r in other
+                     if r["strategy"] == strategy and _key(r) in base]
+            if not pairs:
+                continue
+            k1, n1 = _acc([a for a, _ in pairs])
+            k0, n0 = _acc([b for _, b in pairs])
+            d, lo, hi = newcombe(k1, n1, k0, n0)
+            t = Paired([decision_time(a) for a, _ in pairs], [decision_time(b) for _, b in pairs])
+            dm = Paired([a["dm_robots_steady"] for a, _ in pairs],
+                        [b["dm_robots_steady"] for _, b in pairs])
+            blacks = ", ".join(f"{x:.2f}" for x in sorted({a["black"] for a, _ in pairs}))
+            out.append(f"| {STRATEGY_LABEL.get(strategy, strategy)} | {method} | {blacks} | "
+                       f"{len(pairs)} | {k0}/{n0} | {k1}/{n1} | "
+                       f"{100 * d:+.0f} [{100 * lo:+.0f}, {100 * hi:+.0f}] | "
+                       f"{t.text(nd=0)} | {dm.text()} |")
+    return out
