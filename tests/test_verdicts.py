@@ -126,7 +126,8 @@ def test_linear_check_fails_on_a_saturating_curve():
 
 # ------------------------------------------------------------- robustness
 
-def noise_rows(dm_per_noise=40.0, time_per_noise=500.0, wrong_from=1.0, blacks=(0.40, 0.44)):
+def noise_rows(dm_per_noise=40.0, time_per_noise=500.0, wrong_from=1.0, blacks=(0.40, 0.44),
+               wrong_seeds=None):
     rng = np.random.default_rng(7)
     rows = []
     for black in blacks:
@@ -138,7 +139,9 @@ def noise_rows(dm_per_noise=40.0, time_per_noise=500.0, wrong_from=1.0, blacks=(
                     rows.append(row(s, black, seed, scenario=sc, noise=lv,
                                     dm=base + dm_per_noise * lv + rng.normal(0, 4),
                                     time_s=300 + time_per_noise * lv + rng.normal(0, 40),
-                                    correct=not (lv >= wrong_from and seed % 2)))
+                                    correct=not (lv >= wrong_from and (
+                                        seed % 2 if wrong_seeds is None
+                                        else seed in wrong_seeds))))
     return rows
 
 
@@ -153,6 +156,10 @@ def test_r1_noise_verdict_can_fail():
     assert wrong.startswith("does not hold") and "accuracy" in wrong
     # wrong only at 30-40 % (beyond moderate): still holds
     assert robustness.claim_noise(noise_rows(wrong_from=0.3))[0].startswith("holds")
+    # one seed of 20 wrong from 10 % noise on (-5 points): not significantly
+    # below at any fraction, but non-inferiority is not shown either
+    few = robustness.claim_noise(noise_rows(wrong_from=0.1, wrong_seeds=SEEDS[:1]))[0]
+    assert few.startswith("not shown") and "pooled over the black fractions" in few, few
 
 
 def comm_rows(leader_change=-15.0, dist_change=12.0, slower=150.0, leader_wrong=8):

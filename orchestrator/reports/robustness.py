@@ -9,7 +9,9 @@ is not significant, and "does not hold" when it has the opposite direction.
 A claim takes its worst part's verdict, so every verdict can fail.
 
 - R1 perception noise: DM robots and decision time grow with the noise level
-  (Spearman), accuracy non-inferior to the baseline up to moderate noise;
+  (Spearman, at each black fraction), accuracy up to moderate noise
+  non-inferior to the baseline pooled over the black fractions and at none
+  significantly below it (the test of the accuracy claim);
 - R2 reduced communication (comm-period-10, comm-reduced): decisions slower;
   the leader-based subset smaller and less often correct; the distributed
   subset larger;
@@ -192,17 +194,36 @@ def claim_noise(rows):
             base = [r for r in br if noise_level(r) == 0.0]
             low = [r for r in br if 0.0 < noise_level(r) <= MODERATE_NOISE]
             if base and low:
+                # at each black fraction: not significantly below the baseline
                 kl, nl = accuracy(low)[1:]
                 kb, nb = accuracy(base)[1:]
                 d, lo, hi = newcombe(kl, nl, kb, nb)
                 measured.append(f"{tag}: accuracy at noise <= {MODERATE_NOISE:.2f} {kl}/{nl} against "
                                 f"{kb}/{nb} at none ({100 * d:+.0f} points [{100 * lo:+.0f}, "
                                 f"{100 * hi:+.0f}])")
-                status = ("does not hold" if hi < 0 else
-                          "not shown" if lo <= -ACCURACY_MARGIN else "holds")
-                parts.add(status, f"{tag}: accuracy at low and moderate noise {100 * d:+.0f} "
-                          f"points [{100 * lo:+.0f}, {100 * hi:+.0f}] against the baseline "
-                          f"(non-inferiority margin {100 * ACCURACY_MARGIN:.0f})")
+                if hi < 0:
+                    parts.add("does not hold", f"{tag}: accuracy at low and moderate noise "
+                              f"{100 * d:+.0f} points [{100 * lo:+.0f}, {100 * hi:+.0f}], "
+                              f"significantly below the baseline")
+        # pooled over the black fractions: non-inferior with the margin (the
+        # test of the accuracy claim; 20 baseline runs per fraction alone
+        # could not show it even with no wrong run: 40/40 against 20/20 has
+        # a lower bound of -9 points)
+        base = [r for r in sr if noise_level(r) == 0.0]
+        low = [r for r in sr if 0.0 < noise_level(r) <= MODERATE_NOISE]
+        if s != "swarm" and base and low:
+            kl, nl = accuracy(low)[1:]
+            kb, nb = accuracy(base)[1:]
+            d, lo, hi = newcombe(kl, nl, kb, nb)
+            measured.append(f"{LABEL[s]}, pooled: accuracy at noise <= {MODERATE_NOISE:.2f} "
+                            f"{kl}/{nl} against {kb}/{nb} at none ({100 * d:+.0f} points "
+                            f"[{100 * lo:+.0f}, {100 * hi:+.0f}])")
+            status = ("does not hold" if hi < 0 else
+                      "not shown" if lo <= -ACCURACY_MARGIN else "holds")
+            parts.add(status, f"{LABEL[s]}, pooled over the black fractions: accuracy at low and "
+                      f"moderate noise {100 * d:+.0f} points [{100 * lo:+.0f}, {100 * hi:+.0f}] "
+                      f"against the baseline (non-inferiority margin "
+                      f"{100 * ACCURACY_MARGIN:.0f})")
     verdict = parts.verdict(_indicative(least or 0, ROBUSTNESS_REPS, "runs"))
     return verdict, "; ".join(measured) + f" (noise levels {', '.join(f'{v:g}' for v in levels)})", \
         detail
