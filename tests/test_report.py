@@ -139,6 +139,25 @@ def test_another_decision_method_is_compared_apart_not_mixed_in(tmp_path):
     assert "Decision methods" not in (tmp_path / "a" / "report.md").read_text()
 
 
+def test_fidelity_gives_every_verdict_under_the_other_steady_state_reading(tmp_path):
+    """Rows whose leader-based DM count at the decision differs from the
+    steady state (leader-final): fidelity.md gives each verdict again with
+    that count, from the same rows; rows where the two agree give no such section."""
+    from orchestrator.reports.fidelity import at_decision, fidelity_markdown
+    from orchestrator.reports.rows import ratio_rows
+    rows = fake_results(tmp_path / "r.jsonl")
+    plain = fidelity_markdown(ratio_rows(rows), rows, ["r"])
+    assert "## The steady-state reading" not in plain
+    for r in rows:
+        if r["strategy"] == "leader":
+            r["dm_robots_at_decision"] = 1.0          # flat at the decision: no growth
+    md = fidelity_markdown(ratio_rows(rows), rows, ["r"])
+    assert "## The steady-state reading" in md and "under `decision`" in md
+    line = next(x for x in md.splitlines() if x.startswith("- DM robots vs difficulty"))
+    assert "leader-based: median 1.0 at 0.34" in line, line
+    assert at_decision(rows[0]) is rows[0] or rows[0]["strategy"] == "leader"
+
+
 def test_accuracy_counts_undecided_as_wrong_and_wilson_band():
     rows = [{"correct": True}, {"correct": False}, {"correct": None}, {"correct": True}]
     assert accuracy(rows) == (0.5, 2, 4)

@@ -446,7 +446,51 @@ def fidelity_markdown(ratio_rows, all_rows, sources) -> str:
         for _, name, _, _, _, detail in per_profile[p]:
             if detail:
                 out += [f"### {name} (`{p}`)", "", *detail, ""]
+    out += steady_reading(ratio_rows, all_rows, profiles, per_profile)
     return "\n".join(out)
+
+
+def at_decision(row) -> dict:
+    """The row as the ``decision.steady = "decision"`` reading gives it: the
+    DM count at the subset rule's decision (``dm_robots_at_decision``, kept
+    in every row) as its steady state. Decision and decision time are the
+    same under both readings (the run only goes on after the decision)."""
+    alt = row.get("dm_robots_at_decision")
+    if alt is None or alt == row.get("dm_robots_steady"):
+        return row
+    return dict(row, dm_robots_steady=alt)
+
+
+def steady_reading(ratio_rows, all_rows, profiles, per_profile) -> list:
+    """A section: every verdict again under the other steady-state reading,
+    from the same rows (issue 17: which reading is the default is decided by
+    the verdicts)."""
+    from orchestrator.reports.rows import profile_of
+    changed = [r for r in all_rows if at_decision(r) is not r]
+    if not changed:
+        return []
+    out = ["## The steady-state reading", "",
+           "`decision.steady = \"leader-final\"` (the default: a leader-based run goes on to one "
+           "steady window after its leader's own final decision) against `\"decision\"` (the "
+           "steady state at the subset rule's decision, mid-evaluation): every verdict from the "
+           f"same rows, the second with `dm_robots_at_decision` as the steady state "
+           f"({len(changed)} rows differ; decisions and decision times are the same).", "",
+           "| claim | " + " | ".join(f"`{p}`, leader-final | `{p}`, decision" for p in profiles)
+           + " |", "|---|" + "---|---|" * len(profiles)]
+    alt = {p: evaluate([at_decision(r) for r in ratio_rows if profile_of(r) == p],
+                       [at_decision(r) for r in all_rows if profile_of(r) == p])
+           for p in profiles}
+    for i, (_, name, _, _, _, _) in enumerate(per_profile[profiles[0]]):
+        cells = []
+        for p in profiles:
+            cells += [status_of(per_profile[p][i][3]), status_of(alt[p][i][3])]
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
+    out.append("")
+    for p in profiles:
+        for (_, name, _, v0, m0, _), (_, _, _, v1, m1, _) in zip(per_profile[p], alt[p]):
+            if m0 != m1:
+                out += [f"- {name} (`{p}`), under `decision`: {m1}; {v1}"]
+    return out + [""]
 
 
 README_BEGIN = "<!-- fidelity table: written by `subcdm report --readme`, do not edit -->"
