@@ -296,8 +296,11 @@ def test_report_readme_flag_replaces_only_the_table(tmp_path):
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # the committed sweeps the README's fidelity table is computed from
+# (and the reference-code profile's, once committed: sweeps/campaign.sh)
 PAPER_SWEEPS = [os.path.join(ROOT, "docs", "sweep", f) for f in (
-    "ratio.jsonl.gz", "fixed-s.jsonl.gz", "robustness.jsonl.gz", "moran.jsonl.gz")]
+    "ratio.jsonl.gz", "fixed-s.jsonl.gz", "robustness.jsonl.gz", "moran.jsonl.gz")] + [
+    p for p in (os.path.join(ROOT, "docs", "sweep", f) for f in (
+        "robustness-reference.jsonl.gz", "ratio-reference.jsonl.gz")) if os.path.exists(p)]
 
 
 def test_readme_fidelity_table_is_the_committed_sweeps():
