@@ -10,8 +10,8 @@
 #
 # The reference-code profile's robustness step is trimmed to the cells its
 # verdicts need (baseline, noise 20/40 %, both reduced-communication
-# scenarios that are not drops, faulty robots) at 20 repetitions; it runs
-# before that profile's ratio sweep. Add the other scenarios with --scenario.
+# scenarios that are not drops, faulty robots) at black 0.44, 20 repetitions.
+# Add the others with --scenario and --black.
 #   then: see docs/fidelity.md for the report command
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -31,12 +31,16 @@ step sweeps/disturbances.toml --out docs/sweep/robustness.jsonl
 step sweeps/moran.toml --out docs/sweep/moran.jsonl
 step sweeps/fixed-s.toml --reps 20 --out docs/sweep/fixed-s.jsonl
 step sweeps/fixed-s-tail.toml --out docs/sweep/fixed-s.jsonl
-# the reference-code profile (the authors' ARGoS values): the same verdicts
-step sweeps/disturbances.toml --profile reference-code \
+# DMMD (the majority rule) against DMVD: the ratio sweep's seeds (its first 20
+# repetitions) at black 0.44 (issue 19's fidelity note; more with --black)
+step sweeps/paper-ratio.toml --reps 20 --black 0.44 --set dmvd.method=dmmd \
+    --out docs/sweep/dmmd.jsonl
+# the reference-code profile (the authors' ARGoS values): the same verdicts.
+# Trimmed to fit a session: the disturbances at black 0.44 only (20 pairs per
+# cell, as every verdict needs), the ratio sweep at the other seven fractions
+# (its 0.44 point is the disturbance sweep's baseline: the same seeds).
+step sweeps/disturbances.toml --profile reference-code --black 0.44 \
     --scenario baseline,noise-20,noise-40,comm-period-10,comm-reduced,faulty-robots \
     --out docs/sweep/robustness-reference.jsonl
-step sweeps/paper-ratio.toml --reps 20 --profile reference-code --out docs/sweep/ratio-reference.jsonl
-# DMMD (the majority rule) against DMVD, the same seeds as the ratio sweep's
-# first 20 repetitions at three black fractions (issue 19's fidelity note)
-step sweeps/paper-ratio.toml --reps 20 --black 0.40,0.44,0.48 --set dmvd.method=dmmd \
-    --out docs/sweep/dmmd.jsonl
+step sweeps/paper-ratio.toml --reps 20 --profile reference-code \
+    --black 0.34,0.36,0.38,0.40,0.42,0.46,0.48 --out docs/sweep/ratio-reference.jsonl
