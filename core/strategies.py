@@ -121,7 +121,7 @@ def resolve(name: str) -> Strategy:
     or ``module:Class``; StrategyError (naming it) if it cannot be loaded or
     is not a strategy class."""
     got = _resolved.get(name)
-    if got is not None:
+    if got is not None and _current(got.cls):
         return got
     if not isinstance(name, str) or not name:
         raise StrategyError(f"strategy {name!r}: expected a name")
@@ -184,6 +184,38 @@ def _shapes_of(name: str, cls) -> dict:
     return shapes
 
 
+def _current(cls) -> bool:
+    """The class is still the one its module (as imported now) holds: a
+    module reloaded since (a Dask upload of a new version) makes the cached
+    class stale."""
+    import sys
+    obj = sys.modules.get(cls.__module__)
+    for part in cls.__qualname__.split("."):
+        obj = getattr(obj, part, None)
+    return obj is cls
+
+
+def _is_builtin(cls) -> bool:
+    return cls.__module__.split(".")[0] in ("agent", "core")
+
+
+def forget(name: str):
+    """Drop a plugin's cached class and its modules (the top-level package
+    and every submodule), so that the next ``resolve`` imports it afresh from
+    sys.path: a Dask worker that was sent a new version reloads only the top
+    module. Nothing for a built-in."""
+    import sys
+    got = _resolved.pop(name, None)
+    for key in [k for k in _checked if k[0] == name]:
+        _checked.discard(key)
+    if got is None or _is_builtin(got.cls):
+        return
+    top = got.cls.__module__.split(".")[0]
+    for mod in [m for m in sys.modules if m == top or m.startswith(top + ".")]:
+        del sys.modules[mod]
+    importlib.invalidate_caches()
+
+
 def import_root(name: str) -> Optional[str]:
     """For a ``module:Class`` strategy, the sys.path entry its top-level
     package was found in (the emulator's children get it on PYTHONPATH), or
@@ -240,10 +272,15 @@ def plugin_code(name: str) -> Optional[str]:
     code, whose fingerprint is checked apart). A cluster worker with another
     version of a plugin would give other rows for the same run key."""
     import hashlib
-    if resolve(name).cls.__module__.split(".")[0] in ("agent", "core"):
+    if _is_builtin(resolve(name).cls):
         return None
+    sources = _sources(_top_module(name))
+    if not sources:
+        raise StrategyError(f"strategy {name!r}: no source files found for its module "
+                            f"{_top_module(name).__name__!r} (a namespace package? give it an "
+                            f"__init__.py)")
     h = hashlib.sha256()
-    for rel, data in _sources(_top_module(name)):
+    for rel, data in sources:
         h.update(rel.encode() + b"\0" + data + b"\0")
     return h.hexdigest()[:16]
 
@@ -258,7 +295,8 @@ def plugin_archive(name: str, directory: str) -> Optional[str]:
     import site
     import sysconfig
     import zipfile
-    if ":" not in name or plugin_code(name) is None:
+    code = plugin_code(name) if ":" in name else None
+    if code is None:
         return None
     mod = _top_module(name)
     origin = getattr(getattr(mod, "__spec__", None), "origin", None)
@@ -272,7 +310,7 @@ def plugin_archive(name: str, directory: str) -> Optional[str]:
                                                 *site.getsitepackages())}
     if os.path.realpath(base) in installed:
         return None
-    path = os.path.join(directory, f"subcdm-plugin-{mod.__name__}-{plugin_code(name)}.zip")
+    path = os.path.join(directory, f"subcdm-plugin-{mod.__name__}-{code}.zip")
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
         for rel, data in _sources(mod):
             z.writestr(rel, data)

@@ -148,10 +148,13 @@ build_wheels() {
   WHEELS="$dir"
 }
 
+# build_image [IIDFILE]: tagged SUBCDM_IMAGE, or (with plugins to add on top)
+# untagged, its id in IIDFILE, so a failed plugin layer leaves the tag as it was
 build_image() {
-  local t0=$SECONDS
+  local t0=$SECONDS out=(-t "$SUBCDM_IMAGE")
+  [[ -n "${1:-}" ]] && out=(--iidfile "$1")
   log "image $SUBCDM_IMAGE (podman build; cached layers are reused) ..."
-  pm build --quiet --pull=never -f "$HERE/Dockerfile" -t "$SUBCDM_IMAGE" \
+  pm build --quiet --pull=never -f "$HERE/Dockerfile" "${out[@]}" \
     --build-arg BASE="$(base_image)" --build-arg PIP_NO_INDEX=1 --build-arg PIP_FIND_LINKS=/wheels \
     --volume "$WHEELS:/wheels:ro" "$ROOT" >/dev/null
   log "image $SUBCDM_IMAGE in $((SECONDS - t0)) s"
@@ -186,8 +189,10 @@ build_router_image() {
 # the image's Python; pip installs offline inside; then every strategy the
 # image knows is loaded, so a plugin that cannot be imported fails the build.
 build_plugins() {
-  local ctx p name items=()
+  local base_id="$1" ctx p name items=()
+  shift
   ctx="$(mktemp -d)"
+  trap 'rm -rf "$ctx"' EXIT       # whatever fails below (the script then exits)
   mkdir "$ctx/plugins" "$ctx/src"
   for p in "$@"; do
     if [[ "$p" == *.whl && -f "$p" ]]; then
@@ -195,7 +200,7 @@ build_plugins() {
       items+=("/tmp/plugins/$(basename "$p")")
     else                               # a project directory (cmd_build checked)
       name="$(basename "$(cd "$p" && pwd)")"
-      [[ ! -e "$ctx/src/$name" ]] || { rm -rf "$ctx"; die "build --with: two plugins named $name"; }
+      [[ ! -e "$ctx/src/$name" ]] || die "build --with: two plugins named $name"
       tar -C "$p" --exclude=.git --exclude=__pycache__ --exclude='*.egg-info' --exclude=build \
         --exclude=dist --exclude=.venv -cf - . | (mkdir "$ctx/src/$name" && tar -C "$ctx/src/$name" -xf -)
       items+=("/tmp/src/$name")
@@ -221,15 +226,16 @@ PY
   if [[ -s "$ctx/requirements.txt" ]]; then
     log "plugins: their dependencies: $(paste -sd ' ' "$ctx/requirements.txt")"
     pip_download_for_image "$ctx/plugins" -r "$ctx/requirements.txt" --find-links "$WHEELS" \
-      || { rm -rf "$ctx"; die "build --with: cannot download the plugins' dependencies (above)"; }
+      || die "build --with: cannot download the plugins' dependencies (above)"
   fi
   printf '%s\n' "${items[@]}" > "$ctx/plugins.txt"
   local t0=$SECONDS
   pm build --quiet --pull=never -f "$HERE/plugins.Dockerfile" -t "$SUBCDM_IMAGE" \
-    --build-arg IMAGE="$SUBCDM_IMAGE" --label "io.subcdm.plugins=$*" \
+    --build-arg IMAGE="$base_id" --label "io.subcdm.plugins=$*" \
     --volume "$WHEELS:/wheels:ro" "$ctx" >/dev/null \
-    || { rm -rf "$ctx"; die "build --with: the plugin layer failed (above): $*"; }
+    || die "build --with: the plugin layer failed (above): $*; $SUBCDM_IMAGE is unchanged"
   rm -rf "$ctx"
+  trap - EXIT
   log "image $SUBCDM_IMAGE with the plugins $* in $((SECONDS - t0)) s"
 }
 
@@ -251,9 +257,14 @@ cmd_build() {
   cmd_deps
   build_base
   build_wheels
-  build_image
   if ((${#plugins[@]})); then
-    build_plugins "${plugins[@]}"
+    local iid
+    iid="$(mktemp)"
+    build_image "$iid"
+    build_plugins "$(cat "$iid")" "${plugins[@]}"
+    rm -f "$iid"
+  else
+    build_image
   fi
   build_router_image
 }

@@ -348,7 +348,8 @@ class Walker:
     def __init__(self, setup):
         self.walk = RandomWalk(setup.params.walk, setup.rng, setup.params.tick_rate)
     def step(self, sense, inbox):
-        return Output(self.walk.step(sense.proximity), None, Telemetry(1, ROLE_IDLE, 0, None, None))
+        return Output(self.walk.step(sense.proximity), None,
+                      Telemetry(VERSION % 2, ROLE_IDLE, 0, None, None))
 """
 
 
@@ -398,6 +399,19 @@ def test_a_worker_without_the_clients_plugin_code_is_refused(tmp_path, monkeypat
             assert lines(tmp_path / "refused.jsonl") == 0
         s = sweep(cluster, "shipped.jsonl")               # shipped: version 2 everywhere
         assert s["failed"] == 0 and lines(tmp_path / "shipped.jsonl") == 1
+        # the worker ran version 2 (it had resolved version 1 for the refused
+        # check): its trace is this process's version-2 run's, not version 1's
+        here = run_sweep(spec, str(tmp_path / "here.jsonl"), jobs=1, quiet=True)
+        assert here["failed"] == 0
+        (old / f"{module}_v1.py").write_text(PLUGIN_SOURCE.format(v=1))
+        monkeypatch.syspath_prepend(str(old))
+        v1 = run_sweep(load_spec(None, {"strategy": f"{module}_v1:Walker", "robots": "6",
+                                        "max_time": "5"}, {"reps": 1}),
+                       str(tmp_path / "v1.jsonl"), jobs=1, quiet=True)
+        assert v1["failed"] == 0
+        trace = {n: read_rows(str(tmp_path / f"{n}.jsonl"))[0]["trace_sha256"]
+                 for n in ("shipped", "here", "v1")}
+        assert trace["shipped"] == trace["here"] != trace["v1"], trace
         with distributed.Client(cluster.scheduler_address, set_as_default=False) as c:
             codes = c.run(sweep_cluster.plugin_codes, [name])
             assert [v[name] for v in codes.values()] == [strategies.plugin_code(name)]

@@ -408,6 +408,9 @@ def test_build_with_a_plugin_runs_it_in_the_container(images, tmp_path):
         assert r.returncode != 0 and "strategy 'broken'" in r.stderr, r.stderr[-3000:]
         assert "cannot import module 'subcdm_broken_plugin_missing'" in r.stderr
         assert "the plugin layer failed" in r.stderr
+        # ... and the tag still holds the image with the example plugin
+        assert podman("image", "inspect", tag, "--format",
+                      '{{index .Labels "io.subcdm.plugins"}}') == EXAMPLE
         r = subprocess.run([SCRIPT, "build", "--with", str(tmp_path / "nothing")], env=env,
                            capture_output=True, text=True, timeout=600)
         assert r.returncode == 2 and "not a Python project" in r.stderr, r.stderr[-2000:]

@@ -112,6 +112,17 @@ def test_another_decision_method_is_compared_apart_not_mixed_in(tmp_path):
     the DMMD copies are all wrong, which must show there and only there."""
     plain = tmp_path / "plain.jsonl"
     rows = fake_results(plain)
+    # an adaptive run at 0.44 whose seed the fixed-s runs there share: its
+    # DMMD copy must pair with it, not with a fixed-s run (all made wrong)
+    extra = fake_row(999, "leader", 0.44, 0)
+    extra["decision"], extra["correct"] = 1, True
+    for r in rows:
+        if r["strategy"] == "leader" and r["point"].get("fixed_s"):
+            r["decision"], r["correct"] = 0, False
+    rows.insert(0, extra)
+    with open(plain, "w") as fh:
+        for r in rows:
+            fh.write(json.dumps(r) + "\n")
     mixed = tmp_path / "mixed.jsonl"
     with open(mixed, "w") as fh:
         for r in rows:
@@ -135,7 +146,8 @@ def test_another_decision_method_is_compared_apart_not_mixed_in(tmp_path):
     cells = [c.strip() for c in leader.strip("|").split("|")]
     k = sum(1 for r in rows if r["strategy"] == "leader" and not r["point"].get("fixed_s")
             and r["correct"])
-    assert cells[3] == "15" and cells[4] == f"{k}/15" and cells[5] == "0/15", cells
+    assert cells[3] == "16" and cells[4] == f"{k}/16" and cells[5] == "0/16", cells
+    assert "0.44" in cells[2]
     assert "Decision methods" not in (tmp_path / "a" / "report.md").read_text()
 
 
@@ -146,6 +158,8 @@ def test_fidelity_gives_every_verdict_under_the_other_steady_state_reading(tmp_p
     from orchestrator.reports.fidelity import at_decision, fidelity_markdown
     from orchestrator.reports.rows import ratio_rows
     rows = fake_results(tmp_path / "r.jsonl")
+    for r in rows:
+        r["dm_robots_at_decision"] = r["dm_robots_steady"]     # the readings agree
     plain = fidelity_markdown(ratio_rows(rows), rows, ["r"])
     assert "## The steady-state reading" not in plain
     for r in rows:
@@ -155,7 +169,9 @@ def test_fidelity_gives_every_verdict_under_the_other_steady_state_reading(tmp_p
     assert "## The steady-state reading" in md and "under `decision`" in md
     line = next(x for x in md.splitlines() if x.startswith("- DM robots vs difficulty"))
     assert "leader-based: median 1.0 at 0.34" in line, line
-    assert at_decision(rows[0]) is rows[0] or rows[0]["strategy"] == "leader"
+    swarm = next(r for r in rows if r["strategy"] == "swarm")
+    leader = next(r for r in rows if r["strategy"] == "leader")
+    assert at_decision(swarm) is swarm and at_decision(leader)["dm_robots_steady"] == 1.0
 
 
 def test_accuracy_counts_undecided_as_wrong_and_wilson_band():

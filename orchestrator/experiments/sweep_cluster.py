@@ -101,13 +101,16 @@ def code_fingerprint() -> str:
     return _FINGERPRINT
 
 
-def plugin_codes(names: list) -> dict:
+def plugin_codes(names: list, fresh: bool = True) -> dict:
     """On a worker: each plugin strategy's code hash (core.strategies.plugin_code),
-    or why it cannot be loaded there."""
-    from core.strategies import StrategyError, plugin_code
+    or why it cannot be loaded there. ``fresh``: import it anew first (a
+    version sent since may have reloaded only its top module)."""
+    from core.strategies import StrategyError, forget, plugin_code
     out = {}
     for name in names:
         try:
+            if fresh:
+                forget(name)
             out[name] = plugin_code(name)
         except StrategyError as exc:
             out[name] = f"error: {exc}"
@@ -116,17 +119,29 @@ def plugin_codes(names: list) -> dict:
     return out
 
 
-def cluster_task(task: dict, fingerprint: str) -> dict:
-    """One run on a worker: ``run_task``, if this worker has the client's code."""
+def cluster_task(task: dict, fingerprint: str, plugins: Optional[dict] = None) -> dict:
+    """One run on a worker: ``run_task``, if this worker has the client's code
+    (the project's, and each plugin's: a worker that joined after the check
+    at connect time is checked here)."""
+    import socket
     from orchestrator.experiments.sweep_runner import failed_row, run_task
     mine = code_fingerprint()
     if mine != fingerprint:
-        import socket
         return failed_row(task, f"worker on {socket.gethostname()} has other SubCDM code "
                                 f"(fingerprint {mine}, the client's {fingerprint}): install "
                                 f"the same version on every worker")
+    if plugins:
+        theirs = plugin_codes(sorted(plugins), fresh=False)
+        for name, code in sorted(plugins.items()):
+            if theirs.get(name) != code:
+                return failed_row(task, f"worker on {socket.gethostname()}: strategy {name!r}: "
+                                        f"{theirs.get(name)} (the client's code {code}): "
+                                        f"{PLUGIN_HOW}")
     return run_task(task)
 
+
+PLUGIN_HOW = ("install it on every worker host (pip install PATH), or build the image with "
+              "it: deploy/containers.sh build --with PATH")
 
 # ------------------------------------------------------------- on the client
 
@@ -148,6 +163,7 @@ class ClusterRunner:
         # earlier, cancelled client that the scheduler may still be forgetting
         self.token = uuid.uuid4().hex[:8]
         self.resources = {EMULATOR_RESOURCE: 1} if engine == "emulator" else None
+        self.plugins = {}                        # plugin strategy -> the client's code hash
 
     def _say(self, text: str):
         if not self.quiet and self.stream is not None:
@@ -240,6 +256,7 @@ class ClusterRunner:
         from core.strategies import plugin_archive, plugin_code
         mine = {n: plugin_code(n) for n in self.strategies}
         mine = {n: c for n, c in mine.items() if c is not None}
+        self.plugins = mine
         if not mine:
             return
         with tempfile.TemporaryDirectory(prefix="subcdm-plugin-") as tmp:
@@ -255,8 +272,7 @@ class ClusterRunner:
                 got = codes.get(name)
                 if got == code:
                     continue
-                how = (f"install it on every worker host (pip install PATH), or build the "
-                       f"image with it: deploy/containers.sh build --with PATH")
+                how = PLUGIN_HOW
                 if isinstance(got, str) and got.startswith("error: "):
                     raise ClusterError(f"worker {addr} cannot load strategy {name!r} "
                                        f"({got[7:]}): {how}")
@@ -290,7 +306,7 @@ class ClusterRunner:
         try:
             for i, task in enumerate(pending):
                 # priority: the sweep's order (repetition-major), as in the local pool
-                f = self.client.submit(cluster_task, task, self.fingerprint,
+                f = self.client.submit(cluster_task, task, self.fingerprint, self.plugins,
                                        key=f"subcdm-run-{task['key']}-{self.token}",
                                        priority=n - i, retries=0, resources=self.resources)
                 by_key[f.key] = (f, task)

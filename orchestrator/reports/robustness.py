@@ -206,9 +206,9 @@ def claim_noise(rows):
                               f"{100 * d:+.0f} points [{100 * lo:+.0f}, {100 * hi:+.0f}], "
                               f"significantly below the baseline")
         # pooled over the black fractions: non-inferior with the margin (the
-        # test of the accuracy claim; 20 baseline runs per fraction alone
-        # could not show it even with no wrong run: 40/40 against 20/20 has
-        # a lower bound of -9 points)
+        # test of the accuracy claim; against 20 baseline runs per fraction
+        # one wrong run of 40 already fails it: 39/40 against 20/20 has a
+        # lower bound of -12.9 points)
         base = [r for r in sr if noise_level(r) == 0.0]
         low = [r for r in sr if 0.0 < noise_level(r) <= MODERATE_NOISE]
         if s != "swarm" and base and low:
@@ -216,12 +216,12 @@ def claim_noise(rows):
             kb, nb = accuracy(base)[1:]
             d, lo, hi = newcombe(kl, nl, kb, nb)
             measured.append(f"{LABEL[s]}, pooled: accuracy at noise <= {MODERATE_NOISE:.2f} "
-                            f"{kl}/{nl} against {kb}/{nb} at none ({100 * d:+.0f} points "
-                            f"[{100 * lo:+.0f}, {100 * hi:+.0f}])")
+                            f"{kl}/{nl} against {kb}/{nb} at none ({100 * d:+.1f} points "
+                            f"[{100 * lo:+.1f}, {100 * hi:+.1f}])")
             status = ("does not hold" if hi < 0 else
                       "not shown" if lo <= -ACCURACY_MARGIN else "holds")
             parts.add(status, f"{LABEL[s]}, pooled over the black fractions: accuracy at low and "
-                      f"moderate noise {100 * d:+.0f} points [{100 * lo:+.0f}, {100 * hi:+.0f}] "
+                      f"moderate noise {100 * d:+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}] "
                       f"against the baseline (non-inferiority margin "
                       f"{100 * ACCURACY_MARGIN:.0f})")
     verdict = parts.verdict(_indicative(least or 0, ROBUSTNESS_REPS, "runs"))
