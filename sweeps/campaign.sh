@@ -37,10 +37,10 @@ step sweeps/paper-ratio.toml --reps 20 --black 0.44 --set dmvd.method=dmmd \
     --out docs/sweep/dmmd.jsonl
 # the reference-code profile (the authors' ARGoS values): the same verdicts.
 # Trimmed to fit a session: the disturbances at black 0.44 only (20 pairs per
-# cell, as every verdict needs), the ratio sweep at the other seven fractions
+# cell, as every verdict needs), the ratio sweep at five other fractions
 # (its 0.44 point is the disturbance sweep's baseline: the same seeds).
 step sweeps/disturbances.toml --profile reference-code --black 0.44 \
     --scenario baseline,noise-20,noise-40,comm-period-10,comm-reduced,faulty-robots \
     --out docs/sweep/robustness-reference.jsonl
 step sweeps/paper-ratio.toml --reps 20 --profile reference-code \
-    --black 0.34,0.36,0.38,0.40,0.42,0.46,0.48 --out docs/sweep/ratio-reference.jsonl
+    --black 0.34,0.38,0.42,0.46,0.48 --out docs/sweep/ratio-reference.jsonl
