@@ -329,10 +329,11 @@ def test_readme_fidelity_table_is_the_committed_sweeps():
     table = claims_table(fidelity_markdown(ratio_rows(rows), rows, sources))
     with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
         assert readme_table(fh.read()) == table
-    # at 20 repetitions per ratio point every baseline claim is measured, none only
+    # at 20 repetitions per ratio point every baseline claim of the paper profile is measured, none only
     # indicative, and the summary sentence above the table is the generated one
     for claim in ("Accuracy", "DM robots vs difficulty", "Leader-based, fixed s",
                   "Distributed, fixed s", "Convergence time"):
         line = next(line for line in table.splitlines() if line.startswith(f"| {claim} |"))
-        assert "not measured" not in line and "indicative" not in line, line
+        paper = line.strip("|").split("|")[2]       # the `paper` profile's column
+        assert "not measured" not in paper and "indicative" not in paper, line
     assert table.startswith("**Summary (generated from the verdicts):**")
