@@ -299,12 +299,9 @@ def plugin_archive(name: str, directory: str) -> Optional[str]:
     if code is None:
         return None
     mod = _top_module(name)
-    origin = getattr(getattr(mod, "__spec__", None), "origin", None)
-    if not origin or not os.path.exists(origin):
+    base = import_root(name)
+    if not base or not os.path.isdir(base):
         return None                                     # not from a plain directory
-    base = os.path.dirname(origin)
-    if os.path.basename(origin) == "__init__.py":
-        base = os.path.dirname(base)
     paths = sysconfig.get_paths()
     installed = {os.path.realpath(p) for p in (paths["purelib"], paths["platlib"],
                                                 *site.getsitepackages())}

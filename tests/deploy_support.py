@@ -80,6 +80,19 @@ def router_argv(kind: str, endpoint: str, dictionary: str, zenohd_bin=None) -> l
             "--dictionary", dictionary]
 
 
+def exit_codes(procs: dict, timeout_s: float) -> dict:
+    """name -> exit code of each process (None if it still runs), waiting up
+    to ``timeout_s`` for each in turn."""
+    codes = {}
+    for name, p in procs.items():
+        try:
+            p.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            pass
+        codes[name] = p.poll()
+    return codes
+
+
 def stop(proc, grace_s=3.0):
     if proc is None or proc.poll() is not None:
         return

@@ -23,7 +23,7 @@ import time
 import pytest
 
 import netns
-from deploy_support import credentials, measured, router_argv, run_flags, subset
+from deploy_support import credentials, exit_codes, measured, router_argv, run_flags, subset
 from deploy_support import zenohd  # noqa: F401  (fixture)
 from conftest import cfg_for
 from orchestrator.running.inprocess import InProcessEngine
@@ -114,14 +114,7 @@ def launch_robots(net, endpoint, run_id, creds, tmp_path):
 
 
 def wait_launchers(procs, timeout_s=20.0):
-    codes = {}
-    for host, p in procs.items():
-        try:
-            p.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            pass
-        codes[host] = p.poll()
-    return codes
+    return exit_codes(procs, timeout_s)
 
 
 def cfg_of(max_time):

@@ -23,7 +23,7 @@ import time
 import pytest
 
 import netns
-from deploy_support import credentials, measured, router_argv, subset
+from deploy_support import credentials, exit_codes, measured, router_argv, subset
 from deploy_support import zenohd  # noqa: F401  (fixture)
 from orchestrator.running.inprocess import InProcessEngine
 from proctable import processes_with
@@ -124,14 +124,7 @@ class RobotContainers:
                 stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
 
     def wait(self, timeout_s=60.0) -> dict:
-        codes = {}
-        for cname, p in self.procs.items():
-            try:
-                p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                pass
-            codes[cname] = p.poll()
-        return codes
+        return exit_codes(self.procs, timeout_s)
 
     def remove(self):
         for name in self.names:

@@ -150,6 +150,18 @@ def _indicative(n: int, need: int, what: str) -> str:
 
 # ----------------------------------------------------------------------- R1
 
+def _low_noise_accuracy(rows):
+    """(correct, runs) at noise up to MODERATE_NOISE, (correct, runs) at none,
+    and the Newcombe difference with its interval; None without both."""
+    base = [r for r in rows if noise_level(r) == 0.0]
+    low = [r for r in rows if 0.0 < noise_level(r) <= MODERATE_NOISE]
+    if not (base and low):
+        return None
+    kl, nl = accuracy(low)[1:]
+    kb, nb = accuracy(base)[1:]
+    return (kl, nl, kb, nb) + tuple(newcombe(kl, nl, kb, nb))
+
+
 def claim_noise(rows):
     cells = Cells(rows)
     noisy = [r for r in cells.rows if noise_level(r) is not None]
@@ -191,13 +203,10 @@ def claim_noise(rows):
                             f"{tag}: decision time vs noise rho {rho_t:.2f} (p {p_text(p_t)})")
             measured.append(f"{tag}: DM robots rho {rho_dm:.2f} (p {p_text(p_dm)}), decision time "
                             f"rho {rho_t:.2f} (p {p_text(p_t)})")
-            base = [r for r in br if noise_level(r) == 0.0]
-            low = [r for r in br if 0.0 < noise_level(r) <= MODERATE_NOISE]
-            if base and low:
+            acc = _low_noise_accuracy(br)
+            if acc:
                 # at each black fraction: not significantly below the baseline
-                kl, nl = accuracy(low)[1:]
-                kb, nb = accuracy(base)[1:]
-                d, lo, hi = newcombe(kl, nl, kb, nb)
+                kl, nl, kb, nb, d, lo, hi = acc
                 measured.append(f"{tag}: accuracy at noise <= {MODERATE_NOISE:.2f} {kl}/{nl} against "
                                 f"{kb}/{nb} at none ({100 * d:+.0f} points [{100 * lo:+.0f}, "
                                 f"{100 * hi:+.0f}])")
@@ -209,12 +218,9 @@ def claim_noise(rows):
         # test of the accuracy claim; against 20 baseline runs per fraction
         # one wrong run of 40 already fails it: 39/40 against 20/20 has a
         # lower bound of -12.9 points)
-        base = [r for r in sr if noise_level(r) == 0.0]
-        low = [r for r in sr if 0.0 < noise_level(r) <= MODERATE_NOISE]
-        if s != "swarm" and base and low:
-            kl, nl = accuracy(low)[1:]
-            kb, nb = accuracy(base)[1:]
-            d, lo, hi = newcombe(kl, nl, kb, nb)
+        acc = _low_noise_accuracy(sr) if s != "swarm" else None
+        if acc:
+            kl, nl, kb, nb, d, lo, hi = acc
             measured.append(f"{LABEL[s]}, pooled: accuracy at noise <= {MODERATE_NOISE:.2f} "
                             f"{kl}/{nl} against {kb}/{nb} at none ({100 * d:+.1f} points "
                             f"[{100 * lo:+.1f}, {100 * hi:+.1f}])")
