@@ -95,12 +95,14 @@ class DistributedParams:
     relay_max_age_s: float = 5.0     # entries older than this are dropped
     gamma: float = 0.01
     alpha_step: float = 0.05
-    # "per-observation" (paper): alpha_i moves once per opinion observed, i.e.
-    # per neighbour's dissemination bout heard (or its opinion changed);
-    # "per-tick": once per tick per disseminating member heard, as the authors'
-    # code does (a bout reaches a neighbour as ~20 identical ticks).
-    alpha_update: str = "per-observation"
-    alpha_hold_s: float = 0.0        # paper: s_i rises at once; code: after 50 s
+    # "per-tick" (the default, as the authors' code does): alpha_i moves once
+    # per tick per disseminating member heard (a bout reaches a neighbour as
+    # ~20 identical ticks); "per-observation" (this project's first reading of
+    # the text): once per opinion observed, i.e. per neighbour's bout heard.
+    # The text is ambiguous; the code made the paper's figures, and the
+    # verdicts over all claims favour it (README, "Model notes").
+    alpha_update: str = "per-tick"
+    alpha_hold_s: float = 50.0       # code: s_i rises after 500 ticks below; 0: at once
     s_max: int = 10
     virtual_opinion: bool = False    # code: non-members compare with a virtual opinion
     fixed_s: int = 0                 # > 0: every s_i held at this value

@@ -1,18 +1,17 @@
-"""The alpha reading alone (issue 17): the paper profile with the distributed
-strategy's alpha updated per tick with the authors' 50 s hold
-(docs/sweep/alpha-per-tick.jsonl.gz, made by the two sweeps below), against
-the default per-observation reading, every verdict that involves the
-distributed strategy computed from the same leader-based and whole-swarm rows.
+"""The alpha reading alone (issue 17): every verdict of the `paper` profile
+computed twice from the same leader-based and whole-swarm rows, once with the
+default distributed rows (alpha per tick with the authors' 50 s hold) and once
+with the distributed rows of the per-observation reading (the project's
+former default, kept in docs/sweep/per-observation/: the same sweeps, the same
+seeds, run before the default changed). Writes
+docs/sweep/per-observation/fidelity.md.
 
-    S="subcdm sweep --strategy distributed --robots 100 --max-time 1500 --reps 20 --seed0 1 \
-       --set distributed.alpha_update=per-tick --set distributed.alpha_hold_s=50"
-    $S --black 0.34,0.40,0.44,0.48 --out docs/sweep/alpha-per-tick.jsonl
-    $S --black 0.44 --scenario comm-period-10,comm-reduced,faulty-robots --out docs/sweep/alpha-per-tick.jsonl
-    python sweeps/alpha-reading.py      # writes docs/sweep/alpha-per-tick/fidelity.md
+    python sweeps/alpha-reading.py
 
-Both columns use the same rows but the distributed ones: the ratio sweep's at
-black 0.34, 0.40, 0.44, 0.48 and the disturbance sweep's at 0.44 (baseline,
-comm-period-10, comm-reduced, faulty-robots), the seeds of both sweeps.
+To remake the per-observation rows (about 1 h of 2 cores), each paper step of
+sweeps/campaign.sh with --strategy distributed --set
+distributed.alpha_update=per-observation --set distributed.alpha_hold_s=0
+and --out under docs/sweep/per-observation/ (the same file names).
 """
 import os
 import sys
@@ -21,44 +20,45 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from orchestrator.reports.fidelity import fidelity_markdown  # noqa: E402
-from orchestrator.reports.rows import load_rows, ratio_rows, scenario_of  # noqa: E402
+from orchestrator.reports.rows import load_rows, ratio_rows  # noqa: E402
 
 SWEEP = os.path.join(ROOT, "docs", "sweep")
-BLACKS = (0.34, 0.40, 0.44, 0.48)
-SCENARIOS = ("baseline", "comm-period-10", "comm-reduced", "faulty-robots")
+STORES = ("ratio", "fixed-s", "robustness", "moran")
+DEFAULT, OPTION = "paper", "paper, alpha per observation"
 
 
-def alpha_of(row) -> str:
-    ctrl = (row.get("config") or {}).get("controller") or {}
-    return (ctrl.get("distributed") or {}).get("alpha_update") or "per-observation"
-
-
-def keep(row) -> bool:
-    if row.get("fixed_s") or row["black"] not in BLACKS:
-        return False
-    sc = scenario_of(row)
-    return sc in SCENARIOS and (sc == "baseline" or row["black"] == 0.44)
+def alpha_of(row) -> tuple:
+    d = ((row.get("config") or {}).get("controller") or {}).get("distributed") or {}
+    return d.get("alpha_update"), d.get("alpha_hold_s")
 
 
 def main():
-    base = [r for r in load_rows([os.path.join(SWEEP, "ratio.jsonl.gz"),
-                                  os.path.join(SWEEP, "robustness.jsonl.gz")]) if keep(r)]
-    tick = [r for r in load_rows([os.path.join(SWEEP, "alpha-per-tick.jsonl.gz")]) if keep(r)]
-    assert tick and all(alpha_of(r) == "per-tick" for r in tick)
-    others = [r for r in base if r["strategy"] != "distributed"]
-    rows = ([dict(r, profile="per-observation") for r in base]
-            + [dict(r, profile="per-tick") for r in others + tick])
-    md = fidelity_markdown(ratio_rows(rows), rows, ["docs/sweep/ratio.jsonl.gz",
-                                                     "docs/sweep/robustness.jsonl.gz",
-                                                     "docs/sweep/alpha-per-tick.jsonl.gz"])
+    rows = []
+    for name in STORES:
+        default = load_rows([os.path.join(SWEEP, f"{name}.jsonl.gz")])
+        option = load_rows([os.path.join(SWEEP, "per-observation", f"{name}.jsonl.gz")])
+        mine = [r for r in default if r["strategy"] == "distributed"]
+        assert mine and all(alpha_of(r) == ("per-tick", 50.0) for r in mine), name
+        assert option and all(r["strategy"] == "distributed" and
+                              alpha_of(r) == ("per-observation", 0.0) for r in option), name
+        # the same cells and seeds under both readings, or the comparison is unfair
+        cells = lambda rs: sorted((r.get("scenario") or "", r["black"], r.get("fixed_s") or 0,
+                                   r["seed"]) for r in rs)
+        assert cells(mine) == cells(option), name
+        others = [r for r in default if r["strategy"] != "distributed"]
+        rows += [dict(r, profile=DEFAULT) for r in default]
+        rows += [dict(r, profile=OPTION) for r in others + option]
+    sources = [f"docs/sweep/{n}.jsonl.gz" for n in STORES] + [
+        f"docs/sweep/per-observation/{n}.jsonl.gz" for n in STORES]
+    md = fidelity_markdown(ratio_rows(rows), rows, sources)
     md = md.replace("# Does it reproduce the paper?",
-                    "# The alpha reading alone: per observation (default) against per tick "
-                    "with a 50 s hold\n\nGenerated by `python sweeps/alpha-reading.py`; both "
-                    "\"profiles\" below are the `paper` profile, the second with "
-                    "`distributed.alpha_update = \"per-tick\"`, `alpha_hold_s = 50`; only the "
-                    "distributed rows differ. Claims without such runs are not measured.", 1)
-    out = os.path.join(SWEEP, "alpha-per-tick", "fidelity.md")
-    os.makedirs(os.path.dirname(out), exist_ok=True)
+                    "# The alpha reading alone: per tick with a 50 s hold (default) against "
+                    "per observation\n\nGenerated by `python sweeps/alpha-reading.py`. Both "
+                    "columns are the `paper` profile and share every leader-based and "
+                    "whole-swarm row; the second column's distributed rows were run with "
+                    "`distributed.alpha_update = \"per-observation\"`, `alpha_hold_s = 0` "
+                    "(the same cells and seeds).", 1)
+    out = os.path.join(SWEEP, "per-observation", "fidelity.md")
     with open(out, "w") as fh:
         fh.write(md + "\n")
     print(out)

@@ -16,7 +16,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SUBCDM="${SUBCDM:-.venv/bin/subcdm}"
-jobs() { cat "${JOBS_FILE:-/dev/null}" 2>/dev/null || echo "${JOBS:-$(nproc)}"; }
+jobs() {  # JOBS_FILE (if set and not empty) lets a long campaign change its pace
+  local j=""; [[ -n "${JOBS_FILE:-}" ]] && j="$(cat "$JOBS_FILE" 2>/dev/null || true)"
+  echo "${j:-${JOBS:-$(nproc)}}"
+}
 step() {
   # a committed store is gzipped: resume from it
   local out="${*##*--out }"; out="${out%% *}"

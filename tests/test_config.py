@@ -41,8 +41,9 @@ def test_defaults_are_the_papers_values():
     assert lp.election == "off"          # the paper's baseline: a random, fixed leader
     dp = c.controller.distributed
     assert (dp.role_mean_s, dp.p_step, dp.relay_slots) == (20.0, 0.1, 3)
-    assert (dp.gamma, dp.alpha_step, dp.alpha_hold_s) == (0.01, 0.05, 0.0)
-    assert dp.alpha_update == "per-observation"
+    # the authors' code's reading of alpha (README, "Model notes": the verdicts chose it)
+    assert (dp.gamma, dp.alpha_step, dp.alpha_hold_s) == (0.01, 0.05, 50.0)
+    assert dp.alpha_update == "per-tick"
     assert (c.decision.threshold, c.decision.hold_s) == (0.8, 30.0)
     assert load() == Config()
 

@@ -37,7 +37,7 @@ def test_confidence_update_rule_with_gamma():
 
 
 def test_confidence_s_rises_by_one_every_alpha_step_drop():
-    p = DistributedParams()
+    p = DistributedParams(alpha_hold_s=0.0)          # no hold: s_i rises at once
     c = Confidence(p, TR)
     history = []
     while c.alpha > 0.3:
@@ -57,7 +57,7 @@ def test_confidence_s_rises_by_one_every_alpha_step_drop():
 
 
 def test_confidence_big_drop_raises_s_several_steps_at_once():
-    c = Confidence(DistributedParams(), TR)
+    c = Confidence(DistributedParams(alpha_hold_s=0.0), TR)
     c.update(1, [0] * 16)                          # 0.99^16 = 0.851
     assert c.s == 3 and c.alpha == pytest.approx(0.99 ** 16)
 
@@ -231,8 +231,10 @@ def bout_inbox(bouts):
 
 
 def listener(update, opinion=1, seed=1):
+    # no hold: these tests follow s_i as alpha_i moves
     c = dist_ctrl(rid=3, opinion=opinion, seed=seed,
-                  params=ControllerParams(distributed=DistributedParams(alpha_update=update)))
+                  params=ControllerParams(distributed=DistributedParams(alpha_update=update,
+                                                                        alpha_hold_s=0.0)))
     c.member, c.role_remaining = False, 10**6     # a relay: alpha only, no DMVD
     return c
 

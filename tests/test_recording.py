@@ -99,11 +99,13 @@ def test_floor_is_the_worlds_floor():
 @pytest.mark.parametrize("strategy", ["leader", "distributed"])
 def test_cli_simulate_saves_a_recording_next_to_the_result(strategy, tmp_path):
     out = tmp_path / "results"
-    # distributed: alpha per tick, so that s_i rises (and is logged) within
-    # 40 s of 20 robots; per observation it takes minutes
-    extra = {"distributed": {"alpha_update": "per-tick"}} if strategy == "distributed" else {}
+    # distributed: alpha per tick and no 50 s hold, so that s_i rises (and is
+    # logged) within 40 s of 20 robots; per observation it takes minutes
+    extra = ({"distributed": {"alpha_update": "per-tick", "alpha_hold_s": 0.0}}
+             if strategy == "distributed" else {})
     conf = tmp_path / "c.toml"
-    conf.write_text("".join(f"[{sec}]\n" + "".join(f'{k} = "{v}"\n' for k, v in kv.items())
+    conf.write_text("".join(f"[{sec}]\n" + "".join(f'{k} = {json.dumps(v)}\n'
+                                                    for k, v in kv.items())
                             for sec, kv in extra.items()))
     code = cli_main(["simulate", "--strategy", strategy, "--robots", "20", "--seed", "3",
                      "--max-time", "40", "--out", str(out), "--quiet", "--name", "r",

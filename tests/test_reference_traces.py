@@ -10,6 +10,9 @@ Changed on purpose since (issue 9), each with the commit that changed the model:
 - leader/comm-reduced: the election after Vasudevan et al. (heartbeats, not routes, decide).
 - */faulty-robots (issue 17): a robot back from a spell down counts the spell in the ages
   it holds (heartbeat, route, candidate; relayed entries).
+- distributed/* (issue 17): the default reading of alpha is the authors' code's (per tick,
+  s_i rises after 50 s below the threshold); the per-observation reading with no hold
+  (distributed.alpha_update = "per-observation", alpha_hold_s = 0) gives the former hashes.
 Each case: 30 robots in a 4.4 m arena (the paper's density is 100 in 8 m;
 this is denser, so more contacts and messages), seed 3, black 0.44, 120 s
 (the full 120 s: no detector ends a case).
@@ -33,11 +36,11 @@ REFERENCE = {
     "leader/crash": (1200, "c8e5c3470c08b3b148178454688ea6c9f08ee3fdafb6c834929edab573488b7d"),
     "leader/noise-10": (1200, "4a6fdc0cdd1740afad72b2dbd5cd581653accccf3248a0726508fc9dc2bd268a"),
     "leader/comm-reduced": (1200, "da48a81487617221741890c0623b6e33a290dd2f9ddcf7d81411aca76cc9d480"),
-    "distributed/baseline": (1200, "3d7f7a9877e5f983f9a2eec0d6a7a82a977d3f6b73639c9ef9f67585be85db77"),
-    "distributed/faulty-robots": (1200, "803265466a3426256ac8529d41ac8e6931f73f6f7de474d2edacbaf3e32915cb"),
-    "distributed/crash": (1200, "d0ee905c01eb12537a33da475de71b7fa219b1cd768db9a7aa2eefe41089ebd7"),
-    "distributed/noise-10": (1200, "eac09743e47d041c63a2842aa6ffb5aec120e6643324555e481a6918b4a6b322"),
-    "distributed/comm-reduced": (1200, "4dcbd5ebf2b2f2456db939df72809e52e9e3e26f491be155765d0a1e7d7b2775"),
+    "distributed/baseline": (1200, "484f397c551210752b9e3e212dfc2fde97a843bcdd1b0e2d0b4d725b48d2e480"),
+    "distributed/faulty-robots": (1200, "93dcdeded40f6cbf6a300e685f335aa2d64dcb6852504f4a08a56df97c77cdab"),
+    "distributed/crash": (1200, "f461d7ba1d7fbc48a74b37fdfe50e34b69b4ce6630249501a4034ea9f24e1fa7"),
+    "distributed/noise-10": (1200, "8d22cbc0306dba790d3dc41a4824740b1441e0f800a23d54dcd3dbfdcf0d8a54"),
+    "distributed/comm-reduced": (1200, "2860c9b2721788285512ef3e890a5adeb0b682a8bed87aa013796bbbe94c3349"),
     "leader/leader-loss": (1200, "4daba707c49bc796c73807f8eede1624523f50da23724994f06821ef216087fb"),
 }
 

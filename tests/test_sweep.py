@@ -186,6 +186,46 @@ def test_small_sweep_in_process_rows_csv_and_resume(tmp_path):
     assert len(read_rows(out)) == 12
 
 
+def _rewrite(path, edit):
+    rows = read_rows(path)
+    with open(path, "w") as fh:
+        for r in rows:
+            edit(r)
+            fh.write(json.dumps(r) + "\n")
+
+
+def test_resume_refuses_rows_made_with_defaults_that_changed_since(tmp_path):
+    """Run keys hash the settings asked for, not the defaults: a row recorded
+    under an older default (here the distributed strategy's alpha reading) must
+    not be reused as if run now. Negative controls: an untouched store, and the
+    same change in a section the strategy never reads, resume without error."""
+    out = str(tmp_path / "s.jsonl")
+    spec = load_spec(None, {"strategy": "leader,distributed", "black": "0.44", "robots": "6",
+                            "max_time": "6"}, {"reps": 1, "seed0": 2})
+    assert run_sweep(spec, out, jobs=1, quiet=True)["ran"] == 2
+    assert run_sweep(spec, out, jobs=1, quiet=True)["ran"] == 0          # untouched: resumes
+
+    def older_alpha(strategy):
+        def edit(r):
+            if r["strategy"] == strategy:
+                d = r["config"]["controller"]["distributed"]
+                d["alpha_update"], d["alpha_hold_s"] = "per-observation", 0.0
+                del r["config"]["faults"]["leader_down_s"]   # a key an older row lacks
+        return edit
+
+    _rewrite(out, older_alpha("leader"))          # a leader-based run never reads it
+    assert run_sweep(spec, out, jobs=1, quiet=True)["ran"] == 0
+    _rewrite(out, older_alpha("distributed"))
+    before = open(out).read()
+    with pytest.raises(ConfigError) as err:
+        run_sweep(spec, out, jobs=1, quiet=True)
+    msg = str(err.value)
+    assert out in msg and "1 finished runs" in msg
+    assert "distributed.alpha_update was 'per-observation', is 'per-tick'" in msg
+    assert "alpha_hold_s was 0.0, is 50.0" in msg and "leader_down_s" not in msg
+    assert open(out).read() == before                                      # nothing lost
+
+
 # --------------------------------------------------- interrupted sweep (real)
 
 ARGS = ["sweep", "--strategy", "leader,distributed", "--black", "0.34,0.40,0.46",

@@ -2,10 +2,12 @@
 
 Non-members relay up to ``relay_slots`` (id, opinion, age) entries; each robot
 keeps a convergence confidence alpha_i, and every ``alpha_step`` it loses
-raises its own s_i by one. alpha_i moves once per observation (paper): a
+raises its own s_i by one, once alpha_i has stayed below the threshold for
+``alpha_hold_s`` (50 s, the authors' code). alpha_i moves on every message
+heard, i.e. per tick, as the authors' code does (the default);
+``alpha_update = "per-observation"`` moves it once per observation instead: a
 disseminating member's message carries its bout number, so the ~20 identical
-ticks of one bout are one observation; ``alpha_update = "per-tick"`` moves it
-on every message, as the authors' code does.
+ticks of one bout are one observation.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from core.params import ROLE_DM, ROLE_RELAY
 class Confidence:
     """alpha_i and s_i. ``update`` takes the opinions of disseminating members
     heard this tick; s_i rises while alpha_i is below 1 - step * s_i for longer
-    than the hold time (0 in the paper: at once)."""
+    than the hold time (50 s in the authors' code; 0: at once)."""
 
     __slots__ = ("p", "alpha", "s", "below", "hold_ticks", "events", "settled", "_gamma",
                  "_s_max", "_step")

@@ -13,6 +13,7 @@ from typing import Optional
 
 from orchestrator.experiments.sweep_cluster import ClusterError  # no Dask import until used
 from orchestrator.experiments.sweep_spec import SweepSpec, config_for, expand, fixed_s_of, validate
+from orchestrator.experiments.sweep_stale import check_store
 from orchestrator.experiments.sweep_store import JsonlWriter, read_rows, write_csv
 
 
@@ -179,6 +180,7 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
     tasks = expand(spec)
     strategies = validate(tasks, this_host=cluster is None)
     existing = read_rows(out, repair=True)
+    check_store(tasks, existing, out)       # no finished row made by other defaults is reused
     done_keys = {r.get("key") for r in existing if r.get("status") == "complete"}
     wanted = {t["key"] for t in tasks}
     pending = [t for t in tasks if t["key"] not in done_keys]
