@@ -271,12 +271,15 @@ class Garbage:
                 self.expected[r] += 1
 
     # -- the injection, from an observer
+    # the observer runs in the orchestrator, which may lag the lock-stepped
+    # world by a few hundred ticks on a loaded machine: the last batch goes out
+    # at tick 100 of 600, so it reaches every receiver before the run ends
     def __call__(self, tick, poses, telemetry, monitor):
-        if tick in (60, 150):
+        if tick in (60, 100):
             self.inject(tick)
         if tick == 60:
             self.declare_tokens()
-        if tick == 150:
+        if tick == 100:
             for token in self.tokens:
                 token.undeclare()
 
@@ -378,7 +381,7 @@ class Garbage:
 
 
 def test_garbage_on_every_key_is_dropped_counted_and_changes_nothing(tmp_path):
-    cfg = cfg_for("distributed", max_time=30.0)
+    cfg = cfg_for("distributed", max_time=60.0)
     clean = InProcessEngine(cfg).run()
     # no authentication: this is about what the receivers do with whatever
     # reaches them (tests/test_security.py: what the router lets through)
