@@ -33,21 +33,22 @@ def alpha_of(row) -> tuple:
 
 
 def main():
-    rows = []
-    for name in STORES:
-        default = load_rows([os.path.join(SWEEP, f"{name}.jsonl.gz")])
-        option = load_rows([os.path.join(SWEEP, "per-observation", f"{name}.jsonl.gz")])
-        mine = [r for r in default if r["strategy"] == "distributed"]
-        assert mine and all(alpha_of(r) == ("per-tick", 50.0) for r in mine), name
-        assert option and all(r["strategy"] == "distributed" and
-                              alpha_of(r) == ("per-observation", 0.0) for r in option), name
-        # the same cells and seeds under both readings, or the comparison is unfair
-        cells = lambda rs: sorted((r.get("scenario") or "", r["black"], r.get("fixed_s") or 0,
-                                   r["seed"]) for r in rs)
-        assert cells(mine) == cells(option), name
-        others = [r for r in default if r["strategy"] != "distributed"]
-        rows += [dict(r, profile=DEFAULT) for r in default]
-        rows += [dict(r, profile=OPTION) for r in others + option]
+    # each reading's stores in one load: a run stored by two sweeps (the ratio
+    # sweep's black 0.40 and 0.44 are the disturbance sweep's baseline) counts once
+    default = load_rows([os.path.join(SWEEP, f"{n}.jsonl.gz") for n in STORES])
+    option = load_rows([os.path.join(SWEEP, "per-observation", f"{n}.jsonl.gz") for n in STORES])
+    mine = [r for r in default if r["strategy"] == "distributed"]
+    assert mine and all(alpha_of(r) == ("per-tick", 50.0) for r in mine)
+    assert option and all(r["strategy"] == "distributed" and
+                          alpha_of(r) == ("per-observation", 0.0) for r in option)
+
+    def cells(rs):
+        return sorted((r.get("scenario") or "", r["black"], r.get("fixed_s") or 0, r["seed"],
+                       bool(r.get("coverage"))) for r in rs)
+    assert cells(mine) == cells(option)  # the same cells and seeds, or the comparison is unfair
+    others = [r for r in default if r["strategy"] != "distributed"]
+    rows = ([dict(r, profile=DEFAULT) for r in default]
+            + [dict(r, profile=OPTION) for r in others + option])
     sources = [f"docs/sweep/{n}.jsonl.gz" for n in STORES] + [
         f"docs/sweep/per-observation/{n}.jsonl.gz" for n in STORES]
     md = fidelity_markdown(ratio_rows(rows), rows, sources)

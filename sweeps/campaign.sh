@@ -22,7 +22,8 @@ jobs() {  # JOBS_FILE (if set and not empty) lets a long campaign change its pac
 }
 step() {
   # a committed store is gzipped: resume from it
-  local out="${*##*--out }"; out="${out%% *}"
+  local out="" prev="" a
+  for a in "$@"; do [[ "$prev" == "--out" ]] && out="$a"; prev="$a"; done
   if [[ ! -f "$out" && -f "$out.gz" ]]; then gunzip -k "$out.gz"; fi
   echo "== $(date -u +%H:%M:%S) $*" >&2
   "$SUBCDM" sweep "$@" --jobs "$(jobs)"
