@@ -48,3 +48,6 @@ step sweeps/disturbances.toml --profile reference-code --black 0.44 \
     --out docs/sweep/robustness-reference.jsonl
 step sweeps/paper-ratio.toml --reps 20 --profile reference-code \
     --black 0.34,0.38,0.42,0.46,0.48 --out docs/sweep/ratio-reference.jsonl
+# its fixed-s claims (issue 17): the same two sweeps as the paper profile's
+step sweeps/fixed-s.toml --reps 20 --profile reference-code --out docs/sweep/fixed-s-reference.jsonl
+step sweeps/fixed-s-tail.toml --profile reference-code --out docs/sweep/fixed-s-reference.jsonl

@@ -316,7 +316,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_SWEEPS = [os.path.join(ROOT, "docs", "sweep", f) for f in (
     "ratio.jsonl.gz", "fixed-s.jsonl.gz", "robustness.jsonl.gz", "moran.jsonl.gz")] + [
     p for p in (os.path.join(ROOT, "docs", "sweep", f) for f in (
-        "robustness-reference.jsonl.gz", "ratio-reference.jsonl.gz")) if os.path.exists(p)]
+        "robustness-reference.jsonl.gz", "ratio-reference.jsonl.gz", "fixed-s-reference.jsonl.gz"))
+    if os.path.exists(p)]
 
 
 def test_readme_fidelity_table_is_the_committed_sweeps():
