@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 
 from core.config import ConfigError, to_dict
-from orchestrator.experiments.sweep_spec import config_for, flatten
+from orchestrator.experiments.sweep_spec import canonical, config_for, flatten
 
 # built-in strategy -> controller sections it does not read
 UNREAD = {
@@ -35,12 +35,22 @@ def _flat(config: dict) -> dict:
     return flatten(json.loads(json.dumps(config)))
 
 
-def differences(row: dict, task: dict) -> dict:
+def resolved(task: dict, cache: dict) -> dict:
+    """The flat config a task resolves to now. Built once per point: the
+    repetitions of a point differ only in their seed (a store of 1080 rows has
+    54 points), so a resume does not rebuild every row's config."""
+    point = canonical(task["point"])
+    if point not in cache:
+        cache[point] = _flat(to_dict(config_for(task)))
+    return dict(cache[point], seed=int(task["seed"]))
+
+
+def differences(row: dict, task: dict, cache: dict = None) -> dict:
     """setting -> (recorded, now) for a finished row against its task."""
     recorded = row.get("config")
     if not isinstance(recorded, dict):
         return {}
-    now = _flat(to_dict(config_for(task)))
+    now = resolved(task, {} if cache is None else cache)
     old = _flat(recorded)
     skip = UNREAD.get(row.get("strategy") or now.get("strategy"), ())
     if (row.get("engine") or task.get("engine")) == "in-process":
@@ -53,12 +63,13 @@ def stale_rows(tasks: list, rows: list) -> list:
     """(task, row, differences) for every finished row of these tasks whose
     config differs from the one its task resolves to now."""
     by_key = {t["key"]: t for t in tasks}
+    cache = {}
     out = []
     for row in rows:
         task = by_key.get(row.get("key"))
         if task is None or row.get("status") != "complete":
             continue
-        diff = differences(row, task)
+        diff = differences(row, task, cache)
         if diff:
             out.append((task, row, diff))
     return out
