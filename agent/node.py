@@ -18,7 +18,7 @@ from core import protocol as P
 from core.messages import NOTHING_NEAR, Sense
 from core.node_main import ends_at_once_on_signals, node_parser, parse_conf, serve, undeclare_all
 from core.run_plan import RunPlan
-from core.zenoh_session import blocking_publisher
+from core.zenoh_session import RouterUnreachable, blocking_publisher
 
 
 def _with_inbox(msg):
@@ -103,6 +103,9 @@ def main(argv=None) -> int:
     ends_at_once_on_signals()   # until the node runs (see core/node_main.serve)
     try:
         session, robot_id = open_robot_session(conf)   # agent/identity.py
+    except RouterUnreachable as exc:     # one line in its log, not a traceback
+        print(f"python -m agent: {exc}", file=sys.stderr, flush=True)
+        return 1
     except ValueError as exc:
         ap.error(str(exc))
     return serve(conf, None, lambda s, c, msg: RobotNode(s, c.run, robot_id, msg,

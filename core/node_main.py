@@ -13,12 +13,13 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
 
 from core import protocol as P
-from core.zenoh_session import add_zenoh_flags, fetch_config, open_session
+from core.zenoh_session import RouterUnreachable, add_zenoh_flags, fetch_config, open_session
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,12 @@ def serve(conf: NodeConf, user: str, build, stop: threading.Event | None = None,
     ends_at_once_on_signals()
     import zenoh
     zenoh.init_log_from_env_or("error")   # Zenoh's own errors in the log (RUST_LOG=debug etc.)
-    session = session or open_node_session(conf, user)
+    if session is None:
+        try:
+            session = open_node_session(conf, user)
+        except RouterUnreachable as exc:     # one line in its log, not a traceback
+            print(f"subcdm {user or 'node'}: {exc}", file=sys.stderr, flush=True)
+            return 1
     try:
         msg = P.decode(fetch_config(session, P.key(conf.run, "config")), "config", conf.run)
         node = build(session, conf, msg)

@@ -11,6 +11,8 @@ Environment (for containers and remote hosts; flags win):
   SUBCDM_PASSWORD       the password of this process's user (if no file line)
   SUBCDM_USER           the user of a process that has no fixed role (orchestrator)
   SUBCDM_CONFIG_TIMEOUT_S  how long a process waits for the run's config (30 s)
+  SUBCDM_CONNECT_TIMEOUT_S how long a client keeps trying to reach its router
+                        (default: SUBCDM_CONFIG_TIMEOUT_S, else 30 s)
   SUBCDM_ROUTER_MAX_SESSIONS  how many sessions a router built here admits (4096;
                         Zenoh's own default, 1000, is below a 1000-robot run)
 User names are fixed by role: ``orchestrator``, ``world``, ``gate``,
@@ -98,6 +100,61 @@ def robot_user(robot_id: int) -> str:
     return f"robot-{robot_id}"
 
 
+class RouterUnreachable(RuntimeError):
+    """A client that did not get a session with its router by its deadline."""
+
+
+def connect_timeout_s() -> float:
+    """How long a client keeps trying to reach its router: $SUBCDM_CONNECT_TIMEOUT_S,
+    else $SUBCDM_CONFIG_TIMEOUT_S (the emulator sets it to the run's start
+    timeout for its children), else 30 s. Never forever: a client retrying
+    without end (Zenoh's timeout -1) hung a run whose router was down or
+    refused its credentials."""
+    for var in ("SUBCDM_CONNECT_TIMEOUT_S", "SUBCDM_CONFIG_TIMEOUT_S"):
+        raw = os.environ.get(var)
+        if raw:
+            try:
+                value = float(raw)
+            except ValueError:
+                value = -1.0
+            if not value > 0:
+                raise ValueError(f"{var} must be a positive number of seconds, got {raw!r}")
+            return value
+    return 30.0
+
+
+def _reachable(endpoint: str) -> bool | None:
+    """Whether a TCP connection to a ``tcp/HOST:PORT`` endpoint opens within
+    a second (None: not a tcp endpoint): tells an absent router from one that
+    refused the session (credentials, access control, its session limit)."""
+    import socket
+    proto, _, addr = str(endpoint).partition("/")
+    if proto != "tcp" or ":" not in addr:
+        return None
+    host, _, port = addr.split("#")[0].rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=1.0):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+def unreachable_message(endpoints, user, timeout_s: float) -> str:
+    """One line: which router, for how long, and the likely cause."""
+    eps = ", ".join(map(str, endpoints)) or "(no endpoint)"
+    probes = [_reachable(e) for e in endpoints]
+    who = f"user {user!r}" if user else "no credentials"
+    if any(probes):
+        why = (f"it accepts TCP connections but refused this process's session ({who}): "
+               f"wrong or missing credentials (SUBCDM_CREDENTIALS, SUBCDM_PASSWORD, "
+               f"SUBCDM_USER), or the router is full")
+    elif probes and all(p is False for p in probes):
+        why = "nothing accepts connections there (router down, wrong address or port)"
+    else:
+        why = f"unreachable, or it refused this process's session ({who})"
+    return f"no Zenoh session with the router at {eps} within {timeout_s:g} s: {why}"
+
+
 def add_zenoh_flags(parser, config_flag: str = "--config"):
     parser.add_argument("--mode", choices=("client", "peer", "router"), default="client")
     parser.add_argument("-e", "--connect", action="append", default=[],
@@ -135,13 +192,15 @@ def add_auth(conf: zenoh.Config, user=None, password=None) -> None:
 
 def make_config(mode="client", connect=(), listen=(), config_file=None,
                 lease_ms=DEFAULT_LEASE_MS, user=None, password=None,
-                shm=True) -> zenoh.Config:
+                shm=True, connect_timeout=None) -> zenoh.Config:
     """The one way every process builds its Zenoh config: the file's (if any),
     then mode, endpoints, no scouting, the lease (None: the file's), for a
     router the session limits of ``router_limits()`` (without a file; a file
     has its own) and, for a client, its credentials. ``shm=False`` turns off
     Zenoh's shared-memory extension (robots: see ``ROBOT_SHM``). A router
-    ignores $SUBCDM_CONNECT and $SUBCDM_ZENOH_CONFIG (the clients' variables)."""
+    ignores $SUBCDM_CONNECT and $SUBCDM_ZENOH_CONFIG (the clients' variables).
+    ``connect_timeout``: seconds a client keeps trying to reach its router
+    (default ``connect_timeout_s()``); then open() fails."""
     router = mode == "router"
     if not router:
         config_file = config_file or os.environ.get("SUBCDM_ZENOH_CONFIG") or None
@@ -151,8 +210,14 @@ def make_config(mode="client", connect=(), listen=(), config_file=None,
     conf.insert_json5("mode", json.dumps(mode))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-        # A client started before its router keeps trying instead of failing.
-        conf.insert_json5("connect/timeout_ms", "-1" if mode == "client" else "0")
+        # A client started before its router keeps trying (Zenoh's retry
+        # periods, 1 s growing to 4 s) until its deadline, then open() fails
+        if mode == "client":
+            limit = connect_timeout_s() if connect_timeout is None else connect_timeout
+            conf.insert_json5("connect/timeout_ms", str(max(1, int(limit * 1000))))
+            conf.insert_json5("connect/exit_on_failure", "true")
+        else:
+            conf.insert_json5("connect/timeout_ms", "0")
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if not config_file:
@@ -188,12 +253,71 @@ def open_router(listen, lease_ms=DEFAULT_LEASE_MS, dictionary=None, access_contr
 
 def open_session(args=None, mode=None, connect=(), listen=(), config_file=None,
                  lease_ms=DEFAULT_LEASE_MS, user=None, password=None,
-                 shm=True) -> zenoh.Session:
+                 shm=True, connect_timeout=None, stop=None, check=None) -> zenoh.Session:
+    """A session as ``make_config`` builds it. A client that gets none by its
+    deadline raises RouterUnreachable (one line: the router, the wait, the
+    likely cause). ``stop`` (a threading.Event): open in a worker thread while
+    this one waits, so the caller's signal handlers run (Python runs them only
+    in the main thread, which Zenoh's open() holds in native code for the
+    whole wait); KeyboardInterrupt once ``stop`` is set, the worker left to
+    close whatever it opens later. ``check()``: called while waiting, e.g. to
+    raise if the process hosting the router died."""
     if args is not None:
         mode, connect, listen = args.mode, args.connect, args.listen
         config_file = args.zenoh_config
-    return zenoh.open(make_config(mode or "client", connect, listen, config_file, lease_ms,
-                                  user, password, shm))
+    mode = mode or "client"
+    conf = make_config(mode, connect, listen, config_file, lease_ms, user, password, shm,
+                       connect_timeout)
+    limit = connect_timeout_s() if connect_timeout is None else connect_timeout
+    endpoints = list(connect) or [e for e in os.environ.get("SUBCDM_CONNECT", "").split(",") if e]
+    who = user or os.environ.get("SUBCDM_USER")
+
+    def failed(exc):
+        if mode == "client" and "Unable to connect" in str(exc):
+            return RouterUnreachable(unreachable_message(endpoints, who, limit))
+        return exc
+    if stop is None and check is None:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError as exc:
+            raise failed(exc) from None
+    import threading
+    box, done, lock = {}, threading.Event(), threading.Lock()
+
+    def worker():
+        try:
+            session = zenoh.open(conf)
+        except BaseException as exc:       # noqa: BLE001 (handed to the waiting thread)
+            box["error"] = exc
+        else:
+            with lock:
+                if box.get("abandoned"):
+                    session.close()
+                else:
+                    box["session"] = session
+        done.set()
+    threading.Thread(target=worker, name="zenoh-open", daemon=True).start()
+
+    def abandon():
+        with lock:
+            box["abandoned"] = True
+            late = box.pop("session", None)
+        if late is not None:
+            late.close()
+    while not done.wait(0.05):
+        if stop is not None and stop.is_set():
+            abandon()
+            raise KeyboardInterrupt
+        if check is not None:
+            try:
+                check()
+            except BaseException:
+                abandon()
+                raise
+    if "error" in box:
+        exc = box["error"]
+        raise (failed(exc) if isinstance(exc, zenoh.ZError) else exc) from None
+    return box["session"]
 
 
 def blocking_publisher(session, key_expr):

@@ -62,6 +62,9 @@ def main(argv=None) -> int:
     except ConfigError as exc:
         print(f"subcdm: config error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:      # Ctrl-C before a run's own handlers were up
+        print("subcdm: interrupted", file=sys.stderr)
+        return 130
     if argv is None and args.command == "run":
         # The program itself (not a caller of main): the result is written and
         # every child reaped, so skip the interpreter's teardown of Zenoh,

@@ -4,7 +4,9 @@ from __future__ import annotations
 import argparse
 
 import os
+import signal
 import sys
+import threading
 import time
 
 from core import protocol as P
@@ -75,18 +77,43 @@ def cmd_run(args) -> int:
                       tick / cfg.tick_rate / max(wall, 1e-9),
                       f"  white(DM)={dm_share}  robots alive={len(em.alive['agent'])}")
 
-    recording = recorder.open_recording(recording_options(args, name), cfg, "emulator")
-    em = make_emulator(cfg, connect=args.connect, run_id=args.run_id,
-                       external_agents=args.external_agents, external_world=args.external_world,
-                       secure=not args.insecure, progress=None if args.quiet else progress,
-                       log_dir=args.log_dir, trace_path=trace,
-                       observers=recorder.observers_of(recording))
-    result = em.run()
-    save_result(result, name, args.out, recording)
+    # SIGINT/SIGTERM from here on stop the run (interrupted) in every phase;
+    # one that comes while the result is written lets the writing finish
+    # (its status is what the run was) and the exit code says 130
+    stop = threading.Event()
+    old = {sig: signal.signal(sig, lambda *_: stop.set())
+           for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        recording = recorder.open_recording(recording_options(args, name), cfg, "emulator")
+        em = make_emulator(cfg, connect=args.connect, run_id=args.run_id,
+                           external_agents=args.external_agents,
+                           external_world=args.external_world,
+                           secure=not args.insecure, progress=None if args.quiet else progress,
+                           log_dir=args.log_dir, trace_path=trace,
+                           observers=recorder.observers_of(recording), stop=stop)
+        try:
+            result = em.run()
+        except ConfigError:          # e.g. --connect's router unreachable: nothing ran
+            discard_recording(recording)
+            raise
+        save_result(result, name, args.out, recording, serve=False)
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    recorder.serve_recording(recording)
     if result["status"] == "failed":
         print(f"subcdm run: {result.get('error')}", file=sys.stderr)
         return 1
-    return 130 if result["status"] == "interrupted" else 0
+    return 130 if result["status"] == "interrupted" or stop.is_set() else 0
+
+
+def discard_recording(recording):
+    """Close a recording of a run that never started and remove its file."""
+    if recording is None:
+        return
+    recording.close()
+    if recording.rrd_path and os.path.exists(recording.rrd_path):
+        os.remove(recording.rrd_path)
 
 
 def register(sub):

@@ -91,16 +91,17 @@ def print_summary(result, path):
     print(path)             # the last line: scripts read the result's path from it
 
 
-def save_result(result, name: str, out_dir: str, recording) -> None:
+def save_result(result, name: str, out_dir: str, recording, serve: bool = True) -> None:
     """The end of `run` and `simulate`: the result named, the recording closed
-    with it, ``<out_dir>/<name>.json`` written, the summary printed and the
-    recording served if asked."""
+    with it, ``<out_dir>/<name>.json`` written, the summary printed and (with
+    ``serve``) the recording served if asked."""
     from orchestrator.observing.results import write_json
     result["run"] = name
     rerun_log.end_recording(recording, result)
     path = write_json(os.path.join(out_dir, f"{name}.json"), result)
     print_summary(result, path)
-    rerun_log.serve_recording(recording)
+    if serve:
+        rerun_log.serve_recording(recording)
 
 
 

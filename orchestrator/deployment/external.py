@@ -47,6 +47,7 @@ class ExternalEmulator(Emulator):
         self._t_spawn = time.perf_counter()
         if self.spawn_agents:
             for rid in range(self.cfg.robots):
+                self._check_stop()
                 self._spawn_agent(rid)
 
     def _on_alive(self, sample):

@@ -21,9 +21,10 @@ import uuid
 import numpy as np
 
 from core import protocol as P
+from core.config import ConfigError
 from core.messages import Telemetry
-from core.zenoh_session import (AGENT_ZENOH_RUNTIME, blocking_publisher, open_router,
-                                open_session)
+from core.zenoh_session import (AGENT_ZENOH_RUNTIME, RouterUnreachable, blocking_publisher,
+                                open_router, open_session)
 from core.faults import is_down
 from core.run_plan import RunPlan
 from core.strategies import import_root, safe_name
@@ -35,6 +36,11 @@ from orchestrator.running.processes import ProcessGroup
 
 class EmulatorError(RuntimeError):
     pass
+
+
+class ConnectError(ConfigError):
+    """``--connect``'s router gave this run no session by the start timeout
+    (down, wrong address, refused credentials): bad input, nothing started."""
 
 
 def free_port() -> int:
@@ -57,14 +63,18 @@ def new_run_id(cfg) -> str:
 
 class Emulator:
     def __init__(self, cfg, connect=None, run_id=None, trace_path=None, progress=None,
-                 observers=(), log_dir=None, spawn_agents=True, router=None, secure=True):
+                 observers=(), log_dir=None, spawn_agents=True, router=None, secure=True,
+                 stop=None):
         """``progress(ticks, monitor)`` every 10 simulated s (as the in-process engine's);
         ``observers``: callables (tick, poses, telemetry, monitor).
         ``secure`` (the default): the embedded router authenticates every
         process with per-run credentials and enforces the run's ACL
         (orchestrator/running/credentials.py); False: anyone on the host may
         connect and publish anything. An external router (``connect``) has
-        its own access control (deploy/zenoh/router.json5)."""
+        its own access control (deploy/zenoh/router.json5).
+        ``stop``: a threading.Event that ends the run (interrupted) once set,
+        e.g. by the caller's signal handlers; SIGINT/SIGTERM set it anyway
+        while run() runs in the main thread."""
         self.cfg = cfg
         self.connect = connect
         self.router = "external" if connect else (router or cfg.emulator.router)
@@ -93,23 +103,36 @@ class Emulator:
         self.tick = -1
         self.endpoint = None
         self.lock = threading.Lock()
-        self.stop_requested = threading.Event()
+        self.stop_requested = stop if stop is not None else threading.Event()
         self.timings = {}
 
     # -- Zenoh side ------------------------------------------------------
     def _open(self):
         lease = self.plan.robot_lease_ms     # the router's as the robots' (core/run_plan.py)
+        # Connecting is bounded by the start timeout and opened off the main
+        # thread, so a signal ends the wait (open_session's ``stop``)
+        limit = self.cfg.emulator.start_timeout_s
         if self.router == "external":
             self.endpoint = self.connect
             # its Zenoh user on a shared router: $SUBCDM_USER, else "orchestrator"
             # (deploy/README.md); the password from $SUBCDM_CREDENTIALS / $SUBCDM_PASSWORD
-            self.session = open_session(mode="client", connect=[self.connect], lease_ms=lease,
-                                        user=os.environ.get("SUBCDM_USER") or "orchestrator")
+            try:
+                self.session = open_session(mode="client", connect=[self.connect],
+                                            lease_ms=lease, connect_timeout=limit,
+                                            user=os.environ.get("SUBCDM_USER") or "orchestrator",
+                                            stop=self.stop_requested)
+            except RouterUnreachable as exc:
+                raise ConnectError(f"--connect {self.connect}: {exc}") from None
         elif self.router == "gate":
             # the gate process is spawned first and listens; we are its client
             pw = self.credentials.password("orchestrator") if self.secure else None
-            self.session = open_session(mode="client", connect=[self.endpoint], lease_ms=lease,
-                                        user="orchestrator" if pw else None, password=pw)
+            try:
+                self.session = open_session(mode="client", connect=[self.endpoint],
+                                            lease_ms=lease, connect_timeout=limit,
+                                            user="orchestrator" if pw else None, password=pw,
+                                            stop=self.stop_requested, check=self._check_children)
+            except RouterUnreachable as exc:
+                raise EmulatorError(f"the range gate's router: {exc}") from None
         else:
             self.endpoint = f"tcp/127.0.0.1:{free_port()}"
             c = self.credentials
@@ -233,7 +256,13 @@ class Emulator:
             self.procs.spawn("gate", "world.gate_node", common, env=self.child_env("gate"))
         if self.spawn_agents:
             for rid in range(self.cfg.robots):
+                self._check_stop()
                 self._spawn_agent(rid)
+
+    def _check_stop(self):
+        """A signal during start-up ends it now (run() makes it 'interrupted')."""
+        if self.stop_requested.is_set():
+            raise KeyboardInterrupt
 
     def _spawn_agent(self, rid: int, life: int = 0):
         args = ["--connect", self.endpoint, "--run", self.run_id,
@@ -321,6 +350,10 @@ class Emulator:
             status = "interrupted"
         except EmulatorError as exc:
             status, error = "failed", str(exc)
+        except ConfigError:
+            # nothing ran (no router to run on): no result, the caller's one-line error
+            self.trace.close()
+            raise
         finally:
             self._stopping()
             self.procs.stop_all()
