@@ -6,15 +6,21 @@ gate sends it one message (``robot/<id>/in``: its sense and its inbox of that
 tick); it steps the controller and answers with one (``robot/<id>/out``: wheel
 command, telemetry and broadcast). Malformed and stale messages are dropped
 and counted; the count goes to the orchestrator when the run stops.
+A controller that raises, or whose output breaks the contract (checked
+here, core/strategies.output_problem), is reported at once on the robot's
+status key (status "failed", the tick and the error) and stepped no more:
+the orchestrator ends the run (orchestrator/running/emulator.py).
 """
 from __future__ import annotations
 
 import sys
 import threading
+import traceback
 
 from agent.controllers import controller_of
 from agent.identity import open_robot_session
 from core import protocol as P
+from core import strategies
 from core.messages import NOTHING_NEAR, Sense
 from core.node_main import ends_at_once_on_signals, node_parser, parse_conf, serve, undeclare_all
 from core.run_plan import RunPlan
@@ -32,16 +38,22 @@ class RobotNode:
         cfg = plan.cfg
         if not 0 <= robot_id < cfg.robots:
             raise ValueError(f"robot id {robot_id} is not in this run (0..{cfg.robots - 1})")
-        self.controller = controller_of(plan, robot_id, life=life)
         self.lock = threading.Lock()
         self.last_tick = -1
         # the gate's inputs are for ticks 0..max_ticks-1: anything later is garbage
         self.max_ticks = cfg.max_ticks
         self.dropped = 0
-        self.reported = False
+        self.reported = self.failed = False
         self.stopped = threading.Event()   # set by ctl stop
-        self.out_pub = blocking_publisher(session, P.robot_key(run, robot_id, "out"))
+        self.strategy = cfg.strategy
         self.status_pub = blocking_publisher(session, P.robot_key(run, robot_id, "status"))
+        try:
+            self.controller = controller_of(plan, robot_id, life=life)
+        except Exception as exc:       # its constructor raised: say so, then exit
+            self.fail(0, strategies.exception_line(exc))
+            raise
+        self.found = strategies.resolve(cfg.strategy)
+        self.out_pub = blocking_publisher(session, P.robot_key(run, robot_id, "out"))
         self.handles = [
             session.declare_subscriber(P.robot_key(run, robot_id, "in"), self.on_in),
             session.declare_subscriber(P.key(run, "ctl"), self.on_ctl),
@@ -63,9 +75,32 @@ class RobotNode:
             self.dropped += 1              # stale, repeated or beyond the run
             return
         self.last_tick = tick
-        out = self.controller.step(Sense(tick, msg["g"], msg["p"] or NOTHING_NEAR), inbox)
+        if self.failed:
+            return                         # a broken controller is not stepped again
+        try:
+            out = self.controller.step(Sense(tick, msg["g"], msg["p"] or NOTHING_NEAR), inbox)
+        except Exception as exc:
+            traceback.print_exc()          # the whole of it in the robot's log
+            self.fail(tick, strategies.exception_line(exc))
+            return
+        problem = strategies.output_problem(out, self.found)
+        if problem:
+            self.fail(tick, f"its output breaks the contract: {problem}")
+            return
         self.out_pub.put(P.encode("out", self.run, tick, id=self.id, w=list(out.command),
                                   tel=list(out.telemetry), b=out.broadcast))
+
+    def fail(self, tick: int, error: str):
+        """Report a strategy error once, at once: the orchestrator ends the run."""
+        with self.lock:
+            if self.reported:
+                return
+            self.reported = self.failed = True
+        print(f"python -m agent: robot {self.id}: "
+              f"{strategies.failure_message(self.strategy, self.id, tick, error)}",
+              file=sys.stderr, flush=True)
+        self.status_pub.put(P.encode("status", self.run, tick, kind="agent", status="failed",
+                                     id=self.id, dropped=self.dropped, error=error))
 
     def on_ctl(self, sample):
         msg = P.receive(sample, "ctl", self.run, self._drop)

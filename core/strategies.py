@@ -50,6 +50,37 @@ class StrategyError(ValueError):
     """A strategy that cannot be found, imported or built, or breaks the contract."""
 
 
+class StrategyFailure(RuntimeError):
+    """A strategy that raised or broke the contract at run time, at one robot
+    and tick: the run ends (status "failed") with this as its error."""
+
+    def __init__(self, strategy: str, robot: int, tick: int, error: str):
+        self.strategy, self.robot, self.tick, self.error = strategy, robot, tick, error
+        super().__init__(failure_message(strategy, robot, tick, error))
+
+
+def failure_message(strategy: str, robot, tick, error: str) -> str:
+    """One line naming the strategy, the robot, the tick and the error's first line."""
+    lines = str(error).strip().splitlines()
+    return (f"strategy {strategy!r} failed at robot {robot}, tick {tick}: "
+            f"{lines[0] if lines else 'no message'}")
+
+
+def exception_line(exc: BaseException) -> str:
+    """``Type: first line of the message`` of an exception."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+
+
+def output_problem(out, strategy: "Strategy") -> Optional[str]:
+    """What in one step's output breaks the contract (the wire's checks: an
+    Output, its Telemetry, wheels and broadcast as the gate reads them), or
+    None. ~10 us: every robot process checks each of its outputs; the
+    in-process engine checks the cheap parts every tick and this one when
+    they fail (orchestrator/running/inprocess.py)."""
+    return _output_problem(out, strategy)
+
+
 class Strategy(NamedTuple):
     name: str                 # as given: an entry-point name or module:Class
     cls: Any                  # the controller class

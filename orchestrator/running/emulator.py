@@ -27,7 +27,7 @@ from core.zenoh_session import (AGENT_ZENOH_RUNTIME, RouterUnreachable, blocking
                                 open_router, open_session)
 from core.faults import is_down
 from core.run_plan import RunPlan
-from core.strategies import import_root, safe_name
+from core.strategies import failure_message, import_root, safe_name
 from orchestrator.running.credentials import RunCredentials, child_env
 from orchestrator.running.fault_injection import FaultInjector
 from orchestrator.observing.run_observer import RunObserver
@@ -99,6 +99,7 @@ class Emulator:
         self.stopping = False      # set once the run is over: agents leaving are not lost
         self.stop_time = None      # wall clock (time.time) when it was set
         self.agent_reports = {}    # robot id -> messages its process dropped (sent at stop)
+        self.strategy_failure = None   # the first robot's report of a strategy error
         self.dropped = 0
         self.tick = -1
         self.endpoint = None
@@ -174,17 +175,32 @@ class Emulator:
                 self.statuses[msg["kind"]] = msg
 
     def _on_agent_status(self, sample):
-        """A robot process's report at the end: how many messages it dropped."""
+        """A robot process's report: at the end, how many messages it dropped;
+        at once, its strategy's error (status "failed", the tick, the error),
+        which ends the run (``_check_strategy``)."""
         def robots_report(msg):
             rid = P.robot_id_of(sample.key_expr)
             if (msg["kind"] != "agent" or msg.get("id") != rid
-                    or type(msg.get("dropped")) is not int or not 0 <= rid < self.cfg.robots):
+                    or type(msg.get("dropped")) is not int or not 0 <= rid < self.cfg.robots
+                    or (msg["status"] == "failed" and type(msg.get("error")) is not str)):
                 raise P.ProtocolError("not a robot's report")
-            return rid, msg["dropped"]
+            return rid, msg
         report = P.receive(sample, "status", self.run_id, self._drop, robots_report)
         if report is not None:
+            rid, msg = report
             with self.lock:
-                self.agent_reports[report[0]] = report[1]
+                self.agent_reports[rid] = msg["dropped"]
+                if msg["status"] == "failed" and self.strategy_failure is None:
+                    self.strategy_failure = (rid, msg["tick"], msg["error"][:500])
+
+    def _check_strategy(self):
+        """EmulatorError naming the strategy, robot, tick and error once a robot reported one."""
+        failure = self.strategy_failure
+        if failure is not None:
+            rid, tick, error = failure
+            text = failure_message(self.cfg.strategy, rid, tick, error)
+            self.monitor.events.append((max(tick, 0), text))
+            raise EmulatorError(text)
 
     def _on_alive(self, sample):
         parts = str(sample.key_expr).split("/")
@@ -310,6 +326,7 @@ class Emulator:
         limit = self.cfg.emulator.start_timeout_s
         n = self.cfg.robots
         while True:
+            self._check_strategy()
             self._check_children()
             if self.spawn_agents:
                 dead = sorted((int(name.split("/")[1]), code) for name, code in self.procs.exited()
@@ -391,6 +408,7 @@ class Emulator:
         while next_tick < cfg.max_ticks:
             if self.stop_requested.is_set():
                 return "interrupted", ticks
+            self._check_strategy()
             try:
                 msg = self.states.get(timeout=0.1)
             except queue.Empty:

@@ -11,14 +11,27 @@ orchestrator/observing/run_observer.py). Tick t:
      telemetry(t); the gate takes the broadcasts of tick t;
   4. the world applies the wheels and advances physics to tick t+1;
   5. the run observer takes the tick (trace, detectors, observers).
+
+A controller that raises, or whose outputs break the contract, ends the run
+at that tick (status "failed", ``error`` naming the strategy, robot, tick
+and error): the cheap parts of the contract (output and telemetry types,
+telemetry values, finite wheels, broadcast keys) are checked every tick,
+the rest (core/strategies.output_problem: broadcast value shapes, JSON) by
+the pre-start check, by every robot process in the emulator, and here on
+whichever robot's output a later stage of the tick fails on.
 """
 from __future__ import annotations
 
 import gc
+import math
 import time
 from contextlib import contextmanager
+from itertools import chain
 
 from agent.controllers import controller_of
+from core import protocol as P
+from core import strategies
+from core.messages import Output, Telemetry
 from core.run_plan import RunPlan
 from orchestrator.observing.run_observer import RunObserver
 from world.rangegate import RangeGate
@@ -57,6 +70,40 @@ def quiet_gc(threshold: int = 10000):
         gc.unfreeze()
 
 
+_BITS = frozenset((0, 1))
+_ROLES = frozenset(P.ROLES)
+_FINALS = frozenset((None, 0, 1))
+
+
+def outputs_look_valid(outs, keys) -> bool:
+    """The cheap part of the contract over one tick's outputs (None: a robot
+    down), ~1 % of a tick: Output and Telemetry types, opinion 0/1, a known
+    role, 0 <= s <= S_MAX, alpha and final in range, two finite wheel speeds,
+    broadcasts dicts of known ``keys``. False sends the tick to the full check."""
+    outs = [o for o in outs if o is not None]
+    if not outs:
+        return True
+    try:
+        if set(map(type, outs)) != {Output}:
+            return False
+        commands, broadcasts, tels = zip(*outs)
+        if set(map(type, tels)) != {Telemetry}:
+            return False
+        ops, roles, ss, alphas, finals = zip(*tels)
+        if (not set(ops) <= _BITS or not set(roles) <= _ROLES or not set(finals) <= _FINALS
+                or bool in set(map(type, ops)) or min(ss) < 0 or max(ss) > P.S_MAX
+                or int not in set(map(type, ss)) or len(set(map(type, ss))) != 1):
+            return False
+        if set(map(len, commands)) != {2} or not math.isfinite(math.fsum(chain(*commands))):
+            return False
+        if any(a is not None for a in alphas) and not math.isfinite(
+                math.fsum(a for a in alphas if a is not None)):
+            return False
+        return all(b is None or (type(b) is dict and b.keys() <= keys) for b in broadcasts)
+    except (TypeError, ValueError):
+        return False
+
+
 class InProcessEngine:
     def __init__(self, cfg, trace_path=None, progress=None, observers=()):
         """``progress(ticks, monitor)`` every 10 simulated s; ``observers``:
@@ -73,9 +120,52 @@ class InProcessEngine:
         self.monitor, self.trace = self.observer.monitor, self.observer.trace
         self.observers = self.observer.observers   # the same list: appending adds one
         self.tick = 0
+        self.strategy = strategies.resolve(cfg.strategy)
+        self._keys = frozenset(self.strategy.shapes)
+        self._outs = ()             # the tick's outputs, for naming a robot that broke it
+        self.error = None
 
     def step(self) -> bool:
-        """Run one tick; True once the run's decision is reached."""
+        """Run one tick; True once the run's decision is reached. A strategy
+        that raises or breaks the contract: StrategyFailure naming it, the
+        robot, the tick and the error."""
+        self._outs = ()
+        try:
+            return self._step()
+        except strategies.StrategyFailure:
+            raise
+        except Exception as exc:
+            raise self._failure(exc) from exc
+
+    def _failure(self, exc: Exception):
+        """The StrategyFailure behind ``exc``: a controller's step raising
+        (the robot whose controller is ``self`` in the traceback's frames), or
+        the first robot whose output of this tick breaks the contract;
+        ``exc`` itself if it is neither (the engine's own bug)."""
+        tick, by_obj = self.tick, {id(c): rid for rid, c in zip(self.ids, self.controllers)}
+        tb = exc.__traceback__
+        while tb is not None:
+            rid = by_obj.get(id(tb.tb_frame.f_locals.get("self")))
+            if rid is not None:
+                return strategies.StrategyFailure(self.cfg.strategy, rid, tick,
+                                                  strategies.exception_line(exc))
+            tb = tb.tb_next
+        culprit = self._contract_breach()
+        return culprit if culprit is not None else exc
+
+    def _contract_breach(self):
+        """StrategyFailure for the first robot whose output of this tick breaks the contract."""
+        for rid, out in zip(self.ids, self._outs):
+            if out is None:
+                continue
+            problem = strategies.output_problem(out, self.strategy)
+            if problem:
+                return strategies.StrategyFailure(
+                    self.cfg.strategy, rid, self.tick,
+                    f"its output breaks the contract: {problem}")
+        return None
+
+    def _step(self) -> bool:
         tick = self.tick
         poses, senses, down = self.stepper.begin(tick)
         respawns = self.plan.respawn_at.get(tick)
@@ -86,6 +176,7 @@ class InProcessEngine:
         if down:
             outs = [None if rid in down else ctrl.step(sense, get(rid, ()))
                     for rid, ctrl, sense in zip(self.ids, self.controllers, senses)]
+            self._check(outs)
             wheels = [o and o[0] for o in outs]
             tx = {rid: o[1] for rid, o in zip(self.ids, outs) if o and o[1] is not None}
             reported = [o and o[2] for o in outs]
@@ -95,6 +186,7 @@ class InProcessEngine:
             # tick with 100 robots
             outs = [ctrl.step(sense, get(rid, ()))
                     for rid, ctrl, sense in zip(self.ids, self.controllers, senses)]
+            self._check(outs)
             wheels, broadcasts, reported = (list(c) for c in zip(*outs)) if outs else ([], [], [])
             tx = {rid: b for rid, b in zip(self.ids, broadcasts) if b is not None}
         # the world's neighbour pairs of this tick spare the gate its own search
@@ -104,10 +196,18 @@ class InProcessEngine:
         self.tick += 1
         return self.observer.observe(tick, poses, telemetry)
 
+    def _check(self, outs):
+        self._outs = outs
+        if not outputs_look_valid(outs, self._keys):
+            culprit = self._contract_breach()
+            if culprit is not None:
+                raise culprit
+
     def run(self) -> dict:
+        """The run's result; a strategy error ends it "failed" with ``error``."""
         cfg = self.cfg
         start = time.perf_counter()
-        status = "complete"
+        status, extra = "complete", None
         try:
             with quiet_gc(gc_threshold(cfg.robots)):
                 while self.tick < cfg.max_ticks:
@@ -115,5 +215,9 @@ class InProcessEngine:
                         break
         except KeyboardInterrupt:
             status = "interrupted"
+        except strategies.StrategyFailure as exc:
+            status, self.error = "failed", str(exc)
+            self.observer.monitor.events.append((exc.tick, str(exc)))
+            extra = {"error": self.error}
         return self.observer.result(engine="in-process", wall_time_s=time.perf_counter() - start,
-                                    status=status)
+                                    status=status, extra=extra)
