@@ -22,7 +22,7 @@ Key expressions (prefix ``subcdm/<run>``), also as data in ``KEYS``:
 | claim (queryable)         | orchestrator | agents started with no id (orchestrator/deployment/claims.py) | claim |
 | robot/<id>/in             | gate         | agent <id>             | in        |
 | robot/<id>/out            | agent <id>   | gate                   | out       |
-| robot/<id>/status         | agent <id>   | orchestrator (at stop: messages dropped) | status |
+| robot/<id>/status         | agent <id>   | orchestrator (at stop: messages dropped; at once: its strategy's error) | status |
 | world/frame               | world        | gate                   | frame     |
 | gate/commands             | gate         | world                  | commands  |
 | world/state               | world        | orchestrator, recorder | state     |

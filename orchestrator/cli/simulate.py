@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 import os
+import sys
 import time
 
 from orchestrator.cli.run_flags import (add_run_flags, config_from_args, make_out_dir,
@@ -33,6 +34,9 @@ def cmd_simulate(args) -> int:
                              observers=recorder.observers_of(recording))
     result = engine.run()
     save_result(result, name, args.out, recording)
+    if result["status"] == "failed":     # a strategy's error at run time, named
+        print(f"subcdm simulate: {result.get('error')}", file=sys.stderr)
+        return 1
     return 130 if result["status"] == "interrupted" else 0
 
 

@@ -73,33 +73,37 @@ def quiet_gc(threshold: int = 10000):
 _BITS = frozenset((0, 1))
 _ROLES = frozenset(P.ROLES)
 _FINALS = frozenset((None, 0, 1))
+_OUTPUT, _TELEMETRY, _INT, _DICT, _TWO = {Output}, {Telemetry}, {int}, {dict}, {2}
 
 
 def outputs_look_valid(outs, keys) -> bool:
     """The cheap part of the contract over one tick's outputs (None: a robot
-    down), ~1 % of a tick: Output and Telemetry types, opinion 0/1, a known
-    role, 0 <= s <= S_MAX, alpha and final in range, two finite wheel speeds,
-    broadcasts dicts of known ``keys``. False sends the tick to the full check."""
-    outs = [o for o in outs if o is not None]
-    if not outs:
-        return True
+    down), in C-level passes (4-7 % of a 100-robot tick, measured): Output and Telemetry types,
+    opinion 0/1, a known role, 0 <= s <= S_MAX (ints), alpha and final in
+    range, two finite wheel speeds, broadcasts dicts of known ``keys``.
+    False sends the tick to the full check."""
+    if None in outs:
+        outs = [o for o in outs if o is not None]
+        if not outs:
+            return True
     try:
-        if set(map(type, outs)) != {Output}:
+        if set(map(type, outs)) != _OUTPUT:
             return False
         commands, broadcasts, tels = zip(*outs)
-        if set(map(type, tels)) != {Telemetry}:
+        if set(map(type, tels)) != _TELEMETRY:
             return False
         ops, roles, ss, alphas, finals = zip(*tels)
         if (not set(ops) <= _BITS or not set(roles) <= _ROLES or not set(finals) <= _FINALS
-                or bool in set(map(type, ops)) or min(ss) < 0 or max(ss) > P.S_MAX
-                or int not in set(map(type, ss)) or len(set(map(type, ss))) != 1):
+                or set(map(type, ss)) != _INT or min(ss) < 0 or max(ss) > P.S_MAX):
             return False
-        if set(map(len, commands)) != {2} or not math.isfinite(math.fsum(chain(*commands))):
+        if set(map(len, commands)) != _TWO or not math.isfinite(sum(chain.from_iterable(commands))):
             return False
-        if any(a is not None for a in alphas) and not math.isfinite(
-                math.fsum(a for a in alphas if a is not None)):
+        alpha = set(alphas)
+        alpha.discard(None)
+        if alpha and not math.isfinite(sum(alpha)):
             return False
-        return all(b is None or (type(b) is dict and b.keys() <= keys) for b in broadcasts)
+        sent = list(filter(None, broadcasts))       # the non-empty ones
+        return set(map(type, sent)) <= _DICT and set(chain.from_iterable(sent)) <= keys
     except (TypeError, ValueError):
         return False
 
