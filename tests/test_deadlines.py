@@ -203,7 +203,9 @@ PHASES = {"connecting": phase_connecting, "starting robots": phase_starting_robo
 
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("sig", ["SIGTERM", pytest.param("SIGINT", marks=pytest.mark.slow)])
-@pytest.mark.parametrize("phase", list(PHASES))
+@pytest.mark.parametrize("phase", ["connecting",
+                                   pytest.param("starting robots", marks=pytest.mark.slow),
+                                   pytest.param("waiting for the world", marks=pytest.mark.slow)])
 def test_a_signal_in_any_phase_ends_the_run_within_3_s(phase, sig, cli, router, tmp_path):
     """(The running phase: tests/test_lifecycle.py, the same 3 s budget.)"""
     run, pid, _ = PHASES[phase](cli, router, tmp_path)
@@ -307,6 +309,7 @@ def test_a_strategy_error_ends_an_emulator_run_within_a_second(mode, faulty_on_p
     assert reference["error"] == result["error"]
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(60)
 def test_a_strategy_error_in_subcdm_run_and_simulate_is_exit_1_naming_it(tmp_path):
     env = dict(os.environ, PYTHONPATH=PLUGINS)
