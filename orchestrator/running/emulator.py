@@ -21,12 +21,13 @@ import uuid
 import numpy as np
 
 from core import protocol as P
+from core.config import ConfigError
 from core.messages import Telemetry
-from core.zenoh_session import (AGENT_ZENOH_RUNTIME, blocking_publisher, open_router,
-                                open_session)
+from core.zenoh_session import (AGENT_ZENOH_RUNTIME, RouterUnreachable, blocking_publisher,
+                                open_router, open_session)
 from core.faults import is_down
 from core.run_plan import RunPlan
-from core.strategies import import_root, safe_name
+from core.strategies import failure_message, import_root, safe_name
 from orchestrator.running.credentials import RunCredentials, child_env
 from orchestrator.running.fault_injection import FaultInjector
 from orchestrator.observing.run_observer import RunObserver
@@ -35,6 +36,11 @@ from orchestrator.running.processes import ProcessGroup
 
 class EmulatorError(RuntimeError):
     pass
+
+
+class ConnectError(ConfigError):
+    """``--connect``'s router gave this run no session by the start timeout
+    (down, wrong address, refused credentials): bad input, nothing started."""
 
 
 def free_port() -> int:
@@ -57,14 +63,18 @@ def new_run_id(cfg) -> str:
 
 class Emulator:
     def __init__(self, cfg, connect=None, run_id=None, trace_path=None, progress=None,
-                 observers=(), log_dir=None, spawn_agents=True, router=None, secure=True):
+                 observers=(), log_dir=None, spawn_agents=True, router=None, secure=True,
+                 stop=None):
         """``progress(ticks, monitor)`` every 10 simulated s (as the in-process engine's);
         ``observers``: callables (tick, poses, telemetry, monitor).
         ``secure`` (the default): the embedded router authenticates every
         process with per-run credentials and enforces the run's ACL
         (orchestrator/running/credentials.py); False: anyone on the host may
         connect and publish anything. An external router (``connect``) has
-        its own access control (deploy/zenoh/router.json5)."""
+        its own access control (deploy/zenoh/router.json5).
+        ``stop``: a threading.Event that ends the run (interrupted) once set,
+        e.g. by the caller's signal handlers; SIGINT/SIGTERM set it anyway
+        while run() runs in the main thread."""
         self.cfg = cfg
         self.connect = connect
         self.router = "external" if connect else (router or cfg.emulator.router)
@@ -89,27 +99,41 @@ class Emulator:
         self.stopping = False      # set once the run is over: agents leaving are not lost
         self.stop_time = None      # wall clock (time.time) when it was set
         self.agent_reports = {}    # robot id -> messages its process dropped (sent at stop)
+        self.strategy_failure = None   # the first robot's report of a strategy error
         self.dropped = 0
         self.tick = -1
         self.endpoint = None
         self.lock = threading.Lock()
-        self.stop_requested = threading.Event()
+        self.stop_requested = stop if stop is not None else threading.Event()
         self.timings = {}
 
     # -- Zenoh side ------------------------------------------------------
     def _open(self):
         lease = self.plan.robot_lease_ms     # the router's as the robots' (core/run_plan.py)
+        # Connecting is bounded by the start timeout and opened off the main
+        # thread, so a signal ends the wait (open_session's ``stop``)
+        limit = self.cfg.emulator.start_timeout_s
         if self.router == "external":
             self.endpoint = self.connect
             # its Zenoh user on a shared router: $SUBCDM_USER, else "orchestrator"
             # (deploy/README.md); the password from $SUBCDM_CREDENTIALS / $SUBCDM_PASSWORD
-            self.session = open_session(mode="client", connect=[self.connect], lease_ms=lease,
-                                        user=os.environ.get("SUBCDM_USER") or "orchestrator")
+            try:
+                self.session = open_session(mode="client", connect=[self.connect],
+                                            lease_ms=lease, connect_timeout=limit,
+                                            user=os.environ.get("SUBCDM_USER") or "orchestrator",
+                                            stop=self.stop_requested)
+            except RouterUnreachable as exc:
+                raise ConnectError(f"--connect {self.connect}: {exc}") from None
         elif self.router == "gate":
             # the gate process is spawned first and listens; we are its client
             pw = self.credentials.password("orchestrator") if self.secure else None
-            self.session = open_session(mode="client", connect=[self.endpoint], lease_ms=lease,
-                                        user="orchestrator" if pw else None, password=pw)
+            try:
+                self.session = open_session(mode="client", connect=[self.endpoint],
+                                            lease_ms=lease, connect_timeout=limit,
+                                            user="orchestrator" if pw else None, password=pw,
+                                            stop=self.stop_requested, check=self._check_children)
+            except RouterUnreachable as exc:
+                raise EmulatorError(f"the range gate's router: {exc}") from None
         else:
             self.endpoint = f"tcp/127.0.0.1:{free_port()}"
             c = self.credentials
@@ -151,17 +175,32 @@ class Emulator:
                 self.statuses[msg["kind"]] = msg
 
     def _on_agent_status(self, sample):
-        """A robot process's report at the end: how many messages it dropped."""
+        """A robot process's report: at the end, how many messages it dropped;
+        at once, its strategy's error (status "failed", the tick, the error),
+        which ends the run (``_check_strategy``)."""
         def robots_report(msg):
             rid = P.robot_id_of(sample.key_expr)
             if (msg["kind"] != "agent" or msg.get("id") != rid
-                    or type(msg.get("dropped")) is not int or not 0 <= rid < self.cfg.robots):
+                    or type(msg.get("dropped")) is not int or not 0 <= rid < self.cfg.robots
+                    or (msg["status"] == "failed" and type(msg.get("error")) is not str)):
                 raise P.ProtocolError("not a robot's report")
-            return rid, msg["dropped"]
+            return rid, msg
         report = P.receive(sample, "status", self.run_id, self._drop, robots_report)
         if report is not None:
+            rid, msg = report
             with self.lock:
-                self.agent_reports[report[0]] = report[1]
+                self.agent_reports[rid] = msg["dropped"]
+                if msg["status"] == "failed" and self.strategy_failure is None:
+                    self.strategy_failure = (rid, msg["tick"], msg["error"][:500])
+
+    def _check_strategy(self):
+        """EmulatorError naming the strategy, robot, tick and error once a robot reported one."""
+        failure = self.strategy_failure
+        if failure is not None:
+            rid, tick, error = failure
+            text = failure_message(self.cfg.strategy, rid, tick, error)
+            self.monitor.events.append((max(tick, 0), text))
+            raise EmulatorError(text)
 
     def _on_alive(self, sample):
         parts = str(sample.key_expr).split("/")
@@ -233,7 +272,13 @@ class Emulator:
             self.procs.spawn("gate", "world.gate_node", common, env=self.child_env("gate"))
         if self.spawn_agents:
             for rid in range(self.cfg.robots):
+                self._check_stop()
                 self._spawn_agent(rid)
+
+    def _check_stop(self):
+        """A signal during start-up ends it now (run() makes it 'interrupted')."""
+        if self.stop_requested.is_set():
+            raise KeyboardInterrupt
 
     def _spawn_agent(self, rid: int, life: int = 0):
         args = ["--connect", self.endpoint, "--run", self.run_id,
@@ -281,6 +326,7 @@ class Emulator:
         limit = self.cfg.emulator.start_timeout_s
         n = self.cfg.robots
         while True:
+            self._check_strategy()
             self._check_children()
             if self.spawn_agents:
                 dead = sorted((int(name.split("/")[1]), code) for name, code in self.procs.exited()
@@ -321,6 +367,10 @@ class Emulator:
             status = "interrupted"
         except EmulatorError as exc:
             status, error = "failed", str(exc)
+        except ConfigError:
+            # nothing ran (no router to run on): no result, the caller's one-line error
+            self.trace.close()
+            raise
         finally:
             self._stopping()
             self.procs.stop_all()
@@ -358,6 +408,7 @@ class Emulator:
         while next_tick < cfg.max_ticks:
             if self.stop_requested.is_set():
                 return "interrupted", ticks
+            self._check_strategy()
             try:
                 msg = self.states.get(timeout=0.1)
             except queue.Empty:
