@@ -149,6 +149,10 @@ def test_flags_rrd_path_and_no_rrd(tmp_path):
     where = tmp_path / "elsewhere" / "x.rrd"
     args = ["simulate", "--strategy", "swarm", "--robots", "20", "--max-time", "5",
             "--out", str(out), "--quiet", "--name", "a"]
+    # a directory that is not there is an error before the run (issue 26), not made
+    assert cli_main(args + ["--rrd", str(where)]) == 2
+    assert not (tmp_path / "elsewhere").exists() and not (out / "a.json").exists()
+    where.parent.mkdir()
     assert cli_main(args + ["--rrd", str(where)]) == 0
     assert where.exists() and not (out / "a.rrd").exists()
     rerun_cli("rrd", "verify", str(where))

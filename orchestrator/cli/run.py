@@ -9,7 +9,7 @@ import time
 
 from core import protocol as P
 from core.config import ConfigError, build
-from orchestrator.cli.run_flags import (add_run_flags, config_from_args, make_out_dir,
+from orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
                                         progress_line, recording_options, save_result)
 from orchestrator.observing import rerun_log as recorder
 
@@ -51,15 +51,13 @@ def emulator_config(args):
 
 def cmd_run(args) -> int:
     from orchestrator.deployment.external import make_emulator
-    from orchestrator.observing.results import run_name
     check_flags(args)
     cfg = emulator_config(args)
     if not args.external_agents:
         from orchestrator.running.processes import check_room_for_robots
         check_room_for_robots(cfg.robots, embedded_router=not args.connect)
-    name = args.name or run_name(cfg)
-    make_out_dir(args.out)
-    trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
+    outputs = Outputs(args, cfg, "run")      # the name claimed, the result's room reserved
+    name, trace = outputs.name, outputs.trace
     if args.insecure:
         print(INSECURE_WARNING, file=sys.stderr)
 
@@ -75,17 +73,24 @@ def cmd_run(args) -> int:
                       tick / cfg.tick_rate / max(wall, 1e-9),
                       f"  white(DM)={dm_share}  robots alive={len(em.alive['agent'])}")
 
-    recording = recorder.open_recording(recording_options(args, name), cfg, "emulator")
-    em = make_emulator(cfg, connect=args.connect, run_id=args.run_id,
-                       external_agents=args.external_agents, external_world=args.external_world,
-                       secure=not args.insecure, progress=None if args.quiet else progress,
-                       log_dir=args.log_dir, trace_path=trace,
-                       observers=recorder.observers_of(recording))
-    result = em.run()
-    save_result(result, name, args.out, recording)
+    try:
+        recording = recorder.open_recording(recording_options(args, name), cfg, "emulator")
+        em = make_emulator(cfg, connect=args.connect, run_id=args.run_id,
+                           external_agents=args.external_agents,
+                           external_world=args.external_world,
+                           secure=not args.insecure, progress=None if args.quiet else progress,
+                           log_dir=args.log_dir, trace_path=trace,
+                           observers=recorder.observers_of(recording))
+        result = em.run()
+    except BaseException:
+        outputs.abandon()
+        raise
+    disk_problem = save_result(result, outputs, recording, "run")
     if result["status"] == "failed":
         print(f"subcdm run: {result.get('error')}", file=sys.stderr)
         return 1
+    if disk_problem:
+        return 2                     # a full disk: said on stderr, the result kept if it could be
     return 130 if result["status"] == "interrupted" else 0
 
 

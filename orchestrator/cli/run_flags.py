@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from typing import Optional
 
 from core.config import PROFILES, STRATEGIES, ConfigError, build, check, load
 from orchestrator.observing import rerun_log
@@ -91,17 +92,96 @@ def print_summary(result, path):
     print(path)             # the last line: scripts read the result's path from it
 
 
-def save_result(result, name: str, out_dir: str, recording) -> None:
-    """The end of `run` and `simulate`: the result named, the recording closed
-    with it, ``<out_dir>/<name>.json`` written, the summary printed and the
-    recording served if asked."""
-    from orchestrator.observing.results import write_json
-    result["run"] = name
-    rerun_log.end_recording(recording, result)
-    path = write_json(os.path.join(out_dir, f"{name}.json"), result)
-    print_summary(result, path)
-    rerun_log.serve_recording(recording)
+class Outputs:
+    """A run's files in ``--out``, settled before the run starts: the name
+    claimed (``<name>-2`` if that name is taken, said on stderr), the result's
+    room reserved, an explicit ``--rrd`` checked."""
 
+    def __init__(self, args, cfg, command: str):
+        from orchestrator.observing.results import ResultFile, RunClaim, check_name, reserve_size
+        from orchestrator.observing.results import run_name
+        name = check_name(args.name) if args.name else run_name(cfg)
+        check_rerun_connect(args.rerun_connect)
+        if args.rrd and not args.no_rrd:
+            check_rrd_path(args.rrd)
+        make_out_dir(args.out)
+        self.out = args.out
+        self.rrd_lock = None
+        if args.rrd and not args.no_rrd:     # two runs on one --rrd would mix in it
+            from orchestrator.observing.locks import FileLock, LockHeld
+            d, base = os.path.split(os.path.abspath(args.rrd))
+            try:
+                self.rrd_lock = FileLock(os.path.join(d, f".{base}.lock")).acquire()
+            except LockHeld as exc:
+                raise ConfigError(f"--rrd {args.rrd}: another run is writing it "
+                                  f"({exc.holder})") from None
+        try:
+            self.claim = RunClaim(args.out, name)
+        except BaseException:
+            self.release_rrd()
+            raise
+        self.name = self.claim.name
+        if self.claim.renamed:
+            print(f"subcdm {command}: {self.claim.note()}", file=sys.stderr)
+        self.trace = os.path.join(args.out, f"{self.name}.trace.jsonl") if args.trace else None
+        try:
+            self.result_file = ResultFile(os.path.join(args.out, f"{self.name}.json"),
+                                          reserve_size(cfg))
+        except BaseException:
+            self.claim.release()
+            self.release_rrd()
+            raise
+
+    def release_rrd(self) -> None:
+        if self.rrd_lock is not None:
+            self.rrd_lock.release()
+            self.rrd_lock = None
+
+    def abandon(self) -> None:
+        """The run raised: no temporary file and no claim left behind."""
+        self.result_file.discard()
+        self.claim.release()
+        self.release_rrd()
+
+
+def save_result(result, outputs: "Outputs", recording, command: str = "run") -> Optional[str]:
+    """The end of `run` and `simulate`: the result named, the recording closed
+    with it, ``<out>/<name>.json`` written (into the room reserved before the
+    run), the summary printed and the recording served if asked. Returns the
+    one-line problem if the recording or the result is not whole where it was
+    asked to go (a full disk), after saying it on stderr (the caller exits 2)."""
+    result["run"] = outputs.name
+    problems = [result.get("trace_error"), rerun_log.end_recording(recording, result)]
+    if problems[1]:
+        result["recording_error"] = problems[1]
+    path, problem = outputs.result_file.write(result)
+    problems.append(problem)
+    outputs.claim.release()
+    outputs.release_rrd()
+    print_summary(result, path or "(result not written)")
+    problem = "; ".join(p for p in problems if p)
+    if problem:
+        print(f"subcdm {command}: {problem}", file=sys.stderr)
+    rerun_log.serve_recording(recording)
+    return problem or None
+
+
+def check_rrd_path(path: str) -> None:
+    """An explicit ``--rrd``: its directory exists and takes files (or the
+    run would record nowhere and say it did)."""
+    parent = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise ConfigError(f"--rrd {path}: is a directory (give the .rrd file's path)")
+    if not os.path.isdir(parent):
+        raise ConfigError(f"--rrd {path}: no such directory {parent}")
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f"--rrd {path}: cannot write in {parent}")
+
+
+def check_rerun_connect(url: Optional[str]) -> None:
+    if url and not url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+        raise ConfigError(f"--rerun-connect {url!r}: expected a viewer's URL, "
+                          f"rerun+http://HOST:PORT/proxy")
 
 
 def add_recording_flags(p):

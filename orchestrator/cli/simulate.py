@@ -3,22 +3,18 @@ gate in one process)."""
 from __future__ import annotations
 
 import argparse
-
-import os
 import time
 
-from orchestrator.cli.run_flags import (add_run_flags, config_from_args, make_out_dir,
+from orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
                                         progress_line, recording_options, save_result)
 from orchestrator.observing import rerun_log as recorder
 
 
 def cmd_simulate(args) -> int:
     from orchestrator.running.inprocess import InProcessEngine
-    from orchestrator.observing.results import run_name
     cfg = config_from_args(args)
-    name = args.name or run_name(cfg)
-    make_out_dir(args.out)
-    trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
+    outputs = Outputs(args, cfg, "simulate")   # the name claimed, the result's room reserved
+    name, trace = outputs.name, outputs.trace
 
     started = time.perf_counter()
 
@@ -28,11 +24,16 @@ def cmd_simulate(args) -> int:
                       monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
                       tick / cfg.tick_rate / max(wall, 1e-9))
 
-    recording = recorder.open_recording(recording_options(args, name), cfg, "in-process")
-    engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress,
-                             observers=recorder.observers_of(recording))
-    result = engine.run()
-    save_result(result, name, args.out, recording)
+    try:
+        recording = recorder.open_recording(recording_options(args, name), cfg, "in-process")
+        engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress,
+                                 observers=recorder.observers_of(recording))
+        result = engine.run()
+    except BaseException:
+        outputs.abandon()
+        raise
+    if save_result(result, outputs, recording, "simulate"):
+        return 2                     # a full disk: said on stderr, the result kept if it could be
     return 130 if result["status"] == "interrupted" else 0
 
 

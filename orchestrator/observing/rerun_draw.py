@@ -174,6 +174,11 @@ class RerunLogger:
         self.prev_s = None
         self.prev_leader = None
         self.closed = False
+        # before_send(robot-ticks) -> False stops the recording there (the
+        # recording file's disk is nearly full: rerun_sinks.SpaceGuard)
+        self.before_send = None
+        self.stopped_at = None      # the first tick not recorded, once stopped
+        self.sent_to = -1           # the last tick sent
         self._reset()
         self._static()
 
@@ -265,6 +270,8 @@ class RerunLogger:
     def __call__(self, tick, poses, telemetry, monitor):
         """One tick: copy it into the batch arrays (sent per batch)."""
         self.monitor = monitor
+        if self.stopped_at is not None:
+            return
         i = self.k
         self.a_ticks[i] = tick
         self.a_xy[i] = poses[:, :2]
@@ -300,6 +307,16 @@ class RerunLogger:
         """Send the buffered ticks as columns: one call per entity."""
         self._last_flush = time.monotonic()
         k = self.k
+        if self.stopped_at is not None:
+            return
+        if self.before_send is not None and not self.before_send(max(k, 1) * self.n):
+            # the ticks before this batch are in the recording, none after
+            self.stopped_at = int(self.a_ticks[0]) if k else self.sent_to + 1
+            self._reset()
+            self.b_events = []
+            return
+        if k:
+            self.sent_to = int(self.a_ticks[k - 1])
         if not k:
             if self.b_events:
                 self._send_events([(t, text, _level(text)) for t, text in self.b_events])

@@ -43,13 +43,15 @@ def observers_of(recording) -> list:
     return [recording.observer] if recording is not None else []
 
 
-def end_recording(recording, result: dict) -> None:
-    """Close the recording and name its file in the result."""
+def end_recording(recording, result: dict) -> Optional[str]:
+    """Close the recording and name its file in the result; the one-line
+    problem if the recording is not whole (a full disk), else None."""
     if recording is None:
-        return
-    recording.close()
+        return None
+    error = recording.close()
     if recording.rrd_path:
         result["recording"] = recording.rrd_path
+    return error
 
 
 def serve_recording(recording) -> None:

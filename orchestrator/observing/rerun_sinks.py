@@ -12,6 +12,40 @@ from orchestrator.observing.rerun_draw import APP_ID, RerunLogger, blueprint, re
 
 WEB_BIND = "127.0.0.1"     # --serve-web listens here unless --web-bind says otherwise
 
+# A recording that meets a full disk mid-write is cut without its footer
+# ("Missing RRD footer": no viewer opens it). So the recorder stops sending
+# while there is still room for the footer: a batch goes out only if the disk
+# holds twice the largest batch yet (or BYTES_PER_ROBOT_TICK for the first;
+# measured 14-18 bytes at 100 robots; links draw many more) and FOOTER_ROOM.
+BYTES_PER_ROBOT_TICK = 24
+FOOTER_ROOM = 512 * 1024
+
+
+class SpaceGuard:
+    """``before_send`` of the recorder: False once the .rrd's disk is nearly full."""
+
+    def __init__(self, path: str, links: bool = False):
+        self.path = path
+        self.per_cell = BYTES_PER_ROBOT_TICK * (8 if links else 1)
+        self.last_size = 0
+        self.max_growth = 0
+        self.free = None
+
+    def free_bytes(self) -> int:
+        st = os.statvfs(os.path.dirname(os.path.abspath(self.path)))
+        return st.f_bavail * st.f_frsize
+
+    def __call__(self, cells: int) -> bool:
+        try:
+            size = os.path.getsize(self.path)
+        except OSError:
+            size = self.last_size
+        self.max_growth = max(self.max_growth, size - self.last_size)
+        self.last_size = size
+        need = max(cells * self.per_cell, 2 * self.max_growth) + FOOTER_ROOM + size // 100
+        self.free = self.free_bytes()
+        return self.free >= need
+
 
 class RerunStream:
     """A RecordingStream with its sinks, plus the recorder observer."""
@@ -36,8 +70,15 @@ class RerunStream:
                                       send_properties=False,
                                       batcher_config=rr.ChunkBatcherConfig.NEVER())
         sinks = []
+        self.guard = None
+        self.error = None
         if rrd_path:
             os.makedirs(os.path.dirname(os.path.abspath(rrd_path)), exist_ok=True)
+            self.guard = SpaceGuard(rrd_path, links)
+            if self.guard.free_bytes() < 2 * FOOTER_ROOM:
+                from core.config import ConfigError
+                raise ConfigError(f"--rrd {rrd_path}: {self.guard.free_bytes() // 1024} KB "
+                                  f"free on its disk, too little for a recording")
             sinks.append(rr.FileSink(rrd_path))
         if spawn:
             port = grpc_port or 9876
@@ -64,19 +105,30 @@ class RerunStream:
         live = spawn or bool(connect_url) or serve_web
         self.recorder = RerunLogger(cfg, self.rec, links=links, batch_ticks=batch_ticks,
                                  live_flush_s=live_flush_s if live else None)
+        self.recorder.before_send = self.guard
 
     @property
     def observer(self):
         return self.recorder
 
     def close(self):
+        """Send the rest and close the file; ``self.error`` (one line) if the
+        recording is not whole: stopped for a full disk, or cut short."""
         self.recorder.close()
         try:
             self.rec.flush(timeout_sec=30.0)
         except RuntimeError as exc:   # a live viewer gone: the file is still complete
             print(f"rerun: {exc}", file=sys.stderr)
+            if "File-writer" in str(exc):   # the file sink itself failed (a full disk)
+                self.error = f"the recording {self.rrd_path} is cut short ({exc})"
         if not self.serve_web:
             self.rec.disconnect()
+        stopped = self.recorder.stopped_at
+        if stopped is not None and self.error is None:
+            self.error = (f"disk full: the recording {self.rrd_path} stops before tick "
+                          f"{stopped} ({(self.guard.free or 0) // 1024} KB were left free on "
+                          f"its disk; the rest of the run is not recorded)")
+        return self.error
 
     def stop_serving(self):
         """The end of --serve-web: the gRPC server and the viewer's page go."""

@@ -1,4 +1,5 @@
-"""Result files: one JSON per run, always written whole (atomic rename)."""
+"""Result files: one JSON per run, always written whole (atomic rename), its
+room on the disk reserved before the run, its name claimed for the run."""
 from __future__ import annotations
 
 import json
@@ -42,11 +43,145 @@ def build_result(cfg, monitor, *, engine: str, ticks: int, wall_time_s: float,
 
 
 def write_json(path: str, data: dict) -> str:
-    """Write to a temporary file and rename, so a reader never sees half a file."""
+    """Write to a temporary file and rename, so a reader never sees half a
+    file; a write that fails (a full disk) leaves no temporary file and is an
+    OutputError naming the file."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as fh:
-        json.dump(data, fh, indent=1)
-        fh.write("\n")
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as fh:
+            json.dump(data, fh, indent=1)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise OutputError(f"cannot write {path} ({exc.strerror})") from None
     return path
+
+class OutputError(Exception):
+    """A result or store that cannot be written where it was asked to go
+    (disk full, a read-only place): said in one line, exit 2."""
+
+
+def check_name(name: str, what: str = "--name") -> str:
+    """A run name is one file name inside ``--out``: no directory part, so no
+    run writes outside its results directory."""
+    if (not name or name in (".", "..") or "/" in name or "\0" in name
+            or (os.sep != "/" and os.sep in name)):
+        from core.config import ConfigError
+        raise ConfigError(f"{what} {name!r}: a run name is a file name inside --out "
+                          f"(no '/', not '.' or '..')")
+    return name
+
+
+# the files of one run in --out, by name (the claim checks none is there)
+OUTPUT_SUFFIXES = (".json", ".rrd", ".trace.jsonl")
+
+
+class RunClaim:
+    """A run's output names in ``out_dir``, held for the run (an advisory lock
+    on ``.<name>.lock``): a second run of the same name, at the same time or
+    later, gets ``<name>-2`` (then -3, ...) and ``renamed`` says so."""
+
+    def __init__(self, out_dir: str, name: str, limit: int = 1000):
+        from orchestrator.observing.locks import FileLock, LockHeld
+        self.out_dir = out_dir
+        self.asked = name
+        for i in range(1, limit + 1):
+            cand = name if i == 1 else f"{name}-{i}"
+            lock = FileLock(os.path.join(out_dir, f".{cand}.lock"))
+            try:
+                lock.acquire()
+            except LockHeld:
+                continue
+            if any(os.path.lexists(os.path.join(out_dir, cand + s)) for s in OUTPUT_SUFFIXES):
+                lock.release()
+                continue
+            self.name, self.lock = cand, lock
+            return
+        raise OutputError(f"{out_dir}: {name} and {limit - 1} numbered names after it are taken")
+
+    @property
+    def renamed(self) -> bool:
+        return self.name != self.asked
+
+    def note(self) -> str:
+        return (f"{os.path.join(self.out_dir, self.asked)}.* exist or are being written "
+                f"by another run: this run is {self.name}")
+
+    def release(self) -> None:
+        self.lock.release()
+
+
+def reserve_size(cfg) -> int:
+    """Bytes to set aside for a run's result JSON (measured: 16 KB at 100
+    robots over 600 s; the per-second series grow with the time, the events
+    and lists with the robots)."""
+    return 64 * 1024 + 4 * 16 * (int(cfg.max_time) + 1) + 256 * cfg.robots
+
+
+class ResultFile:
+    """A result JSON whose room on the disk is taken before the run
+    (``posix_fallocate`` of a temporary file next to it), so a recording that
+    fills the disk cannot leave the result with nowhere to go. ``write``
+    fills it and renames it into place; if even that fails, the result goes
+    to a fallback file in the system's temporary directory."""
+
+    def __init__(self, path: str, size: int):
+        self.path = path
+        self.tmp = f"{path}.tmp{os.getpid()}"
+        self.size = size
+        try:
+            fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            try:
+                os.posix_fallocate(fd, 0, size)
+            finally:
+                os.close(fd)
+        except OSError as exc:
+            self.discard()
+            raise OutputError(f"{os.path.dirname(path) or '.'}: no room for the result "
+                              f"({exc.strerror})") from None
+
+    def write(self, data: dict) -> tuple:
+        """(path written, None) or (fallback path or None, the one-line problem)."""
+        body = (json.dumps(data, indent=1) + "\n").encode()
+        try:
+            fd = os.open(self.tmp, os.O_WRONLY)
+            try:
+                os.pwrite(fd, body, 0)
+                os.ftruncate(fd, len(body))
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(self.tmp, self.path)
+            return self.path, None
+        except OSError as exc:
+            self.discard()
+            why = f"cannot write {self.path} ({exc.strerror})"
+        import tempfile
+        alt = None
+        try:
+            fd, alt = tempfile.mkstemp(prefix=os.path.basename(self.path)[:-5] + "-",
+                                       suffix=".json")
+            try:
+                os.write(fd, body)
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            return alt, f"{why}; the result is in {alt} instead"
+        except OSError as exc:
+            if alt is not None:
+                try:
+                    os.unlink(alt)
+                except OSError:
+                    pass
+            return None, f"{why}, nor in {tempfile.gettempdir()} ({exc.strerror}): the result is lost"
+
+    def discard(self) -> None:
+        try:
+            os.unlink(self.tmp)
+        except FileNotFoundError:
+            pass

@@ -46,6 +46,8 @@ class RunObserver:
 
     def result(self, *, engine: str, wall_time_s: float, status: str, extra=None) -> dict:
         self.trace.close()
+        if self.trace.error:        # a full disk: the run is whole, its trace file is not
+            extra = dict(extra or {}, trace_error=self.trace.error)
         return build_result(self.cfg, self.monitor, engine=engine, ticks=self.ticks,
                             wall_time_s=wall_time_s, trace_sha256=self.trace.hexdigest(),
                             status=status, extra=extra)

@@ -19,9 +19,11 @@ class TraceLog:
 
     def __init__(self, path=None):
         self.sha = hashlib.sha256()
+        self.path = path
         self.fh = open(path, "w") if path else None
         self.ticks = 0
         self._no_alpha = b""
+        self.error = None          # one line, if the file could not be written whole
 
     def record(self, tick: int, poses: np.ndarray, telemetry: list, columns=None) -> None:
         """``columns``: ``tuple(zip(*telemetry))`` if the caller has it."""
@@ -46,11 +48,14 @@ class TraceLog:
         self.sha.update(b"".join((struct.pack("<q", tick), poses.tobytes()) + tel))
         self.ticks += 1
         if self.fh:
-            self.fh.write(json.dumps({
-                "tick": tick, "x": poses[:, 0].tolist(), "y": poses[:, 1].tolist(),
-                "theta": poses[:, 2].tolist(), "opinion": [int(v) for v in ops],
-                "role": [int(v) for v in roles], "s": [int(v) for v in ss],
-                "alpha": list(alphas)}) + "\n")
+            try:
+                self.fh.write(json.dumps({
+                    "tick": tick, "x": poses[:, 0].tolist(), "y": poses[:, 1].tolist(),
+                    "theta": poses[:, 2].tolist(), "opinion": [int(v) for v in ops],
+                    "role": [int(v) for v in roles], "s": [int(v) for v in ss],
+                    "alpha": list(alphas)}) + "\n")
+            except OSError as exc:
+                self._give_up(exc)
 
     def _alpha_bytes(self, alphas) -> bytes:
         """The alpha column as float64 bytes, -1.0 for None: all None (every
@@ -69,7 +74,43 @@ class TraceLog:
     def hexdigest(self) -> str:
         return self.sha.hexdigest()
 
+    def _give_up(self, exc: OSError) -> None:
+        """The file cannot take more (a full disk): the run goes on (the hash
+        is of the data, not the file); the file is cut at its last whole line."""
+        fh, self.fh = self.fh, None
+        try:
+            fh.close()
+        except OSError:
+            pass
+        try:
+            _cut_to_last_line(self.path)
+            with open(self.path, "rb") as f:
+                whole = sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b""))
+            held = f"holds ticks 0-{whole - 1} only" if whole else "holds no tick"
+        except OSError:
+            held = "is cut short"
+        self.error = f"the trace file {self.path} {held} ({exc.strerror})"
+
     def close(self):
         if self.fh:
-            self.fh.close()
+            try:
+                self.fh.close()
+            except OSError as exc:       # the last buffer did not fit (closed anyway)
+                self._give_up(exc)
             self.fh = None
+
+
+def _cut_to_last_line(path: str) -> None:
+    with open(path, "r+b") as fh:
+        end = fh.seek(0, 2)
+        pos = end
+        while pos > 0:
+            start = max(0, pos - 65536)
+            fh.seek(start)
+            chunk = fh.read(pos - start)
+            i = chunk.rfind(b"\n")
+            if i >= 0:
+                fh.truncate(start + i + 1)
+                return
+            pos = start
+        fh.truncate(0)
