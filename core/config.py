@@ -378,6 +378,9 @@ def read_toml(path: str, what: str = "config file") -> dict:
         raise ConfigError(f"cannot read {what} {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:      # TOML is UTF-8 text
+        raise ConfigError(f"{path}: not UTF-8 text ({what}s are TOML, UTF-8): byte "
+                          f"{exc.object[exc.start]:#04x} at offset {exc.start}") from None
 
 
 def load(path: Optional[str] = None, overrides: Optional[dict] = None,

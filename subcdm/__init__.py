@@ -16,7 +16,7 @@ use, so ``import subcdm.strategy`` in a robot process pulls in no numpy.
 """
 from __future__ import annotations
 
-__all__ = ["Result", "Sweep", "config", "load", "run", "simulate", "sweep"]
+__all__ = ["LoadError", "Result", "Sweep", "config", "load", "run", "simulate", "sweep"]
 
 
 def __getattr__(name):

@@ -29,6 +29,12 @@ def _series(values) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in values], dtype=float)
 
 
+class LoadError(ConfigError):
+    """Anything ``subcdm.load`` cannot read as a result or a sweep store (not
+    there, a directory, not UTF-8 or JSON, not a result, a garbage store line):
+    one type for every bad input, naming the file (and the line)."""
+
+
 @dataclass
 class Result:
     """One run. The scalar fields are the result JSON's keys (docs/usage.md);
@@ -82,6 +88,9 @@ class Sweep:
     rows: list = field(repr=False)
     path: Optional[str] = None
     failed: int = 0
+    # lines skipped on loading, each naming its file and line (a torn last
+    # line: a writer killed mid-line, or one appending right now)
+    warnings: list = field(default_factory=list, repr=False)
 
     @property
     def results(self) -> list:
@@ -141,13 +150,25 @@ def config(strategy: Optional[str] = None, black: Optional[float] = None,
     return check(cfg, "subcdm settings")
 
 
+def _check_name(name: Optional[str]) -> None:
+    if name is not None:
+        from orchestrator.observing.results import check_name
+        check_name(name, "name")
+
+
 def _finish(result: dict, out: Optional[str], name: Optional[str]) -> Result:
     path = None
     if out:
-        from orchestrator.observing.results import run_name, write_json
+        from orchestrator.observing.results import RunClaim, check_name, run_name, write_json
         os.makedirs(out, exist_ok=True)
-        result["run"] = name or run_name(from_dict(result["config"]))
-        path = write_json(os.path.join(out, f"{result['run']}.json"), result)
+        # the CLI's rule: a name taken in ``out`` gets -2, -3, ... (``Result.path``)
+        claim = RunClaim(out, check_name(name, "name") if name
+                         else run_name(from_dict(result["config"])))
+        try:
+            result["run"] = claim.name
+            path = write_json(os.path.join(out, f"{claim.name}.json"), result)
+        finally:
+            claim.release()
     return Result.of(result, path)
 
 
@@ -160,6 +181,7 @@ def simulate(strategy: str = "distributed", black: float = 0.44, seed: int = 7, 
     ``trace``: a per-tick trace JSONL path; ``observers``: callables
     (tick, poses, telemetry, monitor) after every tick."""
     from orchestrator.running.inprocess import InProcessEngine
+    _check_name(name)
     cfg = config(strategy, black, seed, **settings)
     result = InProcessEngine(cfg, trace_path=trace, observers=observers).run()
     return _finish(result, out, name)
@@ -176,6 +198,7 @@ def run(strategy: str = "distributed", black: float = 0.44, seed: int = 7, *,
     A run that fails has ``status == "failed"`` and ``raw["error"]``."""
     from orchestrator.running.emulator import Emulator
     from orchestrator.running.processes import check_room_for_robots
+    _check_name(name)
     cfg = config(strategy, black, seed, **settings)
     check_room_for_robots(cfg.robots, embedded_router=not connect)
     em = Emulator(cfg, connect=connect, trace_path=trace, observers=observers,
@@ -214,19 +237,43 @@ def sweep(spec_or_path: Union[str, dict, None] = None, *, out: str,
 
 def load(path: str) -> Union[Result, Sweep]:
     """A run's result JSON as a ``Result``, or a sweep store (``.jsonl``,
-    ``.jsonl.gz``) as a ``Sweep`` of its complete rows."""
+    ``.jsonl.gz``) as a ``Sweep`` of its complete rows. Every bad input is a
+    ``LoadError`` naming the file; a torn last line of a store is skipped,
+    counted in ``Sweep.warnings`` and warned about (``warnings.warn``)."""
+    path = os.fspath(path)
     if path.endswith((".jsonl", ".jsonl.gz")):
+        import warnings as _warnings
         from orchestrator.experiments.sweep_store import read_rows
-        if not os.path.exists(path):
-            raise ConfigError(f"sweep store not found: {path}")
-        rows = read_rows(path)
-        return Sweep([r for r in rows if r.get("status") == "complete"], path)
+        if not os.path.lexists(path):
+            raise LoadError(f"sweep store not found: {path}")
+        skipped = []
+        try:
+            rows = read_rows(path, warn=skipped.append)
+        except ConfigError as exc:
+            raise LoadError(str(exc)) from None
+        for text in skipped:
+            _warnings.warn(text, stacklevel=2)
+        return Sweep([r for r in rows if r.get("status") == "complete"], path,
+                     warnings=skipped)
     import json
+    from orchestrator.observing.results import REQUIRED_KEYS
     try:
         with open(path, encoding="utf-8") as fh:
             data = json.load(fh)
     except FileNotFoundError:
-        raise ConfigError(f"result file not found: {path}") from None
+        raise LoadError(f"result file not found: {path}") from None
+    except IsADirectoryError:
+        raise LoadError(f"{path}: is a directory, not a result JSON") from None
+    except OSError as exc:
+        raise LoadError(f"{path}: cannot read it ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise LoadError(f"{path}: not a result JSON (not UTF-8 text: {exc.reason} at "
+                        f"byte {exc.start})") from None
     except json.JSONDecodeError as exc:
-        raise ConfigError(f"{path}: not a result JSON ({exc})") from None
+        raise LoadError(f"{path}: not a result JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise LoadError(f"{path}: not a result JSON (a JSON {type(data).__name__})")
+    missing = [k for k in REQUIRED_KEYS + ("config",) if k not in data]
+    if missing:
+        raise LoadError(f"{path}: not a result JSON (no {', '.join(missing)})")
     return Result.of(data, path)

@@ -60,7 +60,9 @@ def main(argv=None) -> int:
     try:
         code = args.func(args)
     except ConfigError as exc:
-        print(f"subcdm: config error: {exc}", file=sys.stderr)
+        from orchestrator.observing.results import OutputError
+        kind = "" if isinstance(exc, OutputError) else "config error: "
+        print(f"subcdm: {kind}{exc}", file=sys.stderr)
         return 2
     if argv is None and args.command == "run":
         # The program itself (not a caller of main): the result is written and

@@ -15,6 +15,9 @@ def cmd_report(args) -> int:
     except (FileNotFoundError, ValueError) as exc:
         print(f"subcdm report: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:             # --out a file, a read-only place, a full disk
+        print(f"subcdm report: {exc.filename or args.out}: {exc.strerror}", file=sys.stderr)
+        return 2
     if args.readme:
         from orchestrator.reports.fidelity import embed_in_readme
         try:

@@ -29,9 +29,36 @@ def check_flags(args):
         raise ConfigError("--external-agents/--external-world need --connect "
                           "tcp/HOST:7447, a router the other processes can reach (the embedded "
                           "one listens on a random loopback port)")
+    if args.connect:
+        check_endpoint(args.connect)
+    if args.log_dir:
+        check_log_dir(args.log_dir)
     if args.insecure and args.connect:
         raise ConfigError("--insecure is for the embedded router; an external router's "
                           "access control is its own config (deploy/zenoh/router.json5)")
+
+
+def check_endpoint(connect: str) -> None:
+    """``--connect`` as Zenoh reads it (a malformed one was a ZError traceback)."""
+    import json
+    import zenoh
+    try:
+        zenoh.Config().insert_json5("connect/endpoints", json.dumps([connect]))
+    except Exception:         # zenoh.ZError: the endpoint's form
+        raise ConfigError(f"--connect {connect!r}: not a Zenoh endpoint "
+                          f"(<protocol>/<address>, e.g. tcp/HOST:7447)") from None
+
+
+def check_log_dir(path: str) -> None:
+    """``--log-dir``: a directory (made if missing) that takes files."""
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ConfigError(f"--log-dir {path}: is a file, not a directory")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--log-dir {path}: cannot create it ({exc.strerror})") from None
+    if not os.access(path, os.W_OK):
+        raise ConfigError(f"--log-dir {path}: cannot write in it")
 
 
 def emulator_config(args):

@@ -115,6 +115,9 @@ class Outputs:
             except LockHeld as exc:
                 raise ConfigError(f"--rrd {args.rrd}: another run is writing it "
                                   f"({exc.holder})") from None
+            except OSError as exc:
+                raise ConfigError(f"--rrd {args.rrd}: cannot write there "
+                                  f"({exc.strerror})") from None
         try:
             self.claim = RunClaim(args.out, name)
         except BaseException:

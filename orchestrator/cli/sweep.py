@@ -53,6 +53,8 @@ def cmd_sweep(args) -> int:
         print(f"subcdm: cluster error: {exc}", file=sys.stderr)
         return 2
     print(summary["csv"])
+    if summary["store_error"]:           # said by the sweep on stderr
+        return 2
     if summary["interrupted"]:
         return 130
     return 1 if summary["failed"] or summary["cluster_error"] else 0

@@ -14,7 +14,8 @@ from typing import Optional
 from orchestrator.experiments.sweep_cluster import ClusterError  # no Dask import until used
 from orchestrator.experiments.sweep_spec import SweepSpec, config_for, expand, fixed_s_of, validate
 from orchestrator.experiments.sweep_stale import check_store
-from orchestrator.experiments.sweep_store import JsonlWriter, read_rows, write_csv
+from orchestrator.experiments.sweep_store import (JsonlWriter, StoreError, check_writable,
+                                                  lock_store, read_rows, write_csv)
 
 
 def _head(task: dict) -> dict:
@@ -175,8 +176,28 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
     True after Ctrl-C or SIGTERM: the finished runs are saved, the CSV written).
     ``cluster``: a Dask scheduler address or ``local[:N]`` instead of the local
     process pool (orchestrator/experiments/sweep_cluster.py); ``cluster_error``
-    then says why the cluster stopped running it, if it did (the scheduler lost)."""
-    stream = stream or sys.stderr
+    then says why the cluster stopped running it, if it did (the scheduler lost);
+    ``store_error``, why the store stopped taking rows (a full disk).
+    The store is locked for the sweep: a second sweep on it is a StoreError
+    naming the holder, and so is a store or CSV path that cannot be written."""
+    from core.config import ConfigError
+    for j, what in ((jobs, "--jobs"), (spec.jobs, "sweep.jobs")):
+        if j is not None and (isinstance(j, bool) or not isinstance(j, int) or j < 1):
+            raise ConfigError(f"{what} must be a whole number >= 1, got {j!r}")
+    if out.endswith(".gz"):
+        raise StoreError(f"--out {out}: a compressed store is an archive, read only "
+                         f"(gunzip it to resume it)")
+    check_writable(out)
+    csv_path = csv_path or os.path.splitext(out)[0] + ".csv"
+    check_writable(csv_path, "--csv")
+    lock = lock_store(out)
+    try:
+        return _run_locked(spec, out, csv_path, jobs, quiet, stream or sys.stderr, cluster)
+    finally:
+        lock.release()
+
+
+def _run_locked(spec, out, csv_path, jobs, quiet, stream, cluster) -> dict:
     tasks = expand(spec)
     strategies = validate(tasks, this_host=cluster is None)
     existing = read_rows(out, repair=True)
@@ -216,6 +237,7 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
     failed = []
     interrupted = False
     cluster_error = None
+    store_error = None
     start = time.perf_counter()
 
     def handle(row):
@@ -249,6 +271,8 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
         interrupted = True
     except ClusterError as exc:
         cluster_error = str(exc)
+    except StoreError as exc:           # the store takes no more rows (a full disk)
+        store_error = str(exc)
     finally:
         if pool is not None:
             pool.terminate()
@@ -260,13 +284,15 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
         signal.signal(signal.SIGTERM, old_term)
     rows = [r for r in read_rows(out) if r.get("status") == "complete"]
     mine = [r for r in rows if r.get("key") in wanted]
-    csv_path = csv_path or os.path.splitext(out)[0] + ".csv"
-    write_csv(mine, csv_path)
+    try:
+        write_csv(mine, csv_path)
+    except StoreError as exc:
+        store_error = f"{store_error}; {exc}" if store_error else str(exc)
     summary = {"runs": len(tasks), "done": len({r['key'] for r in mine}),
                "ran": progress.done, "failed": len(failed), "skipped": already,
                "wall_time_s": round(time.perf_counter() - start, 2), "jsonl": out,
                "csv": csv_path, "jobs": jobs, "interrupted": interrupted,
-               "cluster": cluster, "cluster_error": cluster_error}
+               "cluster": cluster, "cluster_error": cluster_error, "store_error": store_error}
     if not quiet:
         stream.write(f"sweep: {summary['ran']} run, {summary['skipped']} skipped (done before), "
                      f"{summary['failed']} failed; {summary['done']}/{summary['runs']} in {out}; "
@@ -275,5 +301,7 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
             stream.write("sweep: interrupted; rerun the same command to resume\n")
     if cluster_error:                   # said even when quiet: the sweep did not finish
         stream.write(f"sweep: {cluster_error}\n")
+    if store_error:
+        stream.write(f"sweep: {store_error}\n")
     stream.flush()
     return summary

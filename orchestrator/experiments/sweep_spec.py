@@ -48,6 +48,11 @@ SWEEP_OPTIONS = {"reps": 1, "seed0": 1, "seeds": None, "coverage": False,
                  "coverage_cells": 40, "coverage_window_s": 500.0, "engine": "in-process",
                  "jobs": None}
 ENGINES = ("in-process", "emulator")
+# A sweep is planned in full (every run's key) before it starts: bounded so
+# that a slip (--reps 1e9, a step of 1e-9) is refused at once instead of
+# planned for minutes. The paper's campaign is 1080 runs a store.
+MAX_VALUES = 100_000        # values of one setting
+MAX_RUNS = 100_000          # runs of one sweep (points x repetitions)
 _RANGE = re.compile(r"^\s*(-?[\d.eE+-]+)\s*:\s*(-?[\d.eE+-]+)\s*(?::\s*(-?[\d.eE+-]+)\s*)?$")
 
 
@@ -84,10 +89,19 @@ def _literal(text: str):
 
 def frange(start: float, stop: float, step: float) -> list:
     """start, start+step, ... up to stop inclusive (rounded to 10 digits)."""
+    if not all(math.isfinite(v) for v in (start, stop, step)):
+        raise ConfigError(f"bad range {start}:{stop}:{step}")
     if step == 0 or (stop - start) / step < 0:
         raise ConfigError(f"bad range {start}:{stop}:{step}")
     n = int(math.floor((stop - start) / step + 1e-9))
+    _check_count(n + 1, f"{start}:{stop}:{step}")
     return [round(start + i * step, 10) for i in range(n + 1)]
+
+
+def _check_count(n: int, what: str) -> None:
+    if n > MAX_VALUES:
+        raise ConfigError(f"the range {what} has {n} values, more than a sweep takes "
+                          f"({MAX_VALUES}; docs/sweeps.md)")
 
 
 def _coerce(key: str, value):
@@ -116,7 +130,9 @@ def parse_values(key: str, value) -> list:
         if all(isinstance(p, int) for p in parts):
             if parts[2] == 0:
                 raise ConfigError(f"{key!r}: bad range {value!r}")
-            items = list(range(parts[0], parts[1] + (1 if parts[2] > 0 else -1), parts[2]))
+            r = range(parts[0], parts[1] + (1 if parts[2] > 0 else -1), parts[2])
+            _check_count(len(r), value)
+            items = list(r)
         else:
             items = frange(*map(float, parts))
         if not items:
@@ -219,12 +235,28 @@ def load_spec(path: Optional[str] = None, overrides: Optional[dict] = None,
     if opts["engine"] not in ENGINES:
         raise ConfigError(f"engine must be one of {', '.join(ENGINES)}, got {opts['engine']!r}")
     if opts["seeds"] is not None:
-        opts["seeds"] = [int(s) for s in parse_values("seed", opts["seeds"])]
+        seeds = parse_values("seed", opts["seeds"])
+        bad = [v for v in seeds if isinstance(v, bool) or not isinstance(v, int) or v < 0]
+        if bad:
+            raise ConfigError(f"seeds must be whole numbers >= 0 (e.g. 1,2,3 or 1:20), "
+                              f"got {bad[0]!r}")
+        opts["seeds"] = seeds
+    for k, low in (("reps", 1), ("seed0", 0), ("coverage_cells", 2)):
+        v = opts[k]
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ConfigError(f"{k} must be a whole number >= {low}, got {v!r}")
+    w = opts["coverage_window_s"]
+    if isinstance(w, bool) or not isinstance(w, (int, float)) or not (0 < w < math.inf):
+        raise ConfigError(f"coverage_window_s must be a number of seconds > 0, got {w!r}")
     if "seed" in settings:
         raise ConfigError("'seed' is set per run from 'seed0' and the repetition; "
                           "use --seed0/--reps or --seeds (sweep.seeds) instead")
-    if int(opts["reps"]) < 1:
-        raise ConfigError(f"reps must be >= 1, got {opts['reps']}")
+    n_reps = len(opts["seeds"]) if opts["seeds"] is not None else opts["reps"]
+    runs = n_reps * math.prod(len(v) for v in settings.values())
+    if runs > MAX_RUNS:
+        raise ConfigError(f"the sweep has {runs} runs ({n_reps} repetitions of "
+                          f"{runs // n_reps} points), more than a sweep takes ({MAX_RUNS}; "
+                          f"split it into several stores: docs/sweeps.md)")
     spec = SweepSpec(settings=settings, reps=int(opts["reps"]), seed0=int(opts["seed0"]),
                      seeds=opts["seeds"], coverage=bool(opts["coverage"]),
                      coverage_cells=int(opts["coverage_cells"]),

@@ -7,7 +7,7 @@ import os
 import platform
 import socket
 
-from core.config import to_dict
+from core.config import ConfigError, to_dict
 from core.strategies import safe_name
 
 REQUIRED_KEYS = ("strategy", "black", "robots", "seed", "decision", "correct",
@@ -61,9 +61,9 @@ def write_json(path: str, data: dict) -> str:
         raise OutputError(f"cannot write {path} ({exc.strerror})") from None
     return path
 
-class OutputError(Exception):
-    """A result or store that cannot be written where it was asked to go
-    (disk full, a read-only place): said in one line, exit 2."""
+class OutputError(ConfigError):
+    """A result or store that cannot be written (or read) where it was asked
+    to be (a full disk, a read-only place, a corrupt store): one line, exit 2."""
 
 
 def check_name(name: str, what: str = "--name") -> str:
@@ -71,7 +71,6 @@ def check_name(name: str, what: str = "--name") -> str:
     run writes outside its results directory."""
     if (not name or name in (".", "..") or "/" in name or "\0" in name
             or (os.sep != "/" and os.sep in name)):
-        from core.config import ConfigError
         raise ConfigError(f"{what} {name!r}: a run name is a file name inside --out "
                           f"(no '/', not '.' or '..')")
     return name
@@ -97,6 +96,9 @@ class RunClaim:
                 lock.acquire()
             except LockHeld:
                 continue
+            except OSError as exc:          # a read-only or full results directory
+                raise OutputError(f"--out {out_dir}: cannot write in it "
+                                  f"({exc.strerror})") from None
             if any(os.path.lexists(os.path.join(out_dir, cand + s)) for s in OUTPUT_SUFFIXES):
                 lock.release()
                 continue
