@@ -157,3 +157,114 @@ def test_the_papers_arena_holds_the_bound_quickly():
     assert n == 1103
     for seed in range(5):
         assert len(place_robots(n, 8.0, 0.085, np.random.default_rng(seed))) == n
+
+
+# Issue 26: the inputs that ended in a traceback with exit 1. Each runs in a
+# directory holding: afile (a file), adir/ (a directory), bad8.toml (not
+# UTF-8), result.json (a run's result), garbage.jsonl (not a store), and
+# rofs/ (read-only: a read-only tmpfs when we may mount one, else mode 555).
+# id: (argv, what the one-line message must name)
+MORE = {
+    "sweep --out a directory": (["sweep", "--strategy", "swarm", "--out", "adir"],
+                                ["--out adir", "is a directory"]),
+    "sweep --out read-only": (["sweep", "--strategy", "swarm", "--out", "rofs/s.jsonl"],
+                              ["--out rofs/s.jsonl", "cannot write"]),
+    "sweep --csv a directory": (["sweep", "--strategy", "swarm", "--csv", "adir"],
+                                ["--csv adir", "is a directory"]),
+    "sweep --out .gz": (["sweep", "--strategy", "swarm", "--out", "s.jsonl.gz"],
+                        ["s.jsonl.gz", "read only"]),
+    "sweep --seeds x": (["sweep", "--strategy", "swarm", "--seeds", "x"], ["seeds", "'x'"]),
+    "sweep --seeds -1": (["sweep", "--strategy", "swarm", "--seeds", "-1"], ["seeds", "-1"]),
+    "sweep --jobs 0": (["sweep", "--strategy", "swarm", "--jobs", "0"], ["--jobs", "0"]),
+    "sweep --jobs -3": (["sweep", "--strategy", "swarm", "--jobs", "-3"], ["--jobs", "-3"]),
+    "sweep --reps 1e9": (["sweep", "--strategy", "swarm", "--reps", "1000000000"],
+                         ["1000000000 runs", "100000"]),
+    "sweep 1e9 black values": (["sweep", "--strategy", "swarm", "--black", "0:1:1e-9"],
+                               ["1000000000 values", "100000"]),
+    "sweep 1e12 int values": (["sweep", "--set", "robots=1:1000000000000"],
+                              ["1000000000000 values"]),
+    "sweep product over the limit": (["sweep", "--black", "0.3:0.5:0.001", "--robots",
+                                      "10:400", "--reps", "2"], ["runs", "100000"]),
+    "sweep range with nan": (["sweep", "--black", "0:nan:0.1"], ["'black'", "0:nan:0.1"]),
+    "sweep --coverage-cells 0": (["sweep", "--coverage", "--coverage-cells", "0"],
+                                 ["coverage_cells", "0"]),
+    "sweep --coverage-window -1": (["sweep", "--coverage", "--coverage-window", "-1"],
+                                   ["coverage_window_s", "-1"]),
+    "sweep spec not UTF-8": (["sweep", "bad8.toml"], ["bad8.toml", "UTF-8"]),
+    "sweep on a garbage store": (["sweep", "--strategy", "swarm", "--robots", "10",
+                                  "--max-time", "2", "--out", "garbage.jsonl"],
+                                 ["garbage.jsonl line 2", "not a result row"]),
+    "simulate config not UTF-8": (["simulate", "--config", "bad8.toml"], ["bad8.toml", "UTF-8"]),
+    "simulate scenario not UTF-8": (["simulate", "--scenario", "bad8.toml"],
+                                    ["bad8.toml", "UTF-8"]),
+    "simulate --name ../x": (["simulate", "--name", "../x"], ["--name '../x'"]),
+    "simulate --name a/b": (["simulate", "--name", "a/b"], ["--name 'a/b'"]),
+    "simulate --name ..": (["simulate", "--name", ".."], ["--name '..'"]),
+    "simulate --rrd in a missing directory": (["simulate", "--rrd", "nowhere/deeper/x.rrd"],
+                                              ["--rrd nowhere/deeper/x.rrd", "no such directory"]),
+    "simulate --rrd a directory": (["simulate", "--rrd", "adir"], ["--rrd adir", "directory"]),
+    "simulate --rrd read-only": (["simulate", "--rrd", "rofs/x.rrd"], ["--rrd rofs/x.rrd"]),
+    "simulate --out read-only": (["simulate", "--out", "rofs"], ["--out rofs", "cannot"]),
+    "simulate --rerun-connect garbage": (["simulate", "--rerun-connect", "garbage"],
+                                         ["--rerun-connect 'garbage'"]),
+    "run --connect garbage!!": (["run", "--connect", "garbage!!"], ["--connect 'garbage!!'"]),
+    "run --log-dir a file": (["run", "--log-dir", "afile"], ["--log-dir afile", "file"]),
+    "report on a directory": (["report", "adir", "--out", "rep"], ["adir", "is a directory"]),
+    "report on a result JSON": (["report", "result.json", "--out", "rep"],
+                                ["result.json", "result JSON, not a sweep store"]),
+    "report on a garbage store": (["report", "garbage.jsonl", "--out", "rep"],
+                                  ["garbage.jsonl line 2"]),
+    "report --out a file": (["report", "good.jsonl", "--out", "afile"], ["afile"]),
+}
+
+
+@pytest.fixture
+def bad_inputs_dir(tmp_path):
+    """The directory MORE's inputs name (see there)."""
+    import json
+    (tmp_path / "afile").write_text("")
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "bad8.toml").write_bytes(b"robots = 10\n# \xff\xfe\n")
+    (tmp_path / "result.json").write_text(json.dumps({"strategy": "swarm", "seed": 1},
+                                                     indent=1))
+    good = {"key": "k", "status": "complete", "strategy": "swarm", "black": 0.44,
+            "robots": 10, "seed": 1, "decision": 1, "correct": True, "decision_time_s": 5.0,
+            "dm_robots_steady": 10, "sim_time_s": 5.0, "wall_time_s": 0.1, "trace_sha256": "x",
+            "config": {"max_time": 10.0}, "point": {}, "axes": {}}
+    (tmp_path / "good.jsonl").write_text(json.dumps(good) + "\n")
+    (tmp_path / "garbage.jsonl").write_text(json.dumps(good) + "\nnot json at all\n"
+                                            + json.dumps(dict(good, key="k2")) + "\n")
+    ro = tmp_path / "rofs"
+    ro.mkdir()
+    mounted = os.geteuid() == 0 and subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=64k,ro", "tmpfs", str(ro)],
+        capture_output=True).returncode == 0
+    if not mounted:
+        ro.chmod(0o555)     # read-only for anyone but root
+    yield tmp_path
+    if mounted:
+        subprocess.run(["umount", str(ro)], check=True)
+    else:
+        ro.chmod(0o755)
+
+
+@pytest.mark.parametrize("case", list(MORE), ids=list(MORE))
+def test_more_bad_input_is_one_line_exit_2(bad_inputs_dir, monkeypatch, capsys, case):
+    argv, named = MORE[case]
+    monkeypatch.chdir(bad_inputs_dir)
+    if argv[0] in ("sweep", "simulate", "run"):
+        argv = argv + ["--quiet"]
+    if argv[0] == "sweep" and "--out" not in argv:
+        argv = argv + ["--out", "s.jsonl"]
+    if argv[0] in ("simulate", "run") and "--out" not in argv:
+        argv = argv + ["--out", "results"]
+    before = sorted(os.listdir(bad_inputs_dir))
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    for text in named:
+        assert text in err, f"{text!r} not in {err!r}"
+    # nothing written outside --out, nothing started: the directory as it was
+    # (a sweep's store is made only once it is checked)
+    assert sorted(os.listdir(bad_inputs_dir)) == before
+    assert not os.path.exists(bad_inputs_dir.parent / "x.json")

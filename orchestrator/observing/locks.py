@@ -48,8 +48,13 @@ class FileLock:
             if not same:         # the holder before us removed it: take the new one
                 os.close(fd)
                 continue
-            os.ftruncate(fd, 0)
-            os.write(fd, _who().encode())
+            try:
+                os.ftruncate(fd, 0)
+                os.write(fd, _who().encode())
+            except OSError:          # a full disk: no lock, and no sidecar left
+                os.unlink(self.path)
+                os.close(fd)
+                raise
             self.fd = fd
             return self
         raise LockHeld(self.path, "a process that keeps replacing it")
