@@ -53,6 +53,7 @@ def run_cli(*argv, cwd):
                           timeout=600)
 
 
+@pytest.mark.slow          # ~10 s: real runs
 def test_a_recording_that_fills_the_disk_stops_whole_and_the_result_is_written(
         small_disk, tmp_path):
     (tmp_path / "slow.toml").write_text(SLOW_DECISION)
@@ -130,6 +131,7 @@ def test_a_sweep_store_on_a_full_disk_keeps_whole_lines_and_says_so(small_disk, 
     assert leftovers(small_disk) == []
 
 
+@pytest.mark.slow          # ~10 s: real runs
 def test_two_runs_of_one_name_each_get_their_own_files(tmp_path):
     """Two runs at once and a third after, all named ``same`` in one --out:
     three result files and three valid recordings, the renames said."""
@@ -174,6 +176,7 @@ def test_a_second_sweep_on_a_locked_store_is_refused_naming_the_holder(tmp_path,
     assert len(read_rows(out)) == 2 and not os.path.exists(out + ".lock")
 
 
+@pytest.mark.slow          # ~10 s: real runs
 def test_two_sweeps_at_once_on_one_store_do_not_double_rows(tmp_path):
     out = str(tmp_path / "s.jsonl")
     args = [SUBCDM, "sweep", "--strategy", "swarm,leader", "--robots", "30", "--max-time",
