@@ -11,7 +11,7 @@ import time
 
 from core import protocol as P
 from core.config import ConfigError, build
-from orchestrator.cli.run_flags import (add_run_flags, config_from_args, make_out_dir,
+from orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
                                         progress_line, recording_options, save_result)
 from orchestrator.observing import rerun_log as recorder
 
@@ -31,9 +31,36 @@ def check_flags(args):
         raise ConfigError("--external-agents/--external-world need --connect "
                           "tcp/HOST:7447, a router the other processes can reach (the embedded "
                           "one listens on a random loopback port)")
+    if args.connect:
+        check_endpoint(args.connect)
+    if args.log_dir:
+        check_log_dir(args.log_dir)
     if args.insecure and args.connect:
         raise ConfigError("--insecure is for the embedded router; an external router's "
                           "access control is its own config (deploy/zenoh/router.json5)")
+
+
+def check_endpoint(connect: str) -> None:
+    """``--connect`` as Zenoh reads it (a malformed one was a ZError traceback)."""
+    import json
+    import zenoh
+    try:
+        zenoh.Config().insert_json5("connect/endpoints", json.dumps([connect]))
+    except Exception:         # zenoh.ZError: the endpoint's form
+        raise ConfigError(f"--connect {connect!r}: not a Zenoh endpoint "
+                          f"(<protocol>/<address>, e.g. tcp/HOST:7447)") from None
+
+
+def check_log_dir(path: str) -> None:
+    """``--log-dir``: a directory (made if missing) that takes files."""
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ConfigError(f"--log-dir {path}: is a file, not a directory")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--log-dir {path}: cannot create it ({exc.strerror})") from None
+    if not os.access(path, os.W_OK):
+        raise ConfigError(f"--log-dir {path}: cannot write in it")
 
 
 def emulator_config(args):
@@ -53,15 +80,13 @@ def emulator_config(args):
 
 def cmd_run(args) -> int:
     from orchestrator.deployment.external import make_emulator
-    from orchestrator.observing.results import run_name
     check_flags(args)
     cfg = emulator_config(args)
     if not args.external_agents:
         from orchestrator.running.processes import check_room_for_robots
         check_room_for_robots(cfg.robots, embedded_router=not args.connect)
-    name = args.name or run_name(cfg)
-    make_out_dir(args.out)
-    trace = os.path.join(args.out, f"{name}.trace.jsonl") if args.trace else None
+    outputs = Outputs(args, cfg, "run")      # the name claimed, the result's room reserved
+    name, trace = outputs.name, outputs.trace
     if args.insecure:
         print(INSECURE_WARNING, file=sys.stderr)
 
@@ -84,19 +109,24 @@ def cmd_run(args) -> int:
     old = {sig: signal.signal(sig, lambda *_: stop.set())
            for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        recording = recorder.open_recording(recording_options(args, name), cfg, "emulator")
-        em = make_emulator(cfg, connect=args.connect, run_id=args.run_id,
-                           external_agents=args.external_agents,
-                           external_world=args.external_world,
-                           secure=not args.insecure, progress=None if args.quiet else progress,
-                           log_dir=args.log_dir, trace_path=trace,
-                           observers=recorder.observers_of(recording), stop=stop)
         try:
-            result = em.run()
-        except ConfigError:          # e.g. --connect's router unreachable: nothing ran
-            discard_recording(recording)
+            recording = recorder.open_recording(recording_options(args, name), cfg, "emulator")
+            em = make_emulator(cfg, connect=args.connect, run_id=args.run_id,
+                               external_agents=args.external_agents,
+                               external_world=args.external_world,
+                               secure=not args.insecure,
+                               progress=None if args.quiet else progress,
+                               log_dir=args.log_dir, trace_path=trace,
+                               observers=recorder.observers_of(recording), stop=stop)
+            try:
+                result = em.run()
+            except ConfigError:      # e.g. --connect's router unreachable: nothing ran
+                discard_recording(recording)
+                raise
+        except BaseException:
+            outputs.abandon()
             raise
-        save_result(result, name, args.out, recording, serve=False)
+        disk_problem = save_result(result, outputs, recording, "run", serve=False)
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
@@ -104,6 +134,8 @@ def cmd_run(args) -> int:
     if result["status"] == "failed":
         print(f"subcdm run: {result.get('error')}", file=sys.stderr)
         return 1
+    if disk_problem:
+        return 2                     # a full disk: said on stderr, the result kept if it could be
     return 130 if result["status"] == "interrupted" or stop.is_set() else 0
 
 
