@@ -36,10 +36,21 @@ AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1), rx: (handover: app), tx: (han
 # A router admits at most this many client sessions ($SUBCDM_ROUTER_MAX_SESSIONS):
 # Zenoh's default (transport/unicast/max_sessions 1000) refuses the 1001st
 # client at the handshake, and a client that retries forever (connect timeout
-# -1) then waits in silence. Handshakes in flight at once (accept_pending,
-# Zenoh's default 100): a run forks all its robots within seconds.
+# -1) then waits in silence.
 DEFAULT_ROUTER_MAX_SESSIONS = 4096
-ROUTER_ACCEPT_PENDING = 1024
+# What a client that never authenticates can hold (issue 26): a TCP link is
+# "pending" from accept to the end of its handshake, and once accept_pending
+# links are pending Zenoh closes every new link at once, a robot's included
+# (zenoh-transport 1.10 unicast/manager.rs handle_new_link_unicast); a pending
+# link is dropped after accept_timeout. Measured (tests/test_faults.py
+# test_idle_connections_*): with Zenoh's 10 s and our former 1024, 1,100 idle
+# sockets held from the run's start kept the crash scenario's 5 respawned
+# robots out for 12 s, past their return deadline. 8192 pending links cost the
+# router ~8192 descriptors (it raises its limit to the hard one, below) and a
+# few KB each; 5 s is 100x a handshake on loopback, and a client whose
+# handshake is cut off retries. Zenoh 1.10 has no per-source limit.
+ROUTER_ACCEPT_PENDING = 8192
+ROUTER_ACCEPT_TIMEOUT_MS = 5000
 
 
 def router_max_sessions() -> int:
@@ -57,8 +68,8 @@ def router_max_sessions() -> int:
 
 def router_limits() -> dict:
     """The unicast limits every router built here gets (zenoh transport/unicast)."""
-    n = router_max_sessions()
-    return {"max_sessions": n, "accept_pending": min(n, ROUTER_ACCEPT_PENDING)}
+    return {"max_sessions": router_max_sessions(), "accept_pending": ROUTER_ACCEPT_PENDING,
+            "accept_timeout": ROUTER_ACCEPT_TIMEOUT_MS}
 
 
 def raise_open_files(need=None) -> tuple:

@@ -29,13 +29,15 @@ def test_robot_sessions_have_no_shared_memory_and_routers_room_for_4096():
     assert robot.get_json("transport/shared_memory/enabled") == "false"
     router = make_config("router", listen=["tcp/127.0.0.1:0"])
     assert router.get_json("transport/unicast/max_sessions") == "4096"
-    assert router.get_json("transport/unicast/accept_pending") == "1024"
+    assert router.get_json("transport/unicast/accept_pending") == "8192"
+    assert router.get_json("transport/unicast/accept_timeout") == "5000"
 
 
 def test_the_deploy_router_config_has_the_same_session_limits():
     from orchestrator.deployment import acl
     unicast = acl.router_config(100)["transport"]["unicast"]
-    assert unicast == {"max_sessions": 4096, "accept_pending": 1024}
+    assert unicast == {"max_sessions": 4096, "accept_pending": 8192,
+                       "accept_timeout": 5000}
 
 
 def test_a_router_raises_its_open_file_limit_or_names_it():

@@ -29,6 +29,7 @@ from core import protocol as P
 from core.node_control import Control, Counters
 from core.node_main import node_parser, parse_conf, serve, undeclare_all
 from core.run_plan import RunPlan
+from core.faults import is_down
 from core.zenoh_session import blocking_publisher
 from world.rangegate import RangeGate
 
@@ -39,15 +40,26 @@ class Membership:
     kill -9). A robot
     returning from a scheduled absence (a respawn) is waited for, up to the
     deadline, until its liveliness token (declared after its subscribers)
-    is back; the lock is the node's condition variable."""
+    is back; the lock is the node's condition variable.
 
-    def __init__(self, n: int, cond: threading.Condition):
+    The one authority on "is a robot lost" (issue 26): every robot the gate
+    stops expecting out of the fault schedule is a record in ``reports``
+    (id, tick, reason; ``returning``: it missed a scheduled return, so the
+    run no longer follows its plan), which the gate sends the orchestrator
+    (status ``lost``); the orchestrator keeps no rule of its own."""
+
+    def __init__(self, n: int, cond: threading.Condition, schedule=None):
         self.n, self.cond = n, cond
+        self.schedule = schedule or {}     # robot -> [(from, to)] (core/faults.py)
         self.down = frozenset()   # the robots down at self.tick
         self.alive = set()
         self.gone = set()
-        self.lost = []
+        self.lost = []            # every robot seen leave (liveliness), for the final status
+        self.reports = []         # robots no longer expected out of the schedule, to send
         self.tick = 0
+
+    def _scheduled_down(self, rid: int, ticks) -> bool:
+        return any(is_down(self.schedule, rid, t) for t in ticks)
 
     def on_alive(self, sample):
         try:
@@ -62,6 +74,12 @@ class Membership:
                 self.lost.append({"id": rid, "tick": int(self.tick), "time": time.time()})
                 if rid not in self.down:
                     self.gone.add(rid)
+                # down by the schedule at this tick or the next (a crash's
+                # SIGKILL may land while this tick is still being prepared): no loss
+                if not self._scheduled_down(rid, (int(self.tick), int(self.tick) + 1)):
+                    self.reports.append({"id": rid, "tick": int(self.tick), "returning": False,
+                                         "reason": "its Zenoh link ended out of the fault "
+                                                   "schedule"})
             else:
                 self.alive.add(rid)
                 self.gone.discard(rid)
@@ -77,10 +95,25 @@ class Membership:
             if left <= 0:
                 break
             self.cond.wait(left)
+        if stop():
+            return frozenset(r for r in want if r in self.alive)
         for r in want:
             if r not in self.alive:
                 self.gone.add(r)
+                returning = tick > 0 and self._scheduled_down(r, (tick - 1,))
+                self.reports.append({
+                    "id": r, "tick": tick, "returning": returning,
+                    "reason": (f"not back within {deadline_s:g} s of its scheduled return at "
+                               f"tick {tick} (no liveliness token: its process never reached "
+                               f"the router)") if returning else
+                              f"no liveliness token at tick {tick} within the {deadline_s:g} s "
+                              f"deadline"})
         return frozenset(r for r in want if r in self.alive)
+
+    def take_reports(self) -> list:
+        with self.cond:
+            reports, self.reports = self.reports, []
+        return reports
 
 
 class GateNode:
@@ -95,7 +128,7 @@ class GateNode:
         self.counters = Counters()
         self.cond = threading.Condition()
         self.control = Control(run, self.counters, self.cond)
-        self.members = Membership(self.n, self.cond)
+        self.members = Membership(self.n, self.cond, self.plan.down)
         self.frames = {}          # tick -> frame message (the world sends one per tick)
         self.tick = -1            # the tick whose outputs are collected
         self.expected = frozenset()
@@ -179,6 +212,7 @@ class GateNode:
                 expected = self.members.expected(tick, frame["down"], deadline_s,
                                                  lambda: self._stopped(stop, tick))
                 self.tick, self.expected, self.outs = tick, expected, {}
+            self._send_reports()
             if realtime:       # the tick's slot starts on the wall clock
                 delay = t0 + tick * period - time.monotonic()
                 if delay > 0:
@@ -203,6 +237,7 @@ class GateNode:
             self.gate.send(tick, poses, tx, frozenset(self.ids) - expected)
             inboxes = self.gate.deliver(tick + 1)     # while the world steps physics
             tick += 1
+        self._send_reports()
         self.status_pub.put(P.encode("status", self.run, tick, kind="gate", status="finished",
                                      dropped=self.counters.dropped, late=self.counters.late,
                                      lost=self.members.lost))
@@ -211,6 +246,14 @@ class GateNode:
             # robots still talk through it (ctl stop, the robots' reports)
             # until the orchestrator ends the run's processes (SIGTERM)
             stop.wait()
+
+    def _send_reports(self):
+        """The robots no longer expected, to the orchestrator (from this
+        thread: a Zenoh callback that holds the lock does not publish)."""
+        for item in self.members.take_reports():
+            self.status_pub.put(P.encode("status", self.run, item["tick"], kind="gate",
+                                         status="lost", id=item["id"], reason=item["reason"],
+                                         returning=item["returning"]))
 
     def _send_inputs(self, tick, frame, expected, inboxes):
         g, near = frame["g"], dict((k, row) for k, row in frame["p"])

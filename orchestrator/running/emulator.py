@@ -24,7 +24,6 @@ from core import protocol as P
 from core.messages import Telemetry
 from core.zenoh_session import (AGENT_ZENOH_RUNTIME, blocking_publisher, open_router,
                                 open_session)
-from core.faults import is_down
 from core.run_plan import RunPlan
 from core.strategies import import_root, safe_name
 from orchestrator.running.credentials import RunCredentials, child_env
@@ -83,8 +82,9 @@ class Emulator:
         self.states = queue.Queue()
         self.statuses = {}
         self.alive = {"world": set(), "gate": set(), "agent": set()}
-        self.lost = []             # robots seen gone mid-run: {"id", "tick", "exit_code"}
+        self.lost = []             # robots the gate stopped expecting: {"id", "tick", "reason", "exit_code"}
         self._noticed = []         # events seen by Zenoh's threads, for the main loop
+        self._plan_broken = None   # why the run no longer follows its plan (a missed return)
         self._late = frozenset()   # robots late in the last state seen
         self.stopping = False      # set once the run is over: agents leaving are not lost
         self.stop_time = None      # wall clock (time.time) when it was set
@@ -146,9 +146,39 @@ class Emulator:
 
     def _on_status(self, sample):
         msg = P.receive(sample, "status", self.run_id, self._drop)
-        if msg is not None:
-            with self.lock:
-                self.statuses[msg["kind"]] = msg
+        if msg is None:
+            return
+        if msg["status"] == "lost":
+            self._on_gate_lost(msg)
+            return
+        with self.lock:
+            self.statuses[msg["kind"]] = msg
+
+    def _on_gate_lost(self, msg):
+        """The gate (the one authority on who a tick expects, world/gate_node.py
+        Membership) no longer expects a robot, out of the fault schedule: a
+        lost robot, with the gate's reason. One that missed a scheduled
+        return (a respawn that never reached the router) means the run no
+        longer follows its plan: the main loop ends it as failed."""
+        rid, tick = msg.get("id"), msg.get("tick")
+        if (msg["kind"] != "gate" or type(rid) is not int or not 0 <= rid < self.cfg.robots
+                or type(tick) is not int or not isinstance(msg.get("reason"), str)):
+            self._drop("a malformed lost report")
+            return
+        with self.lock:
+            if self.stopping:
+                return
+            item = {"id": rid, "tick": max(tick, 0), "seen_at": time.time(),
+                    "reason": msg["reason"]}
+            back = [life for r, life in self.plan.respawn_at.get(tick, ()) if r == rid]
+            if msg.get("returning") is True:
+                what = f"respawned (life {back[0]})" if back else "resumed"
+                item["reason"] = f"{what}, {msg['reason']}"
+                if self._plan_broken is None:
+                    self._plan_broken = f"robot {rid} did not rejoin: {item['reason']}"
+            self.lost.append(item)
+            # an event of the run, logged by the main loop in tick order
+            self._noticed.append(f"robot {rid} lost ({item['reason']})")
 
     def _on_agent_status(self, sample):
         """A robot process's report at the end: how many messages it dropped."""
@@ -172,20 +202,10 @@ class Emulator:
         valid = ({str(r) for r in range(self.cfg.robots)} if kind == "agent" else {"0"})
         if ident not in valid:
             return
-        gone = sample.kind == sample.kind.DELETE
         with self.lock:
-            if gone:
+            # who is lost is the gate's to say (_on_gate_lost): here only who is alive
+            if sample.kind == sample.kind.DELETE:
                 self.alive[kind].discard(ident)
-                # a robot that is down by the schedule (frozen or crashed on
-                # purpose) is not lost; a link drop it causes is expected
-                if kind == "agent" and not self.stopping and not any(
-                        is_down(self.down_schedule, int(ident), t)
-                        for t in (self.tick, self.tick + 1)):
-                    self.lost.append({"id": int(ident), "tick": max(self.tick, 0),
-                                      "seen_at": time.time()})
-                    # an event of the run, logged by the main loop in tick order
-                    self._noticed.append(f"robot {ident} lost (its Zenoh link ended, out of "
-                                         f"the fault schedule)")
             else:
                 self.alive[kind].add(ident)
 
@@ -381,6 +401,14 @@ class Emulator:
                 self.timings["spawn_to_first_tick_s"] = round(now - self._t_spawn, 3)
             self._observe(msg)
             next_tick = ticks = tick + 1
+            if self._plan_broken is not None:
+                # a robot the plan has back (a respawn) is missing: every tick
+                # from here would differ from the plan's, and say "complete"
+                with self.lock:
+                    noticed, self._noticed = self._noticed, []
+                for text in noticed:
+                    self.event(tick, text)
+                raise EmulatorError(self._plan_broken)
             if self.monitor.done:
                 self.event(tick, "decision reached")
                 break
