@@ -12,6 +12,7 @@ import pytest
 
 from core.config import build, load
 from core.faults import fault_schedule
+from core.run_plan import RunPlan
 from orchestrator.running.emulator import Emulator
 from orchestrator.running.fault_injection import RESUME_EARLY_TICKS, FaultInjector
 from orchestrator.running.processes import ProcessGroup
@@ -172,3 +173,98 @@ def test_a_fault_outside_the_schedule_is_an_event():
             "(no output by the deadline)"]
     lost = [e["tick"] for e in result["events"] if f"robot {victim} lost" in e["text"]]
     assert late and lost and late[0] <= lost[0], result["events"]
+
+
+# -- respawns that do not rejoin; idle connections on the router (issue 26, High 1) -----
+def _crash_cfg(seed=5, crash_at_s=10.0, max_time=20.0):
+    """The ``crash`` scenario (5 robots SIGKILLed, respawned 5 s later) on
+    the tests' usual 20 robots, crashing at ``crash_at_s`` to keep it short."""
+    from conftest import cfg_for
+    from orchestrator.experiments.scenarios import apply_scenario
+    cfg = apply_scenario(cfg_for(robots=20, seed=seed, max_time=max_time), "crash")
+    return build({"faults": {"crash_at_s": crash_at_s}}, base=cfg)
+
+
+def test_a_respawn_that_never_rejoins_fails_the_run_and_names_the_robot():
+    """The crash scenario's respawned robot is killed again before its return
+    tick (a real SIGKILL: its process never rejoins): the run is not
+    "complete"; it fails at the return tick, the robot is lost with the
+    reason, and an event says so. (Before issue 26 the gate dropped such a
+    robot in silence and the run ended "complete" with a different trace.)"""
+    cfg = _crash_cfg()
+    [victim, *_] = sorted(rid for rid, _, _ in RunPlan.of(cfg).crashes)
+    [(crash, back)] = [(c, b) for rid, c, b in RunPlan.of(cfg).crashes if rid == victim]
+    em = Emulator(cfg)
+    first = {}
+
+    def kill_the_respawn(tick, poses, telemetry, monitor):
+        # the respawn is forked at tick crash - 1; kill that new process
+        if crash <= tick < back and "pid" not in first:
+            pid = em.agent_pid(victim)
+            os.kill(pid, signal.SIGKILL)
+            first["pid"] = pid
+    em.observers.append(kill_the_respawn)
+    result = em.run()
+    assert "pid" in first
+    assert result["status"] == "failed", result.get("error")
+    assert result["error"].startswith(f"robot {victim} did not rejoin: respawned (life 1)")
+    assert f"scheduled return at tick {back}" in result["error"]
+    lost = [x for x in result["lost_robots"] if x["id"] == victim]
+    assert lost and lost[0]["tick"] == back and "respawned" in lost[0]["reason"]
+    assert any(e["text"].startswith(f"robot {victim} lost (respawned") for e in result["events"])
+    assert result["ticks"] <= back + 2          # it ended there, not at max_ticks
+    assert result["ticks"] < cfg.max_ticks
+    others = {rid for rid, _, _ in RunPlan.of(cfg).crashes} - {victim}
+    assert not {x["id"] for x in result["lost_robots"]} & others, "the others rejoined"
+
+
+def _idle_connections(em, n, box):
+    """An observer: at tick 5 a helper process opens ``n`` idle TCP
+    connections to the run's router and keeps them open (reopening any the
+    router closes) until the run ends."""
+    import subprocess
+    import sys
+
+    def hold(tick, poses, telemetry, monitor):
+        if tick == 5 and "proc" not in box:
+            host, port = em.endpoint.split("/", 1)[1].rsplit(":", 1)
+            here = os.path.dirname(os.path.abspath(__file__))
+            box["proc"] = subprocess.Popen(
+                [sys.executable, os.path.join(here, "idle_clients.py"), host, port, str(n)],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            box["held"] = box["proc"].stdout.readline().split()
+            gate = em.procs.pid("gate")         # the router's process (router = "gate")
+            box["router_fds"] = len(os.listdir(f"/proc/{gate}/fd"))
+            with open(f"/proc/{gate}/status") as fh:
+                box["router_rss_kb"] = next(int(line.split()[1]) for line in fh
+                                            if line.startswith("VmRSS:"))
+    return hold
+
+
+@pytest.mark.slow          # two 20-robot runs and 2,000 sockets
+def test_2000_idle_connections_do_not_change_a_crash_run():
+    """2,000 TCP connections that never handshake (no credentials), held for
+    the whole run, leave the crash scenario's trace as it is: the respawned
+    robots rejoin in time. (With Zenoh's accept_pending 1024 / 10 s, 1,100
+    of them kept every new link out: the respawns rejoined 12 s late.)"""
+    from conftest import measured
+    from orchestrator.running.inprocess import InProcessEngine
+    cfg = _crash_cfg()
+    reference = InProcessEngine(cfg).run()
+    em = Emulator(cfg)
+    box = {}
+    em.observers.append(_idle_connections(em, 2000, box))
+    t0 = time.monotonic()
+    result = em.run()
+    wall = time.monotonic() - t0
+    box["proc"].stdin.close()
+    tail = box["proc"].stdout.read().split()
+    box["proc"].wait(10)
+    assert box["held"] == ["held", "2000"], box["held"]
+    assert result["status"] == "complete", result.get("error")
+    assert result["lost_robots"] == []
+    assert result["trace_sha256"] == reference["trace_sha256"]
+    assert box["router_fds"] >= 2000, "the connections reached the router"
+    measured("2000 idle connections: router fds, RSS, run wall s, reopened",
+             (box["router_fds"], f"{box['router_rss_kb'] / 1024:.0f} MB", round(wall, 1),
+              tail[1] if tail else None))

@@ -337,6 +337,8 @@ class Emulator:
             self._start()
             status, ticks = self._ticks()
             self._stop(ticks)
+            if status == "complete":
+                self._check_crashes_seen(ticks)
         except KeyboardInterrupt:
             status = "interrupted"
         except EmulatorError as exc:
@@ -421,6 +423,30 @@ class Emulator:
         end = time.monotonic() + 1.0
         while time.monotonic() < end and not self._all_reported():
             time.sleep(0.02)
+
+    def _check_crashes_seen(self, ticks: int):
+        """Every crash the plan made before a respawn the run reached must have
+        been seen by the gate (its process's liveliness ended): one it never
+        saw leave cannot be told from its respawn, and the run's robots are
+        not accounted for. Measured (issue 26): with 8,300 idle connections
+        on the router the gate saw none of the 5 kills and the run ended
+        "complete" with another trace. EmulatorError naming the robots."""
+        gate = self.statuses.get("gate", {})
+        if gate.get("status") != "finished" or not isinstance(gate.get("lost"), list):
+            return       # no final report to check against (the gate's absence fails elsewhere)
+        seen = {}
+        for item in gate["lost"]:
+            if isinstance(item, dict) and type(item.get("id")) is int:
+                seen.setdefault(item["id"], []).append(item.get("tick", -1))
+        unseen = sorted(rid for rid, c, back in self.plan.crashes
+                        if back is not None and back < ticks
+                        and not any(isinstance(t, int) and c - 1 <= t <= back
+                                    for t in seen.get(rid, ())))
+        if unseen:
+            raise EmulatorError(
+                f"the gate never saw {len(unseen)} crashed robot process(es) leave "
+                f"(robots {', '.join(map(str, unseen))}): their respawns cannot be told from "
+                f"them, so the run's robots are not accounted for (is the router overloaded?)")
 
     def _extra(self, error) -> dict:
         """The emulator's own keys of the result."""
