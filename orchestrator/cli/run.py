@@ -34,6 +34,16 @@ def check_flags(args):
                           "access control is its own config (deploy/zenoh/router.json5)")
 
 
+def robot_counts(cfg, monitor, em) -> str:
+    """The progress line's robots: up (answering), down (the world's count of
+    the last second: scheduled faults and lost robots) and lost (the gate's
+    records), not the liveliness tokens (a frozen robot keeps its token)."""
+    down = monitor.down_per_s[-1] if monitor.down_per_s else 0
+    text = f"robots up={cfg.robots - down} down={down}"
+    lost = len({x["id"] for x in em.lost})
+    return text + (f" lost={lost}" if lost else "")
+
+
 def emulator_config(args):
     """The run's Config with the emulator's own flags applied."""
     cfg = config_from_args(args)
@@ -73,7 +83,7 @@ def cmd_run(args) -> int:
         progress_line(cfg, tick, dm,
                       monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
                       tick / cfg.tick_rate / max(wall, 1e-9),
-                      f"  white(DM)={dm_share}  robots alive={len(em.alive['agent'])}")
+                      f"  white(DM)={dm_share}  {robot_counts(cfg, monitor, em)}")
 
     recording = recorder.open_recording(recording_options(args, name), cfg, "emulator")
     em = make_emulator(cfg, connect=args.connect, run_id=args.run_id,
@@ -81,7 +91,13 @@ def cmd_run(args) -> int:
                        secure=not args.insecure, progress=None if args.quiet else progress,
                        log_dir=args.log_dir, trace_path=trace,
                        observers=recorder.observers_of(recording))
-    result = em.run()
+    from orchestrator.running.emulator import RunIdInUse
+    try:
+        result = em.run()
+    except RunIdInUse as exc:            # refused before anything of the run started
+        recorder.end_recording(recording, {"status": "refused", "error": str(exc)})
+        print(f"subcdm run: {exc}", file=sys.stderr)
+        return 2
     save_result(result, name, args.out, recording)
     if result["status"] == "failed":
         print(f"subcdm run: {result.get('error')}", file=sys.stderr)

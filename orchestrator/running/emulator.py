@@ -36,6 +36,11 @@ class EmulatorError(RuntimeError):
     pass
 
 
+class RunIdInUse(EmulatorError):
+    """Another orchestrator holds this run id on the router: refused before
+    anything of this run was declared or started."""
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -117,8 +122,9 @@ class Emulator:
                                        c.dictionary if c else None,
                                        c.access_control() if c else None)
         run = self.run_id
-        self.config_payload = P.encode("config", run, 0, **self.plan.to_message())
         s = self.session
+        self.token = self._claim_run_id(s)
+        self.config_payload = P.encode("config", run, 0, **self.plan.to_message())
         self.ctl_pub = blocking_publisher(s, P.key(run, "ctl"))
         self.event_pub = blocking_publisher(s, P.key(run, "event"))
         self.handles = [
@@ -130,7 +136,37 @@ class Emulator:
             s.liveliness().declare_subscriber(P.key(run, "alive/*/*"), self._on_alive,
                                               history=True),
         ]
-        self.token = s.liveliness().declare_token(P.alive_key(run, "orchestrator"))
+
+    def _claim_run_id(self, s):
+        """Hold this run id on the router, or raise RunIdInUse naming it.
+
+        The claim is this orchestrator's liveliness token
+        ``alive/orchestrator/<nonce>``, declared first; then every
+        orchestrator token of the run is asked for (liveliness get, answered by
+        the router). Anyone else's there: refused. Two starting at once are
+        settled by the router's order: each declares before it asks, so the
+        one whose question reaches the router last sees the other's token
+        (both may see each other: both are refused, neither mixes). A router of
+        our own (embedded) is new per run, so only an external one is asked."""
+        nonce = uuid.uuid4().hex[:16]
+        token = s.liveliness().declare_token(P.alive_key(self.run_id, "orchestrator", nonce))
+        if self.router != "external":
+            return token
+        t0 = time.perf_counter()
+        others = set()
+        for reply in s.liveliness().get(P.alive_key(self.run_id, "orchestrator", "*"),
+                                        timeout=5.0):
+            if reply.ok is not None:
+                ident = str(reply.ok.key_expr).rsplit("/", 1)[-1]
+                if ident != nonce:
+                    others.add(ident)
+        self.timings["run_id_claim_s"] = round(time.perf_counter() - t0, 4)
+        if others:
+            token.undeclare()
+            raise RunIdInUse(f"run id {self.run_id!r} is in use on the router at "
+                             f"{self.endpoint} (another orchestrator holds it); "
+                             f"choose another --run-id")
+        return token
 
     def _on_config_query(self, query):
         query.reply(query.key_expr, self.config_payload)
@@ -333,6 +369,7 @@ class Emulator:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old[sig] = signal.signal(sig, lambda *_: self.stop_requested.set())
+        refused = None
         try:
             self._start()
             status, ticks = self._ticks()
@@ -341,6 +378,8 @@ class Emulator:
                 self._check_crashes_seen(ticks)
         except KeyboardInterrupt:
             status = "interrupted"
+        except RunIdInUse as exc:
+            refused = exc
         except EmulatorError as exc:
             status, error = "failed", str(exc)
         finally:
@@ -353,6 +392,8 @@ class Emulator:
             except EmulatorError:
                 pass
             self._close()
+        if refused is not None:
+            raise refused           # before anything started: no result to keep
         return self.observer.result(engine="emulator", wall_time_s=time.perf_counter() - wall0,
                                     status=status, extra=self._extra(error))
 
