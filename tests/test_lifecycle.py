@@ -233,6 +233,12 @@ def test_a_killed_orchestrator_takes_its_processes_with_it(cli):
     elapsed = stopped_within(run, 3.0, reaped=False)
     measured("kill -9 of subcdm run: every process of the run gone after, s", round(elapsed, 2))
     assert elapsed <= 3.0
+    # the run's password dictionary and router config were removed once the
+    # router had read them (issue 26): a kill -9 mid-run leaves none behind
+    import glob
+    import tempfile
+    assert run.run_id and not glob.glob(os.path.join(tempfile.gettempdir(),
+                                                     f"subcdm-{run.run_id}-*"))
 
 
 @pytest.mark.timeout(60)

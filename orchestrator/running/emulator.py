@@ -121,6 +121,11 @@ class Emulator:
             self.session = open_router([self.endpoint], lease,
                                        c.dictionary if c else None,
                                        c.access_control() if c else None)
+        if self.credentials is not None:
+            # the router (here, or the gate's: our session is open, so it is
+            # up) read its dictionary and config when it opened: remove them
+            # now, so a kill -9 of this process later leaves no password file
+            self.credentials.remove()
         run = self.run_id
         s = self.session
         self.token = self._claim_run_id(s)
@@ -428,7 +433,7 @@ class Emulator:
                 with self.lock:
                     world_gone = not self.alive["world"] or not self.alive["gate"]
                 if world_gone and time.monotonic() - last_seen > 2.0:
-                    raise EmulatorError("lost the world or range-gate process (liveliness)")
+                    raise EmulatorError(self._why_world_gone())
                 if time.monotonic() - last_seen > stall:
                     raise EmulatorError(f"no tick for {stall:.0f} s: the run stalled")
                 continue
@@ -456,6 +461,22 @@ class Emulator:
                 self.event(tick, "decision reached")
                 break
         return "complete", ticks
+
+    def _why_world_gone(self) -> str:
+        """World or gate liveliness gone: name the router if it is our link
+        to the router that ended (an external zenohd killed), not them."""
+        try:
+            routers = list(self.session.info.routers_zid())
+        except Exception:
+            routers = None
+        if routers == [] and self.router != "orchestrator":
+            where = ("the range-gate process, which hosts it" if self.router == "gate"
+                     else "an external router")
+            return (f"lost the Zenoh router at {self.endpoint} ({where}): this process's "
+                    f"link to it ended")
+        with self.lock:
+            gone = [k for k in ("world", "gate") if not self.alive[k]]
+        return f"lost the {' and '.join(gone) or 'world or gate'} process (liveliness)"
 
     def _stop(self, ticks: int):
         """ctl stop, and a second for every process's final report."""
