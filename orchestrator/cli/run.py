@@ -63,6 +63,16 @@ def check_log_dir(path: str) -> None:
         raise ConfigError(f"--log-dir {path}: cannot write in it")
 
 
+def robot_counts(cfg, monitor, em) -> str:
+    """The progress line's robots: up (answering), down (the world's count of
+    the last second: scheduled faults and lost robots) and lost (the gate's
+    records), not the liveliness tokens (a frozen robot keeps its token)."""
+    down = monitor.down_per_s[-1] if monitor.down_per_s else 0
+    text = f"robots up={cfg.robots - down} down={down}"
+    lost = len({x["id"] for x in em.lost})
+    return text + (f" lost={lost}" if lost else "")
+
+
 def emulator_config(args):
     """The run's Config with the emulator's own flags applied."""
     cfg = config_from_args(args)
@@ -80,6 +90,7 @@ def emulator_config(args):
 
 def cmd_run(args) -> int:
     from orchestrator.deployment.external import make_emulator
+    from orchestrator.running.emulator import RunIdInUse
     check_flags(args)
     cfg = emulator_config(args)
     if not args.external_agents:
@@ -100,7 +111,7 @@ def cmd_run(args) -> int:
         progress_line(cfg, tick, dm,
                       monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
                       tick / cfg.tick_rate / max(wall, 1e-9),
-                      f"  white(DM)={dm_share}  robots alive={len(em.alive['agent'])}")
+                      f"  white(DM)={dm_share}  {robot_counts(cfg, monitor, em)}")
 
     # SIGINT/SIGTERM from here on stop the run (interrupted) in every phase;
     # one that comes while the result is written lets the writing finish
@@ -120,13 +131,17 @@ def cmd_run(args) -> int:
                                observers=recorder.observers_of(recording), stop=stop)
             try:
                 result = em.run()
-            except ConfigError:      # e.g. --connect's router unreachable: nothing ran
+            except (ConfigError, RunIdInUse):
+                # the router unreachable, or the run id live on it: nothing ran
                 discard_recording(recording)
                 raise
         except BaseException:
             outputs.abandon()
             raise
         disk_problem = save_result(result, outputs, recording, "run", serve=False)
+    except RunIdInUse as exc:            # refused before anything of the run started
+        print(f"subcdm run: {exc}", file=sys.stderr)
+        return 2
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)

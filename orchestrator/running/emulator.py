@@ -43,6 +43,11 @@ class ConnectError(ConfigError):
     (down, wrong address, refused credentials): bad input, nothing started."""
 
 
+class RunIdInUse(EmulatorError):
+    """Another orchestrator holds this run id on the router: refused before
+    anything of this run was declared or started."""
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -93,8 +98,9 @@ class Emulator:
         self.states = queue.Queue()
         self.statuses = {}
         self.alive = {"world": set(), "gate": set(), "agent": set()}
-        self.lost = []             # robots seen gone mid-run: {"id", "tick", "exit_code"}
+        self.lost = []             # robots the gate stopped expecting: {"id", "tick", "reason", "exit_code"}
         self._noticed = []         # events seen by Zenoh's threads, for the main loop
+        self._plan_broken = None   # why the run no longer follows its plan (a missed return)
         self._late = frozenset()   # robots late in the last state seen
         self.stopping = False      # set once the run is over: agents leaving are not lost
         self.stop_time = None      # wall clock (time.time) when it was set
@@ -140,9 +146,15 @@ class Emulator:
             self.session = open_router([self.endpoint], lease,
                                        c.dictionary if c else None,
                                        c.access_control() if c else None)
+        if self.credentials is not None:
+            # the router (here, or the gate's: our session is open, so it is
+            # up) read its dictionary and config when it opened: remove them
+            # now, so a kill -9 of this process later leaves no password file
+            self.credentials.remove()
         run = self.run_id
-        self.config_payload = P.encode("config", run, 0, **self.plan.to_message())
         s = self.session
+        self.token = self._claim_run_id(s)
+        self.config_payload = P.encode("config", run, 0, **self.plan.to_message())
         self.ctl_pub = blocking_publisher(s, P.key(run, "ctl"))
         self.event_pub = blocking_publisher(s, P.key(run, "event"))
         self.handles = [
@@ -154,7 +166,37 @@ class Emulator:
             s.liveliness().declare_subscriber(P.key(run, "alive/*/*"), self._on_alive,
                                               history=True),
         ]
-        self.token = s.liveliness().declare_token(P.alive_key(run, "orchestrator"))
+
+    def _claim_run_id(self, s):
+        """Hold this run id on the router, or raise RunIdInUse naming it.
+
+        The claim is this orchestrator's liveliness token
+        ``alive/orchestrator/<nonce>``, declared first; then every
+        orchestrator token of the run is asked for (liveliness get, answered by
+        the router). Anyone else's there: refused. Two starting at once are
+        settled by the router's order: each declares before it asks, so the
+        one whose question reaches the router last sees the other's token
+        (both may see each other: both are refused, neither mixes). A router of
+        our own (embedded) is new per run, so only an external one is asked."""
+        nonce = uuid.uuid4().hex[:16]
+        token = s.liveliness().declare_token(P.alive_key(self.run_id, "orchestrator", nonce))
+        if self.router != "external":
+            return token
+        t0 = time.perf_counter()
+        others = set()
+        for reply in s.liveliness().get(P.alive_key(self.run_id, "orchestrator", "*"),
+                                        timeout=5.0):
+            if reply.ok is not None:
+                ident = str(reply.ok.key_expr).rsplit("/", 1)[-1]
+                if ident != nonce:
+                    others.add(ident)
+        self.timings["run_id_claim_s"] = round(time.perf_counter() - t0, 4)
+        if others:
+            token.undeclare()
+            raise RunIdInUse(f"run id {self.run_id!r} is in use on the router at "
+                             f"{self.endpoint} (another orchestrator holds it); "
+                             f"choose another --run-id")
+        return token
 
     def _on_config_query(self, query):
         query.reply(query.key_expr, self.config_payload)
@@ -170,9 +212,39 @@ class Emulator:
 
     def _on_status(self, sample):
         msg = P.receive(sample, "status", self.run_id, self._drop)
-        if msg is not None:
-            with self.lock:
-                self.statuses[msg["kind"]] = msg
+        if msg is None:
+            return
+        if msg["status"] == "lost":
+            self._on_gate_lost(msg)
+            return
+        with self.lock:
+            self.statuses[msg["kind"]] = msg
+
+    def _on_gate_lost(self, msg):
+        """The gate (the one authority on who a tick expects, world/gate_node.py
+        Membership) no longer expects a robot, out of the fault schedule: a
+        lost robot, with the gate's reason. One that missed a scheduled
+        return (a respawn that never reached the router) means the run no
+        longer follows its plan: the main loop ends it as failed."""
+        rid, tick = msg.get("id"), msg.get("tick")
+        if (msg["kind"] != "gate" or type(rid) is not int or not 0 <= rid < self.cfg.robots
+                or type(tick) is not int or not isinstance(msg.get("reason"), str)):
+            self._drop("a malformed lost report")
+            return
+        with self.lock:
+            if self.stopping:
+                return
+            item = {"id": rid, "tick": max(tick, 0), "seen_at": time.time(),
+                    "reason": msg["reason"]}
+            back = [life for r, life in self.plan.respawn_at.get(tick, ()) if r == rid]
+            if msg.get("returning") is True:
+                what = f"respawned (life {back[0]})" if back else "resumed"
+                item["reason"] = f"{what}, {msg['reason']}"
+                if self._plan_broken is None:
+                    self._plan_broken = f"robot {rid} did not rejoin: {item['reason']}"
+            self.lost.append(item)
+            # an event of the run, logged by the main loop in tick order
+            self._noticed.append(f"robot {rid} lost ({item['reason']})")
 
     def _on_agent_status(self, sample):
         """A robot process's report: at the end, how many messages it dropped;
@@ -211,20 +283,10 @@ class Emulator:
         valid = ({str(r) for r in range(self.cfg.robots)} if kind == "agent" else {"0"})
         if ident not in valid:
             return
-        gone = sample.kind == sample.kind.DELETE
         with self.lock:
-            if gone:
+            # who is lost is the gate's to say (_on_gate_lost): here only who is alive
+            if sample.kind == sample.kind.DELETE:
                 self.alive[kind].discard(ident)
-                # a robot that is down by the schedule (frozen or crashed on
-                # purpose) is not lost; a link drop it causes is expected
-                if kind == "agent" and not self.stopping and not any(
-                        is_down(self.down_schedule, int(ident), t)
-                        for t in (self.tick, self.tick + 1)):
-                    self.lost.append({"id": int(ident), "tick": max(self.tick, 0),
-                                      "seen_at": time.time()})
-                    # an event of the run, logged by the main loop in tick order
-                    self._noticed.append(f"robot {ident} lost (its Zenoh link ended, out of "
-                                         f"the fault schedule)")
             else:
                 self.alive[kind].add(ident)
 
@@ -359,12 +421,17 @@ class Emulator:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old[sig] = signal.signal(sig, lambda *_: self.stop_requested.set())
+        refused = None
         try:
             self._start()
             status, ticks = self._ticks()
             self._stop(ticks)
+            if status == "complete":
+                self._check_crashes_seen(ticks)
         except KeyboardInterrupt:
             status = "interrupted"
+        except RunIdInUse as exc:
+            refused = exc
         except EmulatorError as exc:
             status, error = "failed", str(exc)
         except ConfigError:
@@ -381,6 +448,9 @@ class Emulator:
             except EmulatorError:
                 pass
             self._close()
+        if refused is not None:
+            self.trace.close()
+            raise refused           # before anything started: no result to keep
         return self.observer.result(engine="emulator", wall_time_s=time.perf_counter() - wall0,
                                     status=status, extra=self._extra(error))
 
@@ -416,7 +486,7 @@ class Emulator:
                 with self.lock:
                     world_gone = not self.alive["world"] or not self.alive["gate"]
                 if world_gone and time.monotonic() - last_seen > 2.0:
-                    raise EmulatorError("lost the world or range-gate process (liveliness)")
+                    raise EmulatorError(self._why_world_gone())
                 if time.monotonic() - last_seen > stall:
                     raise EmulatorError(f"no tick for {stall:.0f} s: the run stalled")
                 continue
@@ -432,10 +502,34 @@ class Emulator:
                 self.timings["spawn_to_first_tick_s"] = round(now - self._t_spawn, 3)
             self._observe(msg)
             next_tick = ticks = tick + 1
+            if self._plan_broken is not None:
+                # a robot the plan has back (a respawn) is missing: every tick
+                # from here would differ from the plan's, and say "complete"
+                with self.lock:
+                    noticed, self._noticed = self._noticed, []
+                for text in noticed:
+                    self.event(tick, text)
+                raise EmulatorError(self._plan_broken)
             if self.monitor.done:
                 self.event(tick, "decision reached")
                 break
         return "complete", ticks
+
+    def _why_world_gone(self) -> str:
+        """World or gate liveliness gone: name the router if it is our link
+        to the router that ended (an external zenohd killed), not them."""
+        try:
+            routers = list(self.session.info.routers_zid())
+        except Exception:
+            routers = None
+        if routers == [] and self.router != "orchestrator":
+            where = ("the range-gate process, which hosts it" if self.router == "gate"
+                     else "an external router")
+            return (f"lost the Zenoh router at {self.endpoint} ({where}): this process's "
+                    f"link to it ended")
+        with self.lock:
+            gone = [k for k in ("world", "gate") if not self.alive[k]]
+        return f"lost the {' and '.join(gone) or 'world or gate'} process (liveliness)"
 
     def _stop(self, ticks: int):
         """ctl stop, and a second for every process's final report."""
@@ -444,6 +538,30 @@ class Emulator:
         end = time.monotonic() + 1.0
         while time.monotonic() < end and not self._all_reported():
             time.sleep(0.02)
+
+    def _check_crashes_seen(self, ticks: int):
+        """Every crash the plan made before a respawn the run reached must have
+        been seen by the gate (its process's liveliness ended): one it never
+        saw leave cannot be told from its respawn, and the run's robots are
+        not accounted for. Measured (issue 26): with 8,300 idle connections
+        on the router the gate saw none of the 5 kills and the run ended
+        "complete" with another trace. EmulatorError naming the robots."""
+        gate = self.statuses.get("gate", {})
+        if gate.get("status") != "finished" or not isinstance(gate.get("lost"), list):
+            return       # no final report to check against (the gate's absence fails elsewhere)
+        seen = {}
+        for item in gate["lost"]:
+            if isinstance(item, dict) and type(item.get("id")) is int:
+                seen.setdefault(item["id"], []).append(item.get("tick", -1))
+        unseen = sorted(rid for rid, c, back in self.plan.crashes
+                        if back is not None and back < ticks
+                        and not any(isinstance(t, int) and c - 1 <= t <= back
+                                    for t in seen.get(rid, ())))
+        if unseen:
+            raise EmulatorError(
+                f"the gate never saw {len(unseen)} crashed robot process(es) leave "
+                f"(robots {', '.join(map(str, unseen))}): their respawns cannot be told from "
+                f"them, so the run's robots are not accounted for (is the router overloaded?)")
 
     def _extra(self, error) -> dict:
         """The emulator's own keys of the result."""
