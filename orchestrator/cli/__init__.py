@@ -24,13 +24,15 @@ SubCDM swarm emulator: collective decision-making (which floor colour dominates)
 by a swarm of foot-bot-like robots, with the SubCDM subset strategies (leader,
 distributed) or the whole swarm running DMVD. `run` starts every robot as its
 own OS process over Zenoh; `simulate` runs the same controllers in one process;
-`sweep` and `report` run the paper's experiments and check its claims.
+`sweep` and `report` run the paper's experiments and check its claims;
+`view` opens a recording, natively or in a browser.
 Each run writes results/<run>.json and a Rerun recording results/<run>.rrd."""
 
 EXAMPLES = """\
 examples:
   subcdm run --strategy distributed --black 0.44          # 100 robot processes
-  rerun results/distributed-b0.44-n100-s7.rrd              # watch the recording
+  subcdm view results/distributed-b0.44-n100-s7.rrd        # watch the recording
+  subcdm view results/distributed-b0.44-n100-s7.rrd --web  # ... in a browser
   subcdm run --strategy leader --scenario faulty-robots    # a robustness scenario
   subcdm simulate --strategy swarm --black 0.46 --seed 3   # in-process, fast
   subcdm sweep sweeps/paper-ratio.toml --reps 20 --out results/ratio.jsonl
@@ -42,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="subcdm", description=DESCRIPTION, epilog=EXAMPLES,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
-    from orchestrator.cli import report, run, simulate, sweep
+    from orchestrator.cli import report, run, simulate, sweep, view
     simulate.register(sub)
     sc = sub.add_parser("scenarios", help="list the built-in robustness scenarios",
                         description="The built-in robustness scenarios (use one with "
@@ -52,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.register(sub)
     report.register(sub)
     run.register(sub)
+    view.register(sub)
     return p
 
 
