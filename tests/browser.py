@@ -21,34 +21,43 @@ import time
 import urllib.request
 
 CHROMIUM = "/usr/bin/chromium"
-# What the brief and the machine need: no sandbox as root, no GPU, nothing
-# fetched from the internet, and WebGL on the SwiftShader CPU rasteriser
-# (Rerun's viewer needs WebGL2 or WebGPU; without these flags headless
-# Chromium 156 here gives it no adapter and the canvas stays blank).
+# No sandbox (root), no GPU, nothing fetched from the internet, a fresh
+# profile. WebGL on SwiftShader, the CPU rasteriser: Chromium 156 here falls
+# back to it by itself (the viewer drew the arena with and without these two
+# flags, 21 s either way), but that automatic WebGL fallback is being phased
+# out upstream, so the flags ask for it explicitly.
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
          "--disable-dev-shm-usage", "--mute-audio", "--hide-scrollbars"]
 
 
-def chromium_or_reason():
-    """(path, None) if Chromium is here or was just installed, else (None, why not).
-    As root on Debian it is installed with apt-get, as deploy/containers.sh
-    installs podman (the package pulls its own libraries)."""
+def unavailable():
+    """None if Chromium is here or can be installed, else why not (the test skips)."""
     if os.path.exists(CHROMIUM):
-        return CHROMIUM, None
+        return None
     if not shutil.which("apt-get"):
-        return None, "needs /usr/bin/chromium, or apt-get (Debian) to install it"
+        return "needs /usr/bin/chromium, or apt-get (Debian) to install it"
     if os.geteuid() != 0:
-        return None, "needs /usr/bin/chromium, or root to apt-get install chromium"
-    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-    lock = ["-o", "DPkg::Lock::Timeout=600"]      # another apt-get on the machine: wait
-    for cmd in (["apt-get", *lock, "update", "-q"],
-                ["apt-get", *lock, "install", "-y", "-q", "--no-install-recommends", "chromium"]):
-        r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
-        if r.returncode != 0:
-            return None, f"{' '.join(cmd)} failed: {r.stderr.strip()[-500:]}"
-    return (CHROMIUM, None) if os.path.exists(CHROMIUM) else (None, "apt-get installed no chromium")
+        return "needs /usr/bin/chromium, or root to apt-get install chromium"
+    return None
+
+
+def chromium() -> str:
+    """The browser, installed first with apt-get if missing (as root on Debian,
+    as deploy/containers.sh installs podman; the package pulls its libraries).
+    A failed install is an error, not a skip."""
+    if not os.path.exists(CHROMIUM):
+        env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+        lock = ["-o", "DPkg::Lock::Timeout=600"]      # another apt-get on the machine: wait
+        for cmd in (["apt-get", *lock, "update", "-q"],
+                    ["apt-get", *lock, "install", "-y", "-q", "--no-install-recommends", "chromium"]):
+            r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
+            if r.returncode != 0:
+                raise RuntimeError(f"{' '.join(cmd)} failed: {r.stderr.strip()[-500:]}")
+    if not os.path.exists(CHROMIUM):
+        raise RuntimeError("apt-get install chromium installed no /usr/bin/chromium")
+    return CHROMIUM
 
 
 class WebSocket:
@@ -123,9 +132,7 @@ class Chromium:
     """A headless Chromium with a fresh profile; ``call`` speaks DevTools to its page."""
 
     def __init__(self, width=1400, height=900, start_timeout=60.0):
-        path, why = chromium_or_reason()
-        if path is None:
-            raise RuntimeError(why)
+        path = chromium()
         self.profile = tempfile.mkdtemp(prefix="subcdm-chromium-")
         self.log = open(os.path.join(self.profile, "chromium.log"), "w+b")
         self.proc = subprocess.Popen(

@@ -23,6 +23,7 @@ from orchestrator.observing.rerun_draw import FLOOR_GREY, OPINION_COLOURS
 from orchestrator.observing.rerun_sinks import RerunStream
 from orchestrator.running.inprocess import InProcessEngine
 
+import browser
 from conftest import cfg_for, measured
 from proctable import descendants_of
 
@@ -181,39 +182,43 @@ def arena_shown(png: bytes, black: float):
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(browser.unavailable() is not None, reason=f"chromium: {browser.unavailable()}")
 def test_web_viewer_in_headless_chromium_shows_the_arena(recording, tmp_path):
     from browser import Chromium
     cfg, path = recording
     s = Server(path)
     try:
-        browser = Chromium(width=1400, height=900)
+        chrome = Chromium(width=1400, height=900)
         try:
             t_browser = time.monotonic() - s.t0
-            blank = browser.screenshot()
-            browser.call("Page.navigate", url=s.url)
+            blank = chrome.screenshot()
+            chrome.call("Page.navigate", url=s.url)
             last, ok = None, False
             deadline = time.monotonic() + 240      # SwiftShader on a loaded 2-core machine
             while time.monotonic() < deadline:
-                png = browser.screenshot()
+                png = chrome.screenshot()
                 ok, facts = arena_shown(png, cfg.black)
                 if ok:
                     t_arena = time.monotonic() - s.t0
                     break
                 last = facts
                 time.sleep(0.5)
-            assert ok, f"no arena after 240 s: {last}; chromium: {browser.log_tail()}"
-            title = browser.evaluate("document.title")
+            assert ok, f"no arena after 240 s: {last}; chromium: {chrome.log_tail()}"
+            title = chrome.evaluate("document.title")
             time.sleep(2.0)       # the first frame that passed may still be filling in
-            png = browser.screenshot()
+            png = chrome.screenshot()
             assert arena_shown(png, cfg.black)[0]
             # the same check fails on what is not this arena (a check that cannot fail is
             # a defect): an empty page, the wrong floor, and the viewer with no recording
             assert not arena_shown(blank, cfg.black)[0]
             assert not arena_shown(png, 0.80)[0]
-            browser.call("Page.navigate", url=s.url.split("?")[0])
+            chrome.call("Page.navigate", url="about:blank")     # so no frame of the arena is left
+            while arena_shown(chrome.screenshot(), cfg.black)[1]["colours"] >= 50:
+                time.sleep(0.2)
+            chrome.call("Page.navigate", url=s.url.split("?")[0])
             deadline = time.monotonic() + 120
             while True:
-                empty = browser.screenshot()
+                empty = chrome.screenshot()
                 shown, empty_facts = arena_shown(empty, cfg.black)
                 if empty_facts["colours"] >= 50 or time.monotonic() > deadline:
                     break
@@ -221,8 +226,8 @@ def test_web_viewer_in_headless_chromium_shows_the_arena(recording, tmp_path):
             assert empty_facts["colours"] >= 50, f"the viewer did not draw itself: {empty_facts}"
             assert not shown, empty_facts
         finally:
-            browser.close()
-        assert browser._group() == [] and browser.proc.poll() is not None
+            chrome.close()
+        assert chrome._group() == [] and chrome.proc.poll() is not None
     finally:
         rc, err = s.stop(signal.SIGTERM)
     assert rc == 0, err
