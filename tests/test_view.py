@@ -213,7 +213,9 @@ def test_web_viewer_in_headless_chromium_shows_the_arena(recording, tmp_path):
             assert not arena_shown(blank, cfg.black)[0]
             assert not arena_shown(png, 0.80)[0]
             chrome.call("Page.navigate", url="about:blank")     # so no frame of the arena is left
-            while arena_shown(chrome.screenshot(), cfg.black)[1]["colours"] >= 50:
+            for _ in range(150):
+                if arena_shown(chrome.screenshot(), cfg.black)[1]["colours"] < 50:
+                    break
                 time.sleep(0.2)
             chrome.call("Page.navigate", url=s.url.split("?")[0])
             deadline = time.monotonic() + 120
