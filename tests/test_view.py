@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import os
+import select
 import shutil
 import signal
 import socket
@@ -61,7 +62,12 @@ class Server:
         self.proc = subprocess.Popen([SUBCDM, "view", str(path), "--web", "--port", str(self.web),
                                       "--grpc-port", str(self.grpc), *extra],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        line = self.proc.stdout.readline()        # the URL, once both ports listen
+        # the URL, once both ports listen (subcdm view's own deadline is 30 s)
+        ready, _, _ = select.select([self.proc.stdout], [], [], 60.0)
+        if not ready:
+            self.proc.kill()
+            raise AssertionError("subcdm view --web printed no URL in 60 s")
+        line = self.proc.stdout.readline()
         self.t_url = time.monotonic() - self.t0
         assert "open http://" in line, (line, self.proc.stderr.read() if self.proc.poll() else "")
         self.url = line.rsplit("open ", 1)[1].strip()
