@@ -238,56 +238,48 @@ def paper_like_rows(reps=20, grows=True, swarm_faster=True):
 
 
 def fidelity_of(rows):
-    from orchestrator.reports.fidelity import fidelity_markdown
+    """(claim key -> Verdict, fidelity.md) of these rows."""
+    from orchestrator.reports.fidelity import evaluate, fidelity_markdown
     from orchestrator.reports.rows import ratio_rows
     md = fidelity_markdown(ratio_rows(rows), rows, ["x.jsonl"])
-    return verdicts_in(md), md
-
-
-def verdicts_in(md, profile="paper"):
-    """claim name -> full verdict, from the profile's table of a fidelity.md."""
-    lines = md.splitlines()
-    start = lines.index(f"## The `{profile}` profile") + 4
-    out = {}
-    for line in lines[start:]:
-        if not line.startswith("| "):
-            break
-        out[line.split(" | ")[0][2:]] = line.rsplit(" | ", 1)[1].rstrip(" |")
-    return out
+    return {v.key: v for v in evaluate(ratio_rows(rows), rows)}, md
 
 
 def test_fidelity_verdicts_follow_the_rows():
+    from orchestrator.reports.verdict import FAILS, HOLDS, NOT_SHOWN
     verdicts, md = fidelity_of(paper_like_rows())
-    assert verdicts["Accuracy"].startswith("holds")
-    assert verdicts["DM robots vs difficulty"].startswith("holds")
-    assert verdicts["Leader-based, fixed s"].startswith("holds: grows with s, then plateaus")
-    assert "(the paper's knee is around 9; here 3)" in verdicts["Leader-based, fixed s"]
-    assert verdicts["Distributed, fixed s"].startswith("holds")
-    assert verdicts["Convergence time"].startswith("holds: faster at every point")
-    assert "indicative only:" not in md            # 20 runs per point
-    assert "| 0.48 (0.92) | distributed | 20 |" in md   # the per-point detail
-    assert "**Summary (generated from the verdicts):** `paper` profile: 5 of 5 measured" in md
+    for key in ("accuracy", "dm_grows", "leader_fixed_s", "distributed_fixed_s", "convergence"):
+        assert verdicts[key].status == HOLDS, (key, verdicts[key].text)
+    assert verdicts["leader_fixed_s"].numbers["knee"] == 3     # the paper's is around 9
+    # every run correct at every difficulty: a fall of accuracy cannot be seen
+    assert verdicts["accuracy_falls"].status == NOT_SHOWN
+    assert not any(v.indicative for v in verdicts.values())    # 20 runs per point
+    assert "| 0.48 (0.92) | distributed | 20 |" in md         # the per-point detail
+    assert "**Summary (generated from the verdicts):** `paper` profile: 5 of " in md
     # the same claims fail when the data say otherwise
     verdicts, md = fidelity_of(paper_like_rows(reps=5, grows=False, swarm_faster=False))
-    assert verdicts["DM robots vs difficulty"].startswith("does not hold")
-    assert verdicts["Convergence time"].startswith("does not hold")
-    assert "indicative only: 5 run(s)" in verdicts["Accuracy"]
+    assert verdicts["dm_grows"].status == FAILS
+    assert verdicts["dm_grows"].part("leader/grows").status == FAILS
+    assert verdicts["convergence"].status == FAILS
+    assert verdicts["accuracy"].indicative.startswith("5 run(s)")
     # one run per point (3 per strategy): a rise that a trend test cannot show
     verdicts, _ = fidelity_of(paper_like_rows(reps=1))
-    assert verdicts["DM robots vs difficulty"].startswith("not shown")
+    assert verdicts["dm_grows"].status == NOT_SHOWN
     rows = paper_like_rows(reps=20)
     for r in rows:                                 # the subsets decide wrong half the time
         if r["strategy"] != "swarm" and r["seed"] % 2:
             r["correct"] = False
     verdicts, _ = fidelity_of(rows)
-    assert verdicts["Accuracy"].startswith("does not hold")
+    assert verdicts["accuracy"].status == FAILS
+    assert verdicts["accuracy"].numbers["leader"]["wrong"] == 30
 
 
 def test_fidelity_says_what_it_could_not_measure():
+    from orchestrator.reports.verdict import NOT_MEASURED
     rows = [claim_row(i, "swarm", 0.34, i, 100) for i in range(3)]
     verdicts, md = fidelity_of(rows)
-    assert len(verdicts) == 9
-    assert all(v.startswith("not measured") for v in verdicts.values()), verdicts
+    assert len(verdicts) == 11
+    assert all(v.status == NOT_MEASURED for v in verdicts.values()), verdicts
     assert "`paper` profile: 0 of 0 measured claims hold; not measured: Accuracy" in md
 
 
@@ -311,30 +303,51 @@ def test_report_readme_flag_replaces_only_the_table(tmp_path):
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# the committed sweeps the README's fidelity table is computed from
-# (and the reference-code profile's, once committed: sweeps/campaign.sh)
+# the committed sweeps the README's fidelity table and docs/sweep/paper are
+# computed from (the reference-code profile's and the long-cap reruns, once
+# committed: sweeps/campaign.sh, sweeps/long-cap.sh); the order of
+# docs/fidelity.md's regenerate command
 PAPER_SWEEPS = [os.path.join(ROOT, "docs", "sweep", f) for f in (
     "ratio.jsonl.gz", "fixed-s.jsonl.gz", "robustness.jsonl.gz", "moran.jsonl.gz")] + [
     p for p in (os.path.join(ROOT, "docs", "sweep", f) for f in (
-        "robustness-reference.jsonl.gz", "ratio-reference.jsonl.gz", "fixed-s-reference.jsonl.gz"))
+        "robustness-reference.jsonl.gz", "ratio-reference.jsonl.gz", "fixed-s-reference.jsonl.gz",
+        "long-cap.jsonl.gz"))
     if os.path.exists(p)]
 
 
-def test_readme_fidelity_table_is_the_committed_sweeps():
+@pytest.fixture(scope="module")
+def committed():
+    """report.md and fidelity.md recomputed from the committed stores, as
+    `subcdm report` writes them (with the committed figure list)."""
+    from orchestrator.reports.report import fidelity_text, report_markdown, select
+    sources = [os.path.relpath(p, ROOT) for p in PAPER_SWEEPS]
+    sel = select(PAPER_SWEEPS)
+    with open(os.path.join(ROOT, "docs", "sweep", "paper", "report.json")) as fh:
+        figures = [os.path.basename(f) for f in json.load(fh)["figures"]]
+    return {"sel": sel, "report": report_markdown(sel, figures, sources),
+            "fidelity": fidelity_text(sel, sources)}
+
+
+def test_docs_sweep_paper_is_the_committed_sweeps(committed):
+    """docs/sweep/paper/report.md and fidelity.md are what `subcdm report`
+    computes from the stores checked in under docs/sweep/ (issue 30)."""
+    for name in ("report", "fidelity"):
+        with open(os.path.join(ROOT, "docs", "sweep", "paper", f"{name}.md"), encoding="utf-8") as fh:
+            assert fh.read() == committed[name], f"docs/sweep/paper/{name}.md is stale"
+
+
+def test_readme_fidelity_table_is_the_committed_sweeps(committed):
     """The README's fidelity table is what `subcdm report` computes from the sweeps
     checked in under docs/sweep/ (issue 9): regenerated here, compared line by line."""
-    from orchestrator.reports.rows import ratio_rows
-    from orchestrator.reports.fidelity import claims_table, fidelity_markdown, readme_table
-    rows = load_rows(PAPER_SWEEPS)
-    sources = [os.path.relpath(p, ROOT) for p in PAPER_SWEEPS]
-    table = claims_table(fidelity_markdown(ratio_rows(rows), rows, sources))
+    from orchestrator.reports.fidelity import claims_table, evaluate, readme_table
+    from orchestrator.reports.rows import profile_of, ratio_rows
+    from orchestrator.reports.verdict import NOT_MEASURED
+    table = claims_table(committed["fidelity"])
     with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
         assert readme_table(fh.read()) == table
-    # at 20 repetitions per ratio point every baseline claim of the paper profile is measured, none only
-    # indicative, and the summary sentence above the table is the generated one
-    for claim in ("Accuracy", "DM robots vs difficulty", "Leader-based, fixed s",
-                  "Distributed, fixed s", "Convergence time"):
-        line = next(line for line in table.splitlines() if line.startswith(f"| {claim} |"))
-        paper = line.strip("|").split("|")[2]       # the `paper` profile's column
-        assert "not measured" not in paper and "indicative" not in paper, line
+    # at 20 repetitions per ratio point every baseline claim of the paper profile is measured,
+    # none only indicative, and the summary sentence above the table is the generated one
+    rows = [r for r in committed["sel"]["verdict_rows"] if profile_of(r) == "paper"]
+    for v in evaluate(ratio_rows(rows), rows)[:7]:
+        assert v.status != NOT_MEASURED and not v.indicative, (v.key, v.text)
     assert table.startswith("**Summary (generated from the verdicts):**")

@@ -1,14 +1,22 @@
-"""Every verdict of fidelity.md can fail (issue 17): for each claim, rows on
-which it holds and rows on which it is false (a negative control), and the
-verdict must tell them apart. Synthetic rows, seeded; the statistics are the
-report's own (orchestrator/reports/stats.py)."""
+"""Every verdict of fidelity.md can fail (issues 17 and 30): for each claim,
+rows on which it holds and rows on which it is false (a negative control), and
+the verdict must tell them apart. The claim functions are the report's own and
+return structured verdicts (orchestrator/reports/verdict.py): these tests read
+statuses and numbers, never the prose. Synthetic rows, seeded; the statistics
+are the report's own (orchestrator/reports/stats.py)."""
+import math
+
 import numpy as np
 import pytest
 
 from orchestrator.reports import robustness
-from orchestrator.reports.fidelity import claim_accuracy, claim_fixed_s, fidelity_markdown
-from orchestrator.reports.rows import load_rows
+from orchestrator.reports.fidelity import (ACCURACY_MARGIN, claim_accuracy, claim_accuracy_falls,
+                                           claim_dm_grows, claim_fixed_s, claim_time_grows,
+                                           evaluate, fidelity_markdown, with_reruns)
+from orchestrator.reports.rows import load_rows, ratio_rows
 from orchestrator.reports.stats import Paired, newcombe
+from orchestrator.reports.verdict import (FAILS, HOLDS, NOT_MEASURED, NOT_SHOWN, MixedRows,
+                                          split_reruns)
 
 SEEDS = range(20)
 
@@ -57,31 +65,128 @@ def test_newcombe_interval_and_paired_effects():
 
 # ------------------------------------------------------------- baseline claims
 
-def accuracy_rows(subset_correct, swarm_correct=20, blacks=(0.34, 0.40, 0.48)):
+def accuracy_rows(subset_correct, swarm_correct=20, blacks=(0.34, 0.40, 0.48), undecided=False):
+    """Per black: the first k seeds correct, the rest wrong (or, with
+    ``undecided``, without a decision)."""
     rows = []
     for black in blacks:
         for seed in SEEDS:
             for s in ("leader", "distributed"):
                 k = subset_correct.get(black, 20) if isinstance(subset_correct, dict) else subset_correct
-                rows.append(row(s, black, seed, correct=seed < k))
+                ok = seed < k
+                rows.append(row(s, black, seed, correct=ok,
+                                time_s=None if undecided and not ok else 300.0))
             rows.append(row("swarm", black, seed, correct=seed < swarm_correct))
     return rows
 
 
 def test_accuracy_non_inferiority_can_fail():
-    assert claim_accuracy(accuracy_rows(20))[0].startswith("holds")
+    assert claim_accuracy(accuracy_rows(20)).status == HOLDS
     eight = tuple(round(0.34 + 0.02 * i, 2) for i in range(8))   # the paper's 160 runs
-    assert claim_accuracy(accuracy_rows(19, 20, blacks=eight))[0].startswith("holds")
+    assert claim_accuracy(accuracy_rows(19, 20, blacks=eight)).status == HOLDS
     # 57/60 against 60/60: a loss of more than 10 points cannot be excluded
-    assert claim_accuracy(accuracy_rows(19, 20))[0].startswith("not shown")
+    v = claim_accuracy(accuracy_rows(19, 20))
+    assert v.status == NOT_SHOWN and v.part("leader/pooled").status == NOT_SHOWN
+    assert v.part("leader/pooled").lo < -ACCURACY_MARGIN < v.part("leader/pooled").effect
     # the negative control of issue 17: 14/20 against 20/20 at one point, whose
     # Wilson intervals overlap ([48, 86] and [84, 100])
-    verdict = claim_accuracy(accuracy_rows({0.40: 14}))[0]
-    assert verdict.startswith("does not hold") and "at 0.40 (14/20 against 20/20)" in verdict
+    v = claim_accuracy(accuracy_rows({0.40: 14}))
+    assert v.status == FAILS
+    at = v.part("leader/0.40")
+    assert at.status == FAILS and at.effect == pytest.approx(-0.3) and at.hi < 0 and at.n == 20
+    assert v.part("leader/0.34").status == HOLDS
     # 16/20 everywhere: no point significantly below, but pooled the loss of
     # 20 points is more than the margin
-    verdict = claim_accuracy(accuracy_rows(16))[0]
-    assert not verdict.startswith("holds"), verdict
+    v = claim_accuracy(accuracy_rows(16))
+    assert v.status != HOLDS and v.part("leader/pooled").lo < -ACCURACY_MARGIN
+
+
+def test_accuracy_counts_wrong_and_undecided_apart():
+    wrong = claim_accuracy(accuracy_rows(18))
+    assert wrong.numbers["leader"] == {"correct": 54, "wrong": 6, "undecided": 0, "runs": 60}
+    late = claim_accuracy(accuracy_rows(18, undecided=True))
+    assert late.numbers["leader"] == {"correct": 54, "wrong": 0, "undecided": 6, "runs": 60}
+    # the same verdict (an undecided run is not correct), told apart in the figures
+    assert late.status == wrong.status
+    assert late.part("leader/pooled").effect == wrong.part("leader/pooled").effect
+
+
+def trend_rows(acc_slope=-0.4, time_slope=800.0, noise=60.0, blacks=(0.34, 0.38, 0.42, 0.46, 0.48),
+               strategies=("leader", "distributed", "swarm")):
+    """Accuracy falling (or not) and decision time growing (or not) with the
+    black fraction: P(correct) = 1 + acc_slope (black - 0.34) / 0.14 ..."""
+    rng = np.random.default_rng(12)
+    rows = []
+    for black in blacks:
+        x = (black - 0.34) / 0.14
+        for seed in SEEDS:
+            for s in strategies:
+                p = min(1.0, max(0.0, (1.0 if acc_slope <= 0 else 0.6) + acc_slope * x))
+                rows.append(row(s, black, seed, correct=bool(rng.random() < p),
+                                time_s=300 + time_slope * x + rng.normal(0, noise)))
+    return rows
+
+
+def test_accuracy_falls_with_difficulty_can_fail():
+    v = claim_accuracy_falls(trend_rows())
+    assert v.status == HOLDS and v.statuses() == {s: HOLDS for s in ("leader", "distributed",
+                                                                        "swarm")}
+    assert all(p.effect < 0 and p.p < 0.05 and p.n == 100 for p in v.parts)
+    # negative control: accuracy rising with difficulty
+    up = claim_accuracy_falls(trend_rows(acc_slope=+0.4))
+    assert up.status == FAILS and up.part("leader").effect > 0
+    # a ceiling: every run correct at every difficulty (the distributed strategy's
+    # 160/160): a fall cannot be seen, said as such, not "holds"
+    flat = claim_accuracy_falls(trend_rows(acc_slope=0.0))
+    assert flat.status == NOT_SHOWN and flat.part("distributed").status == NOT_SHOWN
+    assert math.isnan(flat.part("distributed").effect) and flat.part("distributed").n == 100
+    # one strategy at the ceiling, the others falling: per strategy
+    mixed = trend_rows() + [dict(r, key=r["key"] + "c", strategy="distributed", correct=True)
+                            for r in trend_rows(strategies=("leader",))]
+    mixed = [r for r in mixed if not (r["strategy"] == "distributed" and r["key"][-1] != "c")]
+    v = claim_accuracy_falls(mixed)
+    assert v.statuses() == {"leader": HOLDS, "distributed": NOT_SHOWN, "swarm": HOLDS}
+    assert v.status == NOT_SHOWN
+
+
+def test_convergence_time_grows_with_difficulty_can_fail():
+    v = claim_time_grows(trend_rows())
+    assert v.status == HOLDS and all(p.effect > 0.5 for p in v.parts)
+    down = claim_time_grows(trend_rows(time_slope=-800.0))
+    assert down.status == FAILS and all(p.status == FAILS for p in down.parts)
+    # no trend at all: never "holds"
+    flat = claim_time_grows(trend_rows(time_slope=0.0, noise=60.0))
+    assert all(p.status != HOLDS for p in flat.parts), flat.statuses()
+    # an undecided run counts at its cap (1500 s): runs that do not decide at
+    # the hardest point make the time grow even when the decided ones do not
+    rows = trend_rows(time_slope=0.0, noise=1.0)
+    for r in rows:
+        if r["black"] == 0.48:
+            r["decision"], r["decision_time_s"], r["correct"] = None, None, None
+    assert claim_time_grows(rows).status == HOLDS
+
+
+def dm_rows(top=80.0, blacks=(0.34, 0.40, 0.48)):
+    rng = np.random.default_rng(3)
+    rows = []
+    for i, black in enumerate(blacks):
+        for seed in SEEDS:
+            for s in ("leader", "distributed"):
+                v = 30 + (top - 30) * i / (len(blacks) - 1) + rng.normal(0, 3)
+                rows.append(row(s, black, seed, dm=min(v, 100.0)))
+            rows.append(row("swarm", black, seed, dm=100.0))
+    return rows
+
+
+def test_dm_grows_fails_when_a_count_reaches_the_whole_swarm():
+    v = claim_dm_grows(dm_rows())
+    assert v.status == HOLDS and v.part("leader/below").effect < 0
+    # the negative control issue 30 asked for: the subset reaches 100 robots
+    full = claim_dm_grows(dm_rows(top=115.0))
+    assert full.status == FAILS
+    assert full.part("leader/below").status == FAILS and full.part("leader/grows").status == HOLDS
+    # shrinking with difficulty
+    assert claim_dm_grows(dm_rows(top=10.0)).part("distributed/grows").status == FAILS
 
 
 def fixed_rows(strategy, curve, s_values, spread=3.0, seed=5):
@@ -94,34 +199,36 @@ def fixed_rows(strategy, curve, s_values, spread=3.0, seed=5):
     return rows
 
 
-def saturating(s):
-    return 90 * (1 - np.exp(-s / 3.2))
-
-
 def test_plateau_check_fails_on_a_linear_curve():
-    verdict = claim_fixed_s(fixed_rows("leader", lambda s: 10 * s, range(1, 11)), "leader")[0]
-    assert verdict.startswith("does not hold: grows, but no plateau"), verdict
-    verdict = claim_fixed_s(fixed_rows("leader", lambda s: 8 * s, range(1, 15)), "leader")[0]
-    assert verdict.startswith("does not hold: grows, but no plateau"), verdict
+    v = claim_fixed_s(fixed_rows("leader", lambda s: 10 * s, range(1, 11)), "leader")
+    assert v.status == FAILS and v.part("plateau").status == FAILS
+    assert v.part("grows").status == HOLDS
+    v = claim_fixed_s(fixed_rows("leader", lambda s: 8 * s, range(1, 15)), "leader")
+    assert v.status == FAILS and v.part("plateau").effect > 0.25
     # a curve that levels off, swept far enough to see it
-    verdict = claim_fixed_s(fixed_rows("leader", lambda s: min(10 * s, 90), range(1, 15)),
-                            "leader")[0]
-    assert verdict.startswith("holds: grows with s, then plateaus from s = 9"), verdict
+    v = claim_fixed_s(fixed_rows("leader", lambda s: min(10 * s, 90), range(1, 15)), "leader")
+    assert v.status == HOLDS and v.numbers["knee"] == 9
     # no growth at all
-    verdict = claim_fixed_s(fixed_rows("leader", lambda s: 40, range(1, 15)), "leader")[0]
-    assert verdict.startswith("does not hold: no growth"), verdict
+    v = claim_fixed_s(fixed_rows("leader", lambda s: 40, range(1, 15)), "leader")
+    assert v.status == FAILS and v.part("grows").status == FAILS
+    # too few values of s past the knee: not shown
+    v = claim_fixed_s(fixed_rows("leader", lambda s: min(10 * s, 90), range(1, 10)), "leader")
+    assert v.status != HOLDS
 
 
 def test_linear_check_fails_on_a_saturating_curve():
-    ok = claim_fixed_s(fixed_rows("distributed", lambda s: 10 * s, range(1, 11)), "distributed")[0]
-    assert ok.startswith("holds"), ok
+    ok = claim_fixed_s(fixed_rows("distributed", lambda s: 10 * s, range(1, 11)), "distributed")
+    assert ok.status == HOLDS
     # the negative control of issue 17: a leader-like curve (r^2 > 0.9, mean
     # slope near 10) is not linear
     bent = fixed_rows("distributed", lambda s: 12 * s if s <= 5 else 60 + 6 * (s - 5), range(1, 11))
-    verdict = claim_fixed_s(bent, "distributed")[0]
-    assert verdict.startswith("does not hold") and "it bends" in verdict, verdict
-    wrong = claim_fixed_s(fixed_rows("distributed", lambda s: 5 * s, range(1, 11)), "distributed")[0]
-    assert verdict.startswith("does not hold") and "slope" in wrong
+    v = claim_fixed_s(bent, "distributed")
+    assert v.status == FAILS and v.part("halves").status == FAILS
+    assert v.part("r2").status == HOLDS and v.part("slope").status == HOLDS
+    # half the slope (the control that could not fail: it asserted on the bent curve's verdict)
+    wrong = claim_fixed_s(fixed_rows("distributed", lambda s: 5 * s, range(1, 11)), "distributed")
+    assert wrong.status == FAILS and wrong.part("slope").status == FAILS
+    assert wrong.part("slope").effect == pytest.approx(5.0, abs=0.5)
 
 
 # ------------------------------------------------------------- robustness
@@ -146,20 +253,24 @@ def noise_rows(dm_per_noise=40.0, time_per_noise=500.0, wrong_from=1.0, blacks=(
 
 
 def test_r1_noise_verdict_can_fail():
-    assert robustness.claim_noise(noise_rows())[0].startswith("holds")
-    flat = robustness.claim_noise(noise_rows(dm_per_noise=-30))[0]
-    assert flat.startswith("does not hold") and "DM robots vs noise" in flat
-    fast = robustness.claim_noise(noise_rows(time_per_noise=-400))[0]
-    assert fast.startswith("does not hold") and "decision time vs noise" in fast
+    assert robustness.claim_noise(noise_rows()).status == HOLDS
+    flat = robustness.claim_noise(noise_rows(dm_per_noise=-30))
+    assert flat.status == FAILS and flat.part("leader/0.40/dm").status == FAILS
+    assert flat.part("leader/0.40/time").status == HOLDS
+    fast = robustness.claim_noise(noise_rows(time_per_noise=-400))
+    assert fast.status == FAILS and fast.part("distributed/0.44/time").status == FAILS
     # half the runs wrong already at 10 % noise: accuracy does not hold
-    wrong = robustness.claim_noise(noise_rows(wrong_from=0.1))[0]
-    assert wrong.startswith("does not hold") and "accuracy" in wrong
+    wrong = robustness.claim_noise(noise_rows(wrong_from=0.1))
+    assert wrong.status == FAILS and wrong.part("leader/pooled/accuracy").status == FAILS
+    assert wrong.part("leader/0.40/accuracy").hi < 0
     # wrong only at 30-40 % (beyond moderate): still holds
-    assert robustness.claim_noise(noise_rows(wrong_from=0.3))[0].startswith("holds")
+    assert robustness.claim_noise(noise_rows(wrong_from=0.3)).status == HOLDS
     # one seed of 20 wrong from 10 % noise on (-5 points): not significantly
     # below at any fraction, but non-inferiority is not shown either
-    few = robustness.claim_noise(noise_rows(wrong_from=0.1, wrong_seeds=SEEDS[:1]))[0]
-    assert few.startswith("not shown") and "pooled over the black fractions" in few, few
+    few = robustness.claim_noise(noise_rows(wrong_from=0.1, wrong_seeds=SEEDS[:1]))
+    assert few.status == NOT_SHOWN and few.part("leader/pooled/accuracy").status == NOT_SHOWN
+    assert few.part("leader/0.40/accuracy").status == HOLDS
+    assert few.part("leader/pooled/accuracy").effect == pytest.approx(-0.05)
 
 
 def comm_rows(leader_change=-15.0, dist_change=12.0, slower=150.0, leader_wrong=8):
@@ -181,14 +292,21 @@ def comm_rows(leader_change=-15.0, dist_change=12.0, slower=150.0, leader_wrong=
 
 
 def test_r2_reduced_communication_verdict_can_fail():
-    assert robustness.claim_comm(comm_rows())[0].startswith("holds")
-    shrink = robustness.claim_comm(comm_rows(dist_change=-10))[0]
-    assert shrink.startswith("does not hold") and "distributed" in shrink
-    faster = robustness.claim_comm(comm_rows(slower=-100))[0]
-    assert faster.startswith("does not hold") and "decision time" in faster
+    v = robustness.claim_comm(comm_rows())
+    assert v.status == HOLDS and v.part("leader/comm-reduced/dm").effect < 0
+    assert v.part("leader/comm-reduced/correct").effect == pytest.approx(-0.4)
+    shrink = robustness.claim_comm(comm_rows(dist_change=-10))
+    assert shrink.status == FAILS and shrink.part("distributed/comm-period-10/dm").status == FAILS
+    faster = robustness.claim_comm(comm_rows(slower=-100))
+    assert faster.status == FAILS and faster.part("leader/comm-reduced/time").status == FAILS
     # the leader's accuracy does not drop: its quality part fails
-    quality = robustness.claim_comm(comm_rows(leader_wrong=0))[0]
-    assert quality.startswith("does not hold") and "correct" in quality
+    quality = robustness.claim_comm(comm_rows(leader_wrong=0))
+    assert quality.status == FAILS and quality.part("leader/comm-reduced/correct").status == FAILS
+    # the missing control of issue 30: the leader-based subset grows instead of shrinking
+    grows = robustness.claim_comm(comm_rows(leader_change=+8.0))
+    assert grows.status == FAILS
+    assert grows.part("leader/comm-period-10/dm").status == FAILS
+    assert grows.part("distributed/comm-period-10/dm").status == HOLDS
 
 
 def fault_rows(leader_rel=-0.4, dist_rel=-0.1, down=0.1):
@@ -206,13 +324,35 @@ def fault_rows(leader_rel=-0.4, dist_rel=-0.1, down=0.1):
 
 
 def test_r3_faulty_robots_verdict_can_fail():
-    assert robustness.claim_faults(fault_rows())[0].startswith("holds")
+    v = robustness.claim_faults(fault_rows())
+    assert v.status == HOLDS and v.numbers["fault_rate"] == pytest.approx(0.1)
+    part = v.part("distributed/fault-rate")
+    assert part.status == HOLDS and -0.15 <= part.lo < part.effect < part.hi <= -0.05
     # both lose the same: the leader-based is not the more sensitive one
-    same = robustness.claim_faults(fault_rows(leader_rel=-0.1))[0]
-    assert not same.startswith("holds") and "leader-based relative change" in same
-    # the distributed count drops by three times the fault rate
-    deep = robustness.claim_faults(fault_rows(leader_rel=-0.5, dist_rel=-0.3))[0]
-    assert deep.startswith("does not hold") and "distributed DM robots" in deep
+    same = robustness.claim_faults(fault_rows(leader_rel=-0.1))
+    assert same.status != HOLDS and same.part("leader-vs-distributed").status != HOLDS
+    # issue 30: "barely drops" (-2 %) and no drop at all (0 %) are not "about the
+    # fault rate" (the old window, -f +- 10 points, let -2 % hold); nor is three
+    # times the fault rate
+    for rel in (-0.02, 0.0, -0.3):
+        bad = robustness.claim_faults(fault_rows(leader_rel=-0.5, dist_rel=rel))
+        assert bad.status == FAILS, rel
+        assert bad.part("distributed/fault-rate").status == FAILS, rel
+        assert bad.part("distributed/fault-rate").effect == pytest.approx(rel, abs=0.02)
+        # the leader-based part is judged as before
+        assert bad.part("leader/dm").status == HOLDS
+    # a drop too noisy to tell: not shown, never holds
+    rng = np.random.default_rng(4)
+    noisy = fault_rows()
+    for r in noisy:
+        if r["strategy"] == "distributed" and r["scenario"] == "faulty-robots":
+            r["dm_robots_steady"] *= 1 + rng.normal(0, 0.35)
+    assert robustness.claim_faults(noisy).part("distributed/fault-rate").status == NOT_SHOWN
+    # the rule itself, at its edges (f = 0.1: the window is [-0.15, -0.05])
+    assert robustness.fault_rate_status(-0.14, -0.06, 0.1) == HOLDS
+    assert robustness.fault_rate_status(-0.08, 0.06, 0.1) == NOT_SHOWN     # the committed -1 %
+    assert robustness.fault_rate_status(-0.04, 0.01, 0.1) == FAILS
+    assert robustness.fault_rate_status(-0.40, -0.16, 0.1) == FAILS
 
 
 def clustered(rng, n=40):
@@ -222,27 +362,119 @@ def clustered(rng, n=40):
     return c
 
 
-def test_r4_spatial_verdict_can_fail():
+def checkerboard(rng, n=40):
+    i, j = np.indices((n, n))
+    return (((i + j) % 2) * rng.poisson(4.0, size=(n, n))).astype(float)
+
+
+def spatial_rows(distributed, seeds=SEEDS):
     rng = np.random.default_rng(10)
     even = lambda: rng.poisson(2.0, size=(40, 40)).astype(float)  # noqa: E731
     rows = []
-    for seed in SEEDS:
+    for seed in seeds:
         rows.append(row("leader", 0.44, seed, counts=clustered(rng)))
-        rows.append(row("distributed", 0.44, seed, counts=even()))
+        rows.append(row("distributed", 0.44, seed, counts=distributed(rng) if distributed
+                        else even()))
         rows.append(row("swarm", 0.44, seed, counts=even()))
-    verdict, measured, detail = robustness.claim_spatial(rows)
-    assert verdict.startswith("holds") and "indicative only: 20 runs" in verdict
-    assert "8x8" in measured and len(detail) == 2 + 4          # 40, 20, 10 and 8 cells a side
-    assert "(coverage until the run ended (not fixed))" in measured
+    return rows
+
+
+def test_r4_spatial_verdict_can_fail():
+    rows = spatial_rows(None)
+    v = robustness.claim_spatial(rows)
+    assert v.status == HOLDS and v.indicative                  # 20 runs, not the paper's 100
+    assert sorted(k for k in v.numbers if isinstance(k, int)) == [8, 10, 20, 40]
+    assert len(v.detail) == 2 + 4
+    assert v.numbers["pooled_reading"][40] == (True, True)     # clustered, even
+    assert "(coverage until the run ended (not fixed))" in v.measured
+    for g in (40, 20, 10, 8):
+        assert v.part(f"{g}/leader-clusters").status == HOLDS
+        assert v.part(f"{g}/distributed-even").status == HOLDS
+    # both readings of "over one hundred runs", numbers of their own
+    per_run, pooled = v.numbers[40]["per_run"], v.numbers[40]["pooled"]
+    assert per_run["leader"] > per_run["swarm"] and pooled["leader"] > pooled["swarm"]
+    assert pooled["leader"] != pytest.approx(per_run["leader"])
     swapped = [dict(r, strategy={"leader": "distributed", "distributed": "leader"}.get(
         r["strategy"], r["strategy"])) for r in rows]
-    assert robustness.claim_spatial(swapped)[0].startswith("does not hold")
+    s = robustness.claim_spatial(swapped)
+    assert s.status == FAILS and s.part("40/leader-vs-distributed").status == FAILS
     # runs with a fixed coverage window (decision.min_time_s >= the window) are
     # the protocol: where there are any, only they count
     for r in swapped:
         r["config"] = dict(r["config"], decision={"min_time_s": 500.0})
-    verdict, measured, _ = robustness.claim_spatial(rows + swapped)
-    assert verdict.startswith("does not hold") and "(fixed coverage window)" in measured
+    v = robustness.claim_spatial(rows + swapped)
+    assert v.status == FAILS and "(fixed coverage window)" in v.measured
+
+
+def test_r4_a_checkerboard_or_a_clustered_distributed_map_is_not_even():
+    """Issue 30: the signed gap let a distributed coverage with I = -0.95 pass."""
+    board = robustness.claim_spatial(spatial_rows(checkerboard))
+    assert board.numbers[40]["per_run"]["distributed"] < -0.5
+    assert board.status == FAILS and board.part("40/distributed-even").status == FAILS
+    assert board.part("40/leader-vs-distributed").status == HOLDS    # the relative part alone passes
+    assert board.numbers["pooled_reading"][40][1] is False
+    like = robustness.claim_spatial(spatial_rows(clustered))
+    assert like.status == FAILS and like.part("40/distributed-even").status == FAILS
+    assert like.part("40/leader-clusters").status == HOLDS
+    # the rule at its edges: margin 0.1
+    P = type("P", (), {})
+    near = P(); near.lo, near.hi = -0.05, 0.05
+    assert robustness.even_status(near, 0.2, 0.3, 0.1) == HOLDS
+    far = P(); far.lo, far.hi = 0.15, 0.3
+    assert robustness.even_status(far, 0.5, 0.6, 0.1) == FAILS
+    assert robustness.even_status(near, -0.5, -0.2, 0.1) == FAILS     # below 0 by more
+    assert robustness.even_status(near, 0.2, 0.3, 0.0) == FAILS       # no clustered reference
+
+
+# ------------------------------------------------------------- judged together
+
+def test_a_verdict_refuses_rows_it_cannot_judge_together():
+    rows = accuracy_rows(20)
+    dmmd = [dict(r, key=r["key"] + "-m", correct=r["strategy"] == "swarm",
+                 config=dict(r["config"], controller=dict(r["config"]["controller"],
+                                                         dmvd={"method": "dmmd"})))
+            for r in rows]
+    with pytest.raises(MixedRows, match="decision methods \\(dmmd, dmvd\\)"):
+        evaluate(rows + dmmd, rows + dmmd)
+    with pytest.raises(MixedRows, match="decision methods"):
+        claim_accuracy(rows + dmmd)
+    other = [dict(r, key=r["key"] + "-p", profile="reference-code") for r in rows]
+    with pytest.raises(MixedRows, match="profiles \\(paper, reference-code\\)"):
+        evaluate(rows + other, rows + other)
+    with pytest.raises(MixedRows, match="profiles"):
+        robustness.claim_faults(fault_rows() + [dict(r, profile="reference-code")
+                                                for r in fault_rows()])
+    longer = [dict(r, key=r["key"] + "-c", config=dict(r["config"], max_time=3000.0))
+              for r in rows]
+    with pytest.raises(MixedRows, match="two time caps .*1500 s, 3000 s"):
+        evaluate(rows + longer, rows + longer)
+    # each alone is judged
+    assert evaluate(dmmd, dmmd)[0].status == FAILS and evaluate(rows, rows)[0].status == HOLDS
+
+
+def test_reruns_under_a_longer_cap_are_judged_apart():
+    """Issue 30: a run undecided at 1500 s, rerun (same cell and seed) under
+    3000 s: split_reruns keeps the table at the sweeps' cap; the reruns give
+    each verdict again."""
+    rows = accuracy_rows(14, undecided=True)         # 6 of 20 per point undecided at the cap
+    for r in rows:
+        if r["decision"] is None:
+            r["sim_time_s"] = 1500.0
+    reruns = [dict(r, key=r["key"] + "-3000", decision=1, correct=True, decision_time_s=2100.0,
+                   sim_time_s=2150.0, config=dict(r["config"], max_time=3000.0))
+              for r in rows if r["decision"] is None]
+    kept, split = split_reruns(rows + reruns)
+    assert sorted(r["key"] for r in kept) == sorted(r["key"] for r in rows)
+    assert sorted(r["key"] for r in split) == sorted(r["key"] for r in reruns)
+    at_cap = claim_accuracy(kept)
+    longer = claim_accuracy(with_reruns(kept, split))
+    assert at_cap.status == FAILS and at_cap.numbers["leader"]["undecided"] == 18
+    assert longer.status == HOLDS and longer.numbers["leader"]["undecided"] == 0
+    md = fidelity_markdown(ratio_rows(kept), kept, ["x"], split)
+    assert "## The time cap: every verdict under both caps" in md
+    section = md.split("## The time cap")[1].splitlines()
+    line = next(x for x in section if x.startswith("| Accuracy |"))
+    assert [c.strip() for c in line.strip("|").split("|")][1:3] == [FAILS, HOLDS]
 
 
 def test_the_summary_sentence_is_generated(tmp_path):
@@ -251,6 +483,8 @@ def test_the_summary_sentence_is_generated(tmp_path):
     summary = next(line for line in md.splitlines() if line.startswith("**Summary"))
     assert "`paper` profile: 2 of 2 measured claims hold" in summary
     assert "not measured: Accuracy" in summary
+    verdicts = {v.key: v.status for v in evaluate([], rows)}
+    assert verdicts["R1"] == verdicts["R3"] == HOLDS and verdicts["accuracy"] == NOT_MEASURED
     bad = noise_rows(dm_per_noise=-30) + fault_rows(dist_rel=-0.35)
     summary = next(line for line in fidelity_markdown([], bad, ["x"]).splitlines()
                    if line.startswith("**Summary"))
@@ -280,9 +514,8 @@ def test_runs_kept_going_to_a_minimum_time_are_no_baseline():
     held = [dict(r, key=r["key"] + "-m", dm_robots_steady=999.0, correct=False,
                  config=dict(r["config"], decision={"min_time_s": 500.0}))
             for r in rows if r["scenario"] == "baseline"]
-    assert robustness.claim_faults(rows + held)[0] == robustness.claim_faults(rows)[0]
+    assert robustness.claim_faults(rows + held).parts == robustness.claim_faults(rows).parts
     acc = accuracy_rows(20)
     held = [dict(r, key=r["key"] + "-m", correct=False,
                  config=dict(r["config"], decision={"min_time_s": 500.0})) for r in acc]
-    from orchestrator.reports.rows import ratio_rows
-    assert claim_accuracy(ratio_rows(acc + held))[0].startswith("holds")
+    assert claim_accuracy(ratio_rows(acc + held)).status == HOLDS

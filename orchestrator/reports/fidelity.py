@@ -12,6 +12,7 @@ permutation tests (numpy only), so the same rows give the same file.
 """
 from __future__ import annotations
 
+import functools
 import math
 from collections import defaultdict
 
@@ -22,6 +23,9 @@ from orchestrator.experiments.sweep_store import black_white_ratio
 from orchestrator.reports.rows import STRATEGY_LABEL as LABEL, decision_time
 from orchestrator.reports.stats import (ALPHA, PERMUTATIONS, Paired, linear_fit, newcombe,  # noqa: F401
                                         p_text, slope, spearman_trend, spread, wilson)
+from orchestrator.reports.verdict import (FAILS, HOLDS, NOT_MEASURED, NOT_SHOWN, Parts,  # noqa: F401
+                                          STATUSES, Verdict, cap_of, check_judgeable,
+                                          not_measured, split_reruns)
 
 PAPER_REPS = 20                  # repetitions per point issue 9 asks for
 FIXED_S_SETTLE_S = 100           # fixed s: DM robots counted after this (role changes settle)
@@ -49,6 +53,9 @@ CLAIMS = {
     "distributed_fixed_s": "With s held fixed, the distributed subset grows linearly with s "
                            "(p_i = 0.1 s_i).",
     "convergence": "The whole swarm converges faster than either subset strategy.",
+    "accuracy_falls": ("Accuracy decreases as the task gets harder (black-to-white ratio closer "
+                       "to 1), for each strategy."),
+    "time_grows": "Convergence time lengthens as the task gets harder, for each strategy.",
 }
 
 
@@ -74,10 +81,38 @@ def _runs_note(rows, points) -> str:
 
 def _indicative(points) -> str:
     least = min((len(v) for v in points.values()), default=0)
-    return "" if least >= PAPER_REPS else \
-        f"; indicative only: {least} run(s) at the thinnest point (< {PAPER_REPS})"
+    return "" if least >= PAPER_REPS else f"{least} run(s) at the thinnest point (< {PAPER_REPS})"
 
 
+def claim(key):
+    """A claim function: refuses rows it cannot judge together (verdict.
+    check_judgeable), and names its verdict."""
+    def wrap(fn):
+        @functools.wraps(fn)
+        def judged(rows, *a, **kw):
+            rows = list(rows)
+            check_judgeable(rows, f"{key} claim")
+            v = fn(rows, *a, **kw)
+            v.key = v.key or key
+            return v
+        return judged
+    return wrap
+
+
+def tally(rows) -> tuple:
+    """(correct, wrong, undecided, runs): a run without a decision (at the
+    cap) is not correct, but it is not a wrong decision either."""
+    k = sum(1 for r in rows if r.get("correct") is True)
+    u = sum(1 for r in rows if r.get("decision") is None)
+    return k, len(rows) - k - u, u, len(rows)
+
+
+def tally_text(rows) -> str:
+    k, w, u, n = tally(rows)
+    return f"{k}/{n} ({w} wrong, {u} undecided)"
+
+
+@claim("accuracy")
 def claim_accuracy(rows):
     """Non-inferiority: at no black fraction is a subset strategy significantly
     below the whole swarm (Newcombe's 95 % interval of the difference wholly
@@ -86,25 +121,23 @@ def claim_accuracy(rows):
     against 20/20 overlap, and that is no comparable accuracy."""
     strategies = {r["strategy"] for r in rows}
     if "swarm" not in strategies or not strategies & {"leader", "distributed"}:
-        return None, "no whole-swarm and subset runs of the baseline", []
+        return not_measured("accuracy", "no whole-swarm and subset runs of the baseline")
     by_black = _group(rows, lambda r: r["black"])
     shown = [s for s in ("leader", "distributed", "swarm") if s in strategies]
-    detail = ["| black (ratio) | " + " | ".join(LABEL[s] for s in shown) + " | "
+    detail = ["| black (ratio) | " + " | ".join(f"{LABEL[s]}: correct (wrong, undecided) [95 %]"
+                                               for s in shown) + " | "
               + " | ".join(f"{LABEL[s]} - whole swarm [95 %]" for s in shown if s != "swarm")
               + " |", "|---|" + "---|" * (2 * len(shown) - 1)]
-    below, points = [], {}
-    pooled = {s: [0, 0] for s in shown}
+    parts, points = Parts(), {}
     for black, rs in by_black.items():
         cells, kn = [], {}
         for s in shown:
             sr = [r for r in rs if r["strategy"] == s]
             points[(black, s)] = sr
-            k = sum(1 for r in sr if r.get("correct") is True)
-            kn[s] = (k, len(sr))
-            pooled[s][0] += k
-            pooled[s][1] += len(sr)
-            lo, hi = wilson(k, len(sr))
-            cells.append(f"{100 * k / len(sr):.0f} % ({k}/{len(sr)}) [{100 * lo:.0f}, {100 * hi:.0f}]"
+            k, w, u, n = tally(sr)
+            kn[s] = (k, n)
+            lo, hi = wilson(k, n)
+            cells.append(f"{100 * k / n:.0f} % ({k}/{n}; {w}, {u}) [{100 * lo:.0f}, {100 * hi:.0f}]"
                          if sr else "-")
         for s in shown:
             if s == "swarm":
@@ -112,47 +145,123 @@ def claim_accuracy(rows):
             if kn[s][1] and kn["swarm"][1]:
                 d, lo, hi = newcombe(*kn[s], *kn["swarm"])
                 cells.append(f"{100 * d:+.0f} [{100 * lo:+.0f}, {100 * hi:+.0f}]")
-                if hi < 0:
-                    below.append(f"{LABEL[s]} at {black:.2f} ({kn[s][0]}/{kn[s][1]} against "
-                                 f"{kn['swarm'][0]}/{kn['swarm'][1]})")
+                sr = [r for r in rs if r["strategy"] == s]
+                parts.add(f"{s}/{black:.2f}", FAILS if hi < 0 else HOLDS,
+                          f"{LABEL[s]} at {black:.2f} {'significantly below' if hi < 0 else 'not below'}"
+                          f" the whole swarm ({tally_text(sr)} against "
+                          f"{kn['swarm'][0]}/{kn['swarm'][1]})", d, lo, hi, kn[s][1])
             else:
                 cells.append("-")
         detail.append(f"| {black:.2f} ({black_white_ratio(black):.2f}) | " + " | ".join(cells) + " |")
-    measured, wide = [], []
-    for s in shown:
-        k, n = pooled[s]
-        text = f"{LABEL[s]} {100 * k / n:.0f} % correct overall"
-        if s != "swarm" and n and pooled["swarm"][1]:
-            d, lo, hi = newcombe(k, n, *pooled["swarm"])
-            text += f" ({100 * d:+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}] against the whole swarm)"
-            if lo <= -ACCURACY_MARGIN:
-                wide.append(f"{LABEL[s]} (lower end {100 * lo:+.1f})")
-        measured.append(text)
+    measured, numbers = [], {}
+    swarm_rows = [r for r in rows if r["strategy"] == "swarm"]
+    ks, _, _, ns = tally(swarm_rows)
     margin = f"{100 * ACCURACY_MARGIN:.0f} points"
-    if below:
-        verdict = "does not hold: significantly below the whole swarm at " + ", ".join(below)
-    elif wide:
-        verdict = (f"not shown: a loss of more than {margin} against the whole swarm cannot be "
-                   "excluded for " + ", ".join(wide))
-    else:
-        verdict = (f"holds: non-inferior to the whole swarm with a margin of {margin} (pooled "
-                   "95 % interval of the difference above -" + margin + "), and at no black "
-                   "fraction significantly below it")
-    return (verdict + _indicative(points), "; ".join(measured) + f" ({_runs_note(rows, points)}; "
-            "a run without a decision counts as not correct)", detail)
+    for s in shown:
+        sr = [r for r in rows if r["strategy"] == s]
+        k, w, u, n = tally(sr)
+        numbers[s] = {"correct": k, "wrong": w, "undecided": u, "runs": n}
+        text = f"{LABEL[s]} {100 * k / n:.0f} % correct overall, {tally_text(sr)}"
+        if s != "swarm" and n and ns:
+            d, lo, hi = newcombe(k, n, ks, ns)
+            text += f" ({100 * d:+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}] against the whole swarm)"
+            # inferior beyond the margin: wholly below it; a small significant
+            # loss within the margin is still non-inferior
+            status = FAILS if hi < -ACCURACY_MARGIN else NOT_SHOWN if lo <= -ACCURACY_MARGIN else HOLDS
+            parts.add(f"{s}/pooled", status,
+                      f"{LABEL[s]}, pooled: {100 * d:+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}] "
+                      f"against the whole swarm ({tally_text(sr)} against {ks}/{ns}; "
+                      f"non-inferiority margin {margin})", d, lo, hi, n)
+        measured.append(text)
+    return parts.verdict(
+        "accuracy", "; ".join(measured) + f" ({_runs_note(rows, points)}; a run without a "
+        "decision counts as not correct)", detail, _indicative(points),
+        holds_text=(f"non-inferior to the whole swarm with a margin of {margin} (pooled 95 % "
+                    f"interval of the difference above -{margin}), and at no black fraction "
+                    "significantly below it"), numbers=numbers)
 
 
+def _difficulty_trend(rows, key, value, want_up, what, detail_cell):
+    """Per strategy, a Spearman trend of value(row) against the black-to-white
+    ratio (one-sided, the claimed direction)."""
+    strategies = [s for s in ("leader", "distributed", "swarm") if any(r["strategy"] == s
+                                                                        for r in rows)]
+    if len({r["black"] for r in rows}) < 2 or not strategies:
+        return not_measured(key, "needs runs at two black fractions or more")
+    parts, measured, points = Parts(), [], {}
+    detail = ["| black (ratio) | " + " | ".join(LABEL[s] for s in strategies) + " |",
+              "|---|" + "---|" * len(strategies)]
+    for black, rs in _group(rows, lambda r: r["black"]).items():
+        cells = []
+        for s in strategies:
+            sr = [r for r in rs if r["strategy"] == s]
+            points[(black, s)] = sr
+            cells.append(detail_cell(sr) if sr else "-")
+        detail.append(f"| {black:.2f} ({black_white_ratio(black):.2f}) | " + " | ".join(cells) + " |")
+    for s in strategies:
+        sr = [r for r in rows if r["strategy"] == s]
+        x, y = [black_white_ratio(r["black"]) for r in sr], [value(r) for r in sr]
+        rho, p = spearman_trend(x, y)
+        if math.isnan(rho):
+            text = (f"{LABEL[s]}: {what} is the same in all {len(sr)} runs, so no trend can be "
+                    "seen")
+            if key == "accuracy_falls":
+                k, w, u, n = tally(sr)
+                text = (f"{LABEL[s]}: {k}/{n} correct at every difficulty ({w} wrong, {u} "
+                        f"undecided): no fall can be seen; with none wrong in {n} runs the error "
+                        f"rate is below {300 / n:.1f} % (95 %, rule of three), and a fall smaller "
+                        "than that is beyond these runs")
+            parts.add(f"{s}", NOT_SHOWN, text, n=len(sr))
+            measured.append(text)
+            continue
+        pd = p if want_up else _down_p(x, y)
+        text = f"{LABEL[s]}: {what} vs ratio rho {rho:+.2f} (one-sided p {p_text(pd)})"
+        parts.direction(f"{s}", rho, pd < ALPHA, want_up, text, n=len(sr), p=pd)
+        measured.append(text)
+    return parts.verdict(key, "; ".join(measured) + f" ({_runs_note(rows, points)})", detail,
+                         _indicative(points),
+                         holds_text=f"for every strategy (Spearman, one-sided p < {ALPHA})")
+
+
+def _down_p(x, y):
+    """One-sided p of a falling trend: the rising test of -y."""
+    return spearman_trend(x, [-v for v in y])[1]
+
+
+def correct01(row) -> float:
+    return 1.0 if row.get("correct") is True else 0.0
+
+
+@claim("accuracy_falls")
+def claim_accuracy_falls(rows):
+    """Accuracy (a run without a decision counts as not correct) falls as the
+    ratio nears 1: Spearman of correct (0/1) against the ratio, per strategy."""
+    return _difficulty_trend(rows, "accuracy_falls", correct01, False, "correct",
+                             lambda sr: tally_text(sr))
+
+
+@claim("time_grows")
+def claim_time_grows(rows):
+    """Decision time (an undecided run at its cap) grows as the ratio nears 1."""
+    def cell(sr):
+        t = _vals(sr, "decision_time_s")
+        return f"{spread(t, 0)} ({len(t)}/{len(sr)} decided)"
+    return _difficulty_trend(rows, "time_grows", decision_time, True,
+                             "decision time (undecided at the cap)", cell)
+
+
+@claim("dm_grows")
 def claim_dm_grows(rows):
     subset = [r for r in rows if r["strategy"] in ("leader", "distributed")
               and r.get("dm_robots_steady") is not None]
     if not subset or len({r["black"] for r in subset}) < 2:
-        return None, "needs subset runs at two black fractions or more", []
+        return not_measured("dm_grows", "needs subset runs at two black fractions or more")
     swarm = [r["dm_robots_steady"] for r in rows if r["strategy"] == "swarm"
              and r.get("dm_robots_steady") is not None]
     whole = float(np.median(swarm)) if swarm else float(max(r["robots"] for r in rows))
     detail = ["| black (ratio) | strategy | runs | DM robots steady, median [p25, p75] (min-max) |",
               "|---|---|---|---|"]
-    measured, problems, weak, points = [], [], [], {}
+    parts, measured, points = Parts(), [], {}
     for s in ("leader", "distributed"):
         sr = [r for r in subset if r["strategy"] == s]
         if not sr:
@@ -166,25 +275,22 @@ def claim_dm_grows(rows):
                                 [r["dm_robots_steady"] for r in sr])
         medians = {b: float(np.median(_vals(rs, "dm_robots_steady"))) for b, rs in g.items()}
         lo_b, hi_b = min(medians), max(medians)
+        top = max(medians.values())
         measured.append(f"{LABEL[s]}: median {medians[lo_b]:.1f} at {lo_b:.2f} to "
                         f"{medians[hi_b]:.1f} at {hi_b:.2f}, Spearman rho {rho:.2f} "
-                        f"(one-sided p {p_text(p)}), highest median {max(medians.values()):.1f}")
-        if medians[hi_b] <= medians[lo_b] or not rho > 0:
-            problems.append(f"{LABEL[s]} does not grow with the ratio")
-        elif not p < ALPHA:
-            weak.append(f"{LABEL[s]} (p {p_text(p)})")
-        if max(medians.values()) >= whole:
-            problems.append(f"{LABEL[s]} reaches the whole swarm ({whole:.0f})")
-    if problems:
-        verdict = "does not hold: " + "; ".join(problems)
-    elif weak:
-        verdict = ("not shown: the medians rise and stay below the whole swarm, but the rise is "
-                   "not significant for " + ", ".join(weak))
-    else:
-        verdict = ("holds: both grow with the ratio (Spearman, p < 0.05) and every median stays "
-                   f"below the whole swarm ({whole:.0f})")
-    return verdict + _indicative(points), "; ".join(measured) + f" ({_runs_note(subset, points)})", \
-        detail
+                        f"(one-sided p {p_text(p)}), highest median {top:.1f}")
+        rises = medians[hi_b] > medians[lo_b] and rho > 0
+        parts.add(f"{s}/grows", HOLDS if rises and p < ALPHA else NOT_SHOWN if rises else FAILS,
+                  f"{LABEL[s]}: {'grows' if rises else 'does not grow'} with the ratio "
+                  f"(rho {rho:.2f}, p {p_text(p)})", rho, n=len(sr), p=p)
+        parts.add(f"{s}/below", HOLDS if top < whole else FAILS,
+                  f"{LABEL[s]}: highest median {top:.1f} "
+                  f"{'below' if top < whole else 'reaches'} the whole swarm ({whole:.0f})",
+                  top - whole, n=len(sr))
+    return parts.verdict(
+        "dm_grows", "; ".join(measured) + f" ({_runs_note(subset, points)})", detail,
+        _indicative(points), holds_text=("both grow with the ratio (Spearman, p < 0.05) and every "
+                                         f"median stays below the whole swarm ({whole:.0f})"))
 
 
 def _dm_after_settle(row):
@@ -196,19 +302,37 @@ def _dm_after_settle(row):
 
 
 def claim_fixed_s(rows, strategy):
+    return (_claim_fixed_s_leader if strategy == "leader" else _claim_fixed_s_distributed)(rows)
+
+
+def _fixed(rows, strategy):
     fixed = [r for r in rows if r["strategy"] == strategy and fixed_s_of(r) > 0]
     if len({fixed_s_of(r) for r in fixed}) < 3:
-        return None, f"needs {LABEL[strategy]} runs at three fixed s or more", []
+        return None
     g = _group(fixed, fixed_s_of)
     med = {s: float(np.median([_dm_after_settle(r) for r in rs])) for s, rs in g.items()}
     detail = [f"| s | {LABEL[strategy]} runs | DM robots after {FIXED_S_SETTLE_S} s, median "
               "[p25, p75] (min-max) |", "|---|---|---|"]
     detail += [f"| {s} | {len(rs)} | {spread([_dm_after_settle(r) for r in rs])} |"
                for s, rs in g.items()]
-    note = _runs_note(fixed, g)
-    if strategy == "distributed":
-        return _linear_verdict(fixed, med, g, note, detail)
-    return _plateau_verdict(fixed, med, g, note, detail)
+    return fixed, med, g, _runs_note(fixed, g), detail
+
+
+@claim("leader_fixed_s")
+def _claim_fixed_s_leader(rows):
+    got = _fixed(rows, "leader")
+    if got is None:
+        return not_measured("leader_fixed_s", f"needs {LABEL['leader']} runs at three fixed s or more")
+    return _plateau_verdict(*got)
+
+
+@claim("distributed_fixed_s")
+def _claim_fixed_s_distributed(rows):
+    got = _fixed(rows, "distributed")
+    if got is None:
+        return not_measured("distributed_fixed_s",
+                            f"needs {LABEL['distributed']} runs at three fixed s or more")
+    return _linear_verdict(*got)
 
 
 def _linear_verdict(fixed, med, g, note, detail):
@@ -233,17 +357,21 @@ def _linear_verdict(fixed, med, g, note, detail):
                 f"intercept {a:.1f}, r^2 {r2:.3f} over s < {1 / p_step:.0f}; slope over s <= {mid} "
                 f"{lower:.2f}, over s >= {mid} {upper:.2f} (ratio {ratio:.2f}); medians "
                 + ", ".join(f"s={s}: {m:.0f}" for s, m in med.items()))
-    problems = []
-    if not r2 >= 0.9:
-        problems.append(f"r^2 {r2:.3f} < 0.9")
-    if not abs(b - expected) <= 0.25 * expected:
-        problems.append(f"slope {b:.2f} not within 25 % of {expected:.1f}")
-    if not LINEAR_HALVES[0] <= ratio <= LINEAR_HALVES[1]:
-        problems.append(f"it bends: upper-half slope {ratio:.2f} x the lower half's")
-    verdict = ("holds: linear in s (r^2 >= 0.9, slope within 25 % of p_step x robots, the "
-               f"upper and lower halves' slopes within {LINEAR_HALVES[0]}-{LINEAR_HALVES[1]}x)"
-               if not problems else "does not hold: " + "; ".join(problems))
-    return verdict + _indicative(g), measured + f" ({note})", detail
+    parts = Parts()
+    parts.add("r2", HOLDS if r2 >= 0.9 else FAILS, f"r^2 {r2:.3f} ({'>=' if r2 >= 0.9 else '<'} 0.9)",
+              r2, n=len(xs))
+    ok = abs(b - expected) <= 0.25 * expected
+    parts.add("slope", HOLDS if ok else FAILS,
+              f"slope {b:.2f} {'within' if ok else 'not within'} 25 % of {expected:.1f}", b,
+              n=len(xs))
+    straight = LINEAR_HALVES[0] <= ratio <= LINEAR_HALVES[1]
+    parts.add("halves", HOLDS if straight else FAILS,
+              f"upper-half slope {ratio:.2f} x the lower half's"
+              + ("" if straight else " (it bends)"), ratio, n=len(xs))
+    return parts.verdict(
+        "distributed_fixed_s", measured + f" ({note})", detail, _indicative(g),
+        holds_text=("linear in s (r^2 >= 0.9, slope within 25 % of p_step x robots, the upper "
+                    f"and lower halves' slopes within {LINEAR_HALVES[0]}-{LINEAR_HALVES[1]}x)"))
 
 
 def _plateau_verdict(fixed, med, g, note, detail):
@@ -271,20 +399,26 @@ def _plateau_verdict(fixed, med, g, note, detail):
                 f"(paper: around 9); growth up to there: Spearman rho {rho:.2f} (p {p_text(p)}), "
                 f"slope {before:.2f} per step of s up to s = {start}; from s = {start} on "
                 f"({len(at_or_after)} values of s): slope {after:.2f} (ratio {ratio:.2f})")
+    parts = Parts()
     grows = rho > 0 and p < ALPHA
-    if not grows:
-        verdict = f"does not hold: no growth with s up to the knee (p {p_text(p)})"
-    elif len(at_or_after) < PLATEAU_POINTS:
-        verdict = (f"not shown: grows with s, but only {len(at_or_after)} value(s) of s from the "
-                   f"knee on (a plateau needs {PLATEAU_POINTS}: sweep s further)")
-    elif not ratio < PLATEAU_SLOPE_RATIO:
-        verdict = (f"does not hold: grows, but no plateau: from s = {start} on it still grows "
-                   f"{ratio:.2f} x as fast as before (a plateau: < {PLATEAU_SLOPE_RATIO})")
-    else:
-        verdict = f"holds: grows with s, then plateaus from s = {knee}"
-        if not 7 <= knee <= 10:
-            verdict += f" (the paper's knee is around 9; here {knee})"
-    return verdict + _indicative(g), measured + f" ({note})", detail
+    parts.add("grows", HOLDS if grows else FAILS,
+              f"{'growth' if grows else 'no growth'} with s up to the knee (rho {rho:.2f}, "
+              f"p {p_text(p)})", rho, n=len(pre), p=p)
+    if grows:
+        if len(at_or_after) < PLATEAU_POINTS:
+            parts.add("points", NOT_SHOWN, f"only {len(at_or_after)} value(s) of s from the knee on "
+                      f"(a plateau needs {PLATEAU_POINTS}: sweep s further)", len(at_or_after))
+        else:
+            flat = ratio < PLATEAU_SLOPE_RATIO
+            parts.add("plateau", HOLDS if flat else FAILS,
+                      f"from s = {start} on it grows {ratio:.2f} x as fast as before "
+                      f"({'a plateau' if flat else 'no plateau'}: < {PLATEAU_SLOPE_RATIO})",
+                      ratio, n=len(post))
+    holds = f"grows with s, then plateaus from s = {knee}"
+    if not 7 <= knee <= 10:
+        holds += f" (the paper's knee is around 9; here {knee})"
+    return parts.verdict("leader_fixed_s", measured + f" ({note})", detail, _indicative(g),
+                         holds_text=holds, numbers={"knee": knee})
 
 
 def pairs(rows_a, rows_b, value, key=lambda r: (r["black"], r["seed"])):
@@ -302,17 +436,18 @@ def pairs(rows_a, rows_b, value, key=lambda r: (r["black"], r["seed"])):
     return a, b
 
 
+@claim("convergence")
 def claim_convergence(rows):
     """The whole swarm's median decision time below each subset strategy's at
     every black fraction, and, pooled over them, the paired difference (same
     seed and floor; an undecided run counted at its limit) significantly > 0."""
     strategies = {r["strategy"] for r in rows}
     if "swarm" not in strategies or not strategies & {"leader", "distributed"}:
-        return None, "no whole-swarm and subset runs of the baseline", []
+        return not_measured("convergence", "no whole-swarm and subset runs of the baseline")
     by_black = _group(rows, lambda r: r["black"])
     detail = ["| black (ratio) | strategy | decided | decision time s, median [p25, p75] (min-max) |",
               "|---|---|---|---|"]
-    slower, faster, points = [], [], {}
+    parts, points, faster, total = Parts(), {}, 0, 0
     for black, rs in by_black.items():
         med = {}
         for s in ("leader", "distributed", "swarm"):
@@ -327,60 +462,71 @@ def claim_convergence(rows):
         for s in ("leader", "distributed"):
             if s in med and "swarm" in med and not math.isnan(med[s]) and not math.isnan(
                     med["swarm"]):
-                (faster if med["swarm"] < med[s] else slower).append(f"{LABEL[s]} at {black:.2f}")
-    total = len(faster) + len(slower)
+                gap = med[s] - med["swarm"]
+                total += 1
+                faster += gap > 0
+                parts.add(f"{s}/{black:.2f}", HOLDS if gap > 0 else FAILS,
+                          f"the whole swarm {'faster' if gap > 0 else 'not faster'} than "
+                          f"{LABEL[s]} at {black:.2f} (medians {med['swarm']:.0f} s and "
+                          f"{med[s]:.0f} s)", gap, n=len(points[(black, s)]))
     if not total:
-        return None, "no point where both decided", detail
+        return not_measured("convergence", "no point where both decided", detail)
     swarm = [r for r in rows if r["strategy"] == "swarm"]
-    paired, weak = [], []
+    paired = []
     for s in ("leader", "distributed"):
         sub = [r for r in rows if r["strategy"] == s]
         if not sub:
             continue
         pr = Paired(*pairs(sub, swarm, decision_time))
         paired.append(f"{LABEL[s]} - whole swarm {pr.text(' s', 0)}")
-        if not pr.up:
-            weak.append(f"{LABEL[s]} (p {p_text(pr.p_up)})")
+        parts.direction(f"{s}/pooled", pr.mean, pr.up, True,
+                        f"{LABEL[s]} - whole swarm, paired: {pr.text(' s', 0)} (p {p_text(pr.p_up)})",
+                        lo=pr.lo, hi=pr.hi, n=pr.n, p=pr.p_up)
     measured = (f"the whole swarm's median decision time is below the subset strategy's at "
-                f"{len(faster)} of {total} (strategy, black fraction) points; paired difference "
+                f"{faster} of {total} (strategy, black fraction) points; paired difference "
                 "of the decision time (undecided at the limit), mean [95 %]: " + "; ".join(paired))
-    if slower:
-        verdict = "does not hold: the whole swarm is not faster for " + ", ".join(slower)
-    elif weak:
-        verdict = "not shown: faster at every point, but not significantly for " + ", ".join(weak)
-    else:
-        verdict = "holds: faster at every point, and significantly so pooled (paired, p < 0.05)"
-    return verdict + _indicative(points), measured + f" ({_runs_note(rows, points)})", detail
+    return parts.verdict("convergence", measured + f" ({_runs_note(rows, points)})", detail,
+                         _indicative(points), holds_text=("faster at every point, and "
+                                                          "significantly so pooled (paired, p < 0.05)"))
 
 
-NAMES = {"accuracy": "Accuracy", "dm_grows": "DM robots vs difficulty",
+NAMES = {"accuracy": "Accuracy", "accuracy_falls": "Accuracy vs difficulty",
+         "dm_grows": "DM robots vs difficulty", "time_grows": "Convergence time vs difficulty",
          "leader_fixed_s": "Leader-based, fixed s", "distributed_fixed_s": "Distributed, fixed s",
          "convergence": "Convergence time"}
-STATUSES = ("holds", "partly", "not shown", "does not hold", "not measured")
-
-
-def status_of(verdict: str) -> str:
-    return next(s for s in STATUSES if verdict.startswith(s))
+# claims whose parts are per strategy: the table cell shows each strategy's status
+PER_STRATEGY = ("accuracy_falls", "time_grows")
 
 
 def evaluate(ratio_rows, all_rows) -> list:
-    """(key, name, the paper's statement, verdict, measured, detail) of every
-    claim, baseline and robustness, on these rows (one profile's)."""
+    """The ``Verdict`` of every claim, baseline and robustness, on these rows.
+    They must be one profile's and one decision method's, each cell and seed
+    under one time cap (verdict.check_judgeable: else MixedRows, a ValueError)."""
     from orchestrator.reports.robustness import CLAIMS as R_CLAIMS, NAMES as R_NAMES, ROBUSTNESS
+    ratio_rows, all_rows = list(ratio_rows), list(all_rows)
+    check_judgeable(ratio_rows + all_rows)
     results = [
-        ("accuracy", claim_accuracy(ratio_rows)),
-        ("dm_grows", claim_dm_grows(ratio_rows)),
-        ("leader_fixed_s", claim_fixed_s(all_rows, "leader")),
-        ("distributed_fixed_s", claim_fixed_s(all_rows, "distributed")),
-        ("convergence", claim_convergence(ratio_rows)),
-    ] + [(key, fn(all_rows)) for key, fn in ROBUSTNESS]
-    out = []
-    for key, (verdict, measured, detail) in results:
-        if verdict is None:              # ``measured`` says what is missing
-            measured, verdict = "-", "not measured: " + measured
-        name = NAMES.get(key) or R_NAMES[key]
-        out.append((key, name, CLAIMS.get(key) or R_CLAIMS[key], verdict, measured, detail))
-    return out
+        claim_accuracy(ratio_rows),
+        claim_accuracy_falls(ratio_rows),
+        claim_dm_grows(ratio_rows),
+        claim_time_grows(ratio_rows),
+        claim_fixed_s(all_rows, "leader"),
+        claim_fixed_s(all_rows, "distributed"),
+        claim_convergence(ratio_rows),
+    ] + [fn(all_rows) for _, fn in ROBUSTNESS]
+    for v in results:
+        v.name = NAMES.get(v.key) or R_NAMES[v.key]
+        v.statement = CLAIMS.get(v.key) or R_CLAIMS[v.key]
+    return results
+
+
+def status_cell(v: Verdict) -> str:
+    """A verdict in the summary table: its status, each strategy's where the
+    claim is per strategy and they differ, and "(indicative)" if too few runs."""
+    text = v.status
+    if v.key in PER_STRATEGY and len({p.status for p in v.parts}) > 1:
+        text += " (" + "; ".join(f"{LABEL.get(p.key, p.key)}: {p.status}" for p in v.parts) + ")"
+    return text + (" (indicative)" if v.indicative else "")
 
 
 def summary_sentence(per_profile: dict) -> str:
@@ -388,12 +534,12 @@ def summary_sentence(per_profile: dict) -> str:
     parts = []
     for profile, claims in per_profile.items():
         groups = {}
-        for _, name, _, verdict, _, _ in claims:
-            groups.setdefault(status_of(verdict), []).append(name)
-        measured = [c for c in claims if status_of(c[3]) != "not measured"]
-        held = groups.get("holds", [])
-        text = f"`{profile}` profile: {len(held)} of {len(measured)} measured claims hold"
-        for st in ("partly", "not shown", "does not hold", "not measured"):
+        for v in claims:
+            groups.setdefault(v.status, []).append(v.name)
+        measured = [v for v in claims if v.status != NOT_MEASURED]
+        text = (f"`{profile}` profile: {len(groups.get(HOLDS, []))} of {len(measured)} measured "
+                "claims hold")
+        for st in (NOT_SHOWN, FAILS, NOT_MEASURED):
             if groups.get(st):
                 text += f"; {st}: {', '.join(groups[st])}"
         parts.append(text + ".")
@@ -407,47 +553,116 @@ def profile_order(rows) -> list:
         present - {"paper", "reference-code"})
 
 
-def fidelity_markdown(ratio_rows, all_rows, sources) -> str:
+def _by_profile(rows, p):
     from orchestrator.reports.rows import profile_of
+    return [r for r in rows if profile_of(r) == p]
+
+
+def fidelity_markdown(ratio_rows, all_rows, sources, reruns=()) -> str:
+    """fidelity.md. ``reruns``: rows of the same cells and seeds under a longer
+    time cap (verdict.split_reruns), whose verdicts are shown beside."""
     profiles = profile_order(list(all_rows) + list(ratio_rows)) or ["paper"]
-    per_profile = {p: evaluate([r for r in ratio_rows if profile_of(r) == p],
-                               [r for r in all_rows if profile_of(r) == p]) for p in profiles}
+    per_profile = {p: evaluate(_by_profile(ratio_rows, p), _by_profile(all_rows, p))
+                   for p in profiles}
+    caps = sorted({float(cap_of(r)) for r in ratio_rows if cap_of(r)})
     out = ["# Does it reproduce the paper?", "",
            f"Computed by `subcdm report` from {', '.join(sources)} (regenerates with the data). "
-           "The paper's statements are its qualitative results in our words (issues 9 and 17). "
-           "Ratio claims: the adaptive runs of the baseline scenario; fixed-s claims: the runs "
-           "with a fixed s; robustness claims (R1-R4): each disturbed run paired with the "
+           "The paper's statements are its qualitative results in our words (issues 9, 17 and "
+           "30). Ratio claims: the adaptive runs of the baseline scenario; fixed-s claims: the "
+           "runs with a fixed s; robustness claims (R1-R4): each disturbed run paired with the "
            "baseline run of the same strategy, black fraction and seed. Spread: median [25th, "
            "75th percentile] (min-max). Trend tests: Spearman's rho with a one-sided permutation "
            f"p-value ({PERMUTATIONS} seeded permutations); paired effects: mean difference with a "
            "95 % bootstrap interval and a one-sided sign-flip p-value; proportions: Wilson, and "
-           "Newcombe for a difference. A verdict from fewer runs than it needs says it is "
-           "indicative only.", "",
+           "Newcombe for a difference; every accuracy figure gives the wrong and the undecided "
+           "runs apart (a run undecided at its time cap counts as not correct"
+           + (f"; the ratio runs' cap: {', '.join(f'{c:g} s' for c in caps)}" if caps else "")
+           + "). A verdict from fewer runs than it needs says it is indicative only.", "",
            summary_sentence(per_profile), "",
            "| claim | the paper | " + " | ".join(f"`{p}` profile" for p in profiles) + " |",
            "|---|---|" + "---|" * len(profiles)]
     first = per_profile[profiles[0]]
-    for i, (key, name, statement, _, _, _) in enumerate(first):
-        cells = []
-        for p in profiles:
-            verdict = per_profile[p][i][3]
-            short = status_of(verdict)
-            if "indicative only" in verdict:
-                short += " (indicative)"
-            cells.append(short)
-        out.append(f"| {name} | {statement} | " + " | ".join(cells) + " |")
+    for i, v in enumerate(first):
+        out.append(f"| {v.name} | {v.statement} | "
+                   + " | ".join(status_cell(per_profile[p][i]) for p in profiles) + " |")
     out.append("")
     for p in profiles:
         out += [f"## The `{p}` profile", "", "| claim | the paper | measured | verdict |",
                 "|---|---|---|---|"]
-        out += [f"| {name} | {statement} | {measured} | {verdict} |"
-                for _, name, statement, verdict, measured, _ in per_profile[p]]
+        out += [f"| {v.name} | {v.statement} | {v.measured} | {v.text} |" for v in per_profile[p]]
         out.append("")
-        for _, name, _, _, _, detail in per_profile[p]:
-            if detail:
-                out += [f"### {name} (`{p}`)", "", *detail, ""]
+        for v in per_profile[p]:
+            if v.detail:
+                out += [f"### {v.name} (`{p}`)", "", *v.detail, ""]
+    out += cap_section(ratio_rows, all_rows, reruns, profiles, per_profile)
     out += steady_reading(ratio_rows, all_rows, profiles, per_profile)
     return "\n".join(out)
+
+
+def _identity(row):
+    from orchestrator.reports.rows import profile_of
+    from orchestrator.reports.verdict import _cell
+    return profile_of(row), _cell(row)
+
+
+def with_reruns(rows, reruns) -> list:
+    """The rows with each run replaced by its rerun under the longest cap."""
+    best = {}
+    for r in reruns:
+        k = _identity(r)
+        if k not in best or float(cap_of(r)) > float(cap_of(best[k])):
+            best[k] = r
+    return [best.get(_identity(r), r) for r in rows]
+
+
+def cap_section(ratio_rows, all_rows, reruns, profiles, per_profile) -> list:
+    """Every verdict again with the runs that reached their cap rerun under a
+    longer one (paired by seed: the same cell and seed), beside the table's."""
+    reruns = list(reruns)
+    if not reruns:
+        return []
+    base = {_identity(r): r for r in list(all_rows) + list(ratio_rows)}
+    matched = [(base[_identity(r)], r) for r in reruns if _identity(r) in base]
+    capped = [(b, r) for b, r in matched if b.get("sim_time_s", 0) >= float(cap_of(b)) - 0.05]
+    early = [(b, r) for b, r in matched if (b, r) not in capped]
+    same = sum(1 for b, r in early if (b.get("decision"), b.get("decision_time_s"),
+                                       b.get("dm_robots_steady")) == (
+        r.get("decision"), r.get("decision_time_s"), r.get("dm_robots_steady")))
+    same_trace = sum(1 for b, r in early if b.get("trace_sha256") == r.get("trace_sha256"))
+    old = sorted({float(cap_of(b)) for b, _ in matched})
+    new = sorted({float(cap_of(r)) for _, r in matched})
+    cap0 = "/".join(f"{c:g}" for c in old)
+    cap1 = "/".join(f"{c:g}" for c in new)
+    decided = [r for _, r in capped if r.get("decision") is not None]
+    right = sum(1 for r in decided if r.get("correct") is True)
+    out = ["## The time cap: every verdict under both caps", "",
+           f"A run undecided at its cap counts as not correct, and its decision time is the cap. "
+           f"The {len(capped)} runs that reached the {cap0} s cap were rerun under a {cap1} s cap "
+           f"(the same cell and seed, so paired): {len(decided)} of them decided by then, "
+           f"{right} correctly and {len(decided) - right} wrongly; "
+           f"{len(capped) - len(decided)} are still undecided. Control: {len(early)} reruns of "
+           f"runs that had ended before the cap give the same decision, decision time and DM "
+           f"count in {same} ({same_trace} with the same trace hash), so a longer cap changes "
+           "only the runs that reached it. The table above is under the sweeps' own cap; here "
+           "each verdict with the capped runs replaced by their reruns.", "",
+           "| claim | " + " | ".join(f"`{p}`, {cap0} s | `{p}`, {cap1} s (reruns)" for p in profiles)
+           + " |", "|---|" + "---|---|" * len(profiles)]
+    alt = {}
+    for p in profiles:
+        rr, ar = _by_profile(ratio_rows, p), _by_profile(all_rows, p)
+        mine = _by_profile(reruns, p)
+        alt[p] = evaluate(with_reruns(rr, mine), with_reruns(ar, mine)) if mine else per_profile[p]
+    for i, v in enumerate(per_profile[profiles[0]]):
+        cells = []
+        for p in profiles:
+            cells += [status_cell(per_profile[p][i]), status_cell(alt[p][i])]
+        out.append(f"| {v.name} | " + " | ".join(cells) + " |")
+    out.append("")
+    for p in profiles:
+        for v0, v1 in zip(per_profile[p], alt[p]):
+            if v0.measured != v1.measured or v0.text != v1.text:
+                out += [f"- {v1.name} (`{p}`), under the {cap1} s cap: {v1.measured}; {v1.text}"]
+    return out + [""]
 
 
 def at_decision(row) -> dict:
@@ -465,7 +680,6 @@ def steady_reading(ratio_rows, all_rows, profiles, per_profile) -> list:
     """A section: every verdict again under the other steady-state reading,
     from the same rows (issue 17: which reading is the default is decided by
     the verdicts)."""
-    from orchestrator.reports.rows import profile_of
     changed = [r for r in all_rows if at_decision(r) is not r]
     if not changed:
         return []
@@ -477,19 +691,19 @@ def steady_reading(ratio_rows, all_rows, profiles, per_profile) -> list:
            f"({len(changed)} rows differ; decisions and decision times are the same).", "",
            "| claim | " + " | ".join(f"`{p}`, leader-final | `{p}`, decision" for p in profiles)
            + " |", "|---|" + "---|---|" * len(profiles)]
-    alt = {p: evaluate([at_decision(r) for r in ratio_rows if profile_of(r) == p],
-                       [at_decision(r) for r in all_rows if profile_of(r) == p])
+    alt = {p: evaluate([at_decision(r) for r in _by_profile(ratio_rows, p)],
+                       [at_decision(r) for r in _by_profile(all_rows, p)])
            for p in profiles}
-    for i, (_, name, _, _, _, _) in enumerate(per_profile[profiles[0]]):
+    for i, v in enumerate(per_profile[profiles[0]]):
         cells = []
         for p in profiles:
-            cells += [status_of(per_profile[p][i][3]), status_of(alt[p][i][3])]
-        out.append(f"| {name} | " + " | ".join(cells) + " |")
+            cells += [per_profile[p][i].status, alt[p][i].status]
+        out.append(f"| {v.name} | " + " | ".join(cells) + " |")
     out.append("")
     for p in profiles:
-        for (_, name, _, v0, m0, _), (_, _, _, v1, m1, _) in zip(per_profile[p], alt[p]):
-            if m0 != m1:
-                out += [f"- {name} (`{p}`), under `decision`: {m1}; {v1}"]
+        for v0, v1 in zip(per_profile[p], alt[p]):
+            if v0.measured != v1.measured:
+                out += [f"- {v1.name} (`{p}`), under `decision`: {v1.measured}; {v1.text}"]
     return out + [""]
 
 

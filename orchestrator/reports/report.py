@@ -16,6 +16,7 @@ from orchestrator.reports.figures import (fig_accuracy, fig_bands, fig_coverage,
                                           interior_moran, occupancy)
 from orchestrator.reports.fidelity import profile_order
 from orchestrator.reports.methods import methods_markdown
+from orchestrator.reports.verdict import split_reruns
 from orchestrator.reports.rows import (STRATEGY_LABEL, STRATEGY_ORDER, accuracy, by,
                                        common_blacks, load_rows, method_of, pct, profile_of,
                                        ratio_rows, scenario_of)
@@ -40,7 +41,7 @@ def _iqr(vals, nd=1):
 
 def table(rows, group_keys, header) -> list:
     has_cov = any(r.get("coverage") for r in rows)
-    cols = header + ["runs", "accuracy", "no decision", "DM robots steady, median [p25, p75]",
+    cols = header + ["runs", "accuracy", "wrong", "no decision", "DM robots steady, median [p25, p75]",
                      "decision time s, median [p25, p75]"]
     if has_cov:
         cols += ["Moran's I, median [p25, p75]", "Moran's I interior"]
@@ -55,8 +56,8 @@ def table(rows, group_keys, header) -> list:
         cells = [STRATEGY_LABEL.get(k[0], k[0])] + [
             (f"{v:.2f} ({black_white_ratio(v):.2f})" if key == "black" else str(v))
             for key, v in zip(group_keys[1:], k[1:])]
-        cells += [str(n), f"{100 * a:.0f} % ({kk}/{n})",
-                  str(sum(1 for r in runs if r.get("decision") is None)),
+        undecided = sum(1 for r in runs if r.get("decision") is None)
+        cells += [str(n), f"{100 * a:.0f} % ({kk}/{n})", str(n - kk - undecided), str(undecided),
                   _iqr([r.get("dm_robots_steady") for r in runs]),
                   _iqr([r.get("decision_time_s") for r in runs])]
         if has_cov:
@@ -76,7 +77,8 @@ def markdown(rows, figures, sources) -> str:
            f"repetitions per point: {len(reps)}; root seed(s) {roots}; "
            f"{len(seeds)} distinct seeds.", "",
            "Accuracy: share of runs whose decision is the majority colour (a run without a "
-           "decision counts as not correct). DM robots steady: median of the per-second DM "
+           "decision counts as not correct; wrong: decided for the minority colour; no "
+           "decision: undecided at the time cap). DM robots steady: median of the per-second DM "
            "robot count over the run's last 30 s. Decision time: of the runs that decided.", "",
            "The paper's qualitative claims against these runs: [fidelity.md](fidelity.md).", ""]
     rr = ratio_rows(rows)
@@ -115,6 +117,50 @@ FIGURES = ("accuracy_vs_ratio", "dm_robots_vs_ratio", "convergence_time_vs_ratio
            "robustness")
 
 
+def select(paths) -> dict:
+    """The rows of the stores as the report reads them: ``rows`` (the tables'
+    and figures': one method, one profile), ``verdict_rows`` (one method,
+    every profile), ``reruns`` (the same cells and seeds under a longer time
+    cap), ``loaded``, ``methods`` and ``profiles``."""
+    loaded = load_rows(paths)
+    if not loaded:
+        raise ValueError(f"no complete runs in {', '.join([paths] if isinstance(paths, str) else paths)}")
+    # runs of a cell and seed under a longer time cap (docs/sweep/long-cap.jsonl)
+    # are reruns: the tables, figures and verdicts are at the sweeps' own cap,
+    # fidelity.md gives every verdict under both
+    loaded, reruns = split_reruns(loaded)
+    # the verdicts and figures are of one decision method (DMVD, the paper's,
+    # when there are such runs); runs of another are compared with it apart
+    methods = sorted({method_of(r) for r in loaded}, key=lambda m: (m != "dmvd", m))
+    rows = [r for r in loaded if method_of(r) == methods[0]]
+    reruns = [r for r in reruns if method_of(r) == methods[0]]
+    # the figures and tables are of one profile (the first of profile_order,
+    # the paper's when present); fidelity.md has a column per profile
+    profiles = profile_order(rows)
+    return {"loaded": loaded, "reruns": reruns, "methods": methods, "profiles": profiles,
+            "verdict_rows": rows, "rows": [r for r in rows if profile_of(r) == profiles[0]]}
+
+
+def report_markdown(sel: dict, figures, sources) -> str:
+    """report.md of a selection, with these figures."""
+    md = markdown(sel["rows"], figures, sources)
+    profiles, methods = sel["profiles"], sel["methods"]
+    if len(profiles) > 1:
+        md += (f"\nThe tables and figures are of the `{profiles[0]}` profile's runs; "
+               f"[fidelity.md](fidelity.md) has the verdicts of every profile "
+               f"({', '.join(profiles)}).\n")
+    if len(methods) > 1:
+        md += "\n" + "\n".join(methods_markdown(sel["loaded"], methods)) + "\n"
+    return md
+
+
+def fidelity_text(sel: dict, sources) -> str:
+    """fidelity.md of a selection."""
+    from orchestrator.reports.fidelity import fidelity_markdown   # (it imports no figure code)
+    vr = sel["verdict_rows"]
+    return fidelity_markdown(ratio_rows(vr), vr, sources, sel["reruns"]) + "\n"
+
+
 def write_report(paths, out_dir: str, only=None) -> dict:
     """Every figure the rows support (or those named in ``only``), report.md
     and report.json in ``out_dir``."""
@@ -123,18 +169,8 @@ def write_report(paths, out_dir: str, only=None) -> dict:
         if unknown:
             raise ValueError(f"unknown figure(s) {', '.join(sorted(unknown))}; "
                              f"known: {', '.join(FIGURES)}")
-    loaded = load_rows(paths)
-    if not loaded:
-        raise ValueError(f"no complete runs in {', '.join([paths] if isinstance(paths, str) else paths)}")
-    # the verdicts and figures are of one decision method (DMVD, the paper's,
-    # when there are such runs); runs of another are compared with it apart
-    methods = sorted({method_of(r) for r in loaded}, key=lambda m: (m != "dmvd", m))
-    rows = [r for r in loaded if method_of(r) == methods[0]]
-    # the figures and tables are of one profile (the first of profile_order,
-    # the paper's when present); fidelity.md has a column per profile
-    profiles = profile_order(rows)
-    verdict_rows = rows
-    rows = [r for r in rows if profile_of(r) == profiles[0]]
+    sel = select(paths)
+    rows = sel["rows"]
     os.makedirs(out_dir, exist_ok=True)
     figures = []
 
@@ -162,20 +198,12 @@ def write_report(paths, out_dir: str, only=None) -> dict:
     if len({scenario_of(r) for r in common_blacks(rows)}) > 1:
         emit("robustness.png", fig_robustness, rows)
     sources = [paths] if isinstance(paths, str) else list(paths)
-    md = markdown(rows, figures, sources)
-    if len(profiles) > 1:
-        md += (f"\nThe tables and figures are of the `{profiles[0]}` profile's runs; "
-               f"[fidelity.md](fidelity.md) has the verdicts of every profile "
-               f"({', '.join(profiles)}).\n")
-    if len(methods) > 1:
-        md += "\n" + "\n".join(methods_markdown(loaded, methods)) + "\n"
     md_path = os.path.join(out_dir, "report.md")
     with open(md_path, "w") as fh:
-        fh.write(md)
-    from orchestrator.reports.fidelity import fidelity_markdown   # (it imports no figure code)
+        fh.write(report_markdown(sel, figures, sources))
     fidelity_path = os.path.join(out_dir, "fidelity.md")
     with open(fidelity_path, "w") as fh:
-        fh.write(fidelity_markdown(ratio_rows(verdict_rows), verdict_rows, sources) + "\n")
+        fh.write(fidelity_text(sel, sources))
     summary = {"rows": len(rows), "figures": [os.path.join(out_dir, f) for f in figures],
                "markdown": md_path, "fidelity": fidelity_path}
     with open(os.path.join(out_dir, "report.json"), "w") as fh:
