@@ -51,3 +51,6 @@ step sweeps/paper-ratio.toml --reps 20 --profile reference-code \
 # its fixed-s claims (issue 17): the same two sweeps as the paper profile's
 step sweeps/fixed-s.toml --reps 20 --profile reference-code --out docs/sweep/fixed-s-reference.jsonl
 step sweeps/fixed-s-tail.toml --profile reference-code --out docs/sweep/fixed-s-reference.jsonl
+# issue 30: every paper run that reached the 1500 s cap, rerun at 3000 s paired by
+# seed (docs/sweep/long-cap.jsonl; niced, one run at a time)
+sweeps/long-cap.sh

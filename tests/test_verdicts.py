@@ -472,6 +472,8 @@ def test_reruns_under_a_longer_cap_are_judged_apart():
     assert longer.status == HOLDS and longer.numbers["leader"]["undecided"] == 0
     md = fidelity_markdown(ratio_rows(kept), kept, ["x"], split)
     assert "## The time cap: every verdict under both caps" in md
+    table = next(x for x in md.splitlines() if x.startswith("| Accuracy |"))
+    assert table.rstrip(" |").endswith(f"{FAILS}; with the capped runs rerun to 3000 s: {HOLDS}")
     section = md.split("## The time cap")[1].splitlines()
     line = next(x for x in section if x.startswith("| Accuracy |"))
     assert [c.strip() for c in line.strip("|").split("|")][1:3] == [FAILS, HOLDS]

@@ -581,10 +581,22 @@ def fidelity_markdown(ratio_rows, all_rows, sources, reruns=()) -> str:
            summary_sentence(per_profile), "",
            "| claim | the paper | " + " | ".join(f"`{p}` profile" for p in profiles) + " |",
            "|---|---|" + "---|" * len(profiles)]
+    reruns = list(reruns)
+    longer = {p: evaluate(with_reruns(_by_profile(ratio_rows, p), mine),
+                          with_reruns(_by_profile(all_rows, p), mine))
+              for p in profiles for mine in [_by_profile(reruns, p)] if mine}
+    cap1 = "/".join(f"{c:g}" for c in sorted({float(cap_of(r)) for r in reruns}))
+
+    def cell(p, i):
+        # a verdict that turns on the time cap says so in the table itself
+        text = status_cell(per_profile[p][i])
+        if p in longer and status_cell(longer[p][i]) != text:
+            text += f"; with the capped runs rerun to {cap1} s: {status_cell(longer[p][i])}"
+        return text
     first = per_profile[profiles[0]]
     for i, v in enumerate(first):
         out.append(f"| {v.name} | {v.statement} | "
-                   + " | ".join(status_cell(per_profile[p][i]) for p in profiles) + " |")
+                   + " | ".join(cell(p, i) for p in profiles) + " |")
     out.append("")
     for p in profiles:
         out += [f"## The `{p}` profile", "", "| claim | the paper | measured | verdict |",
@@ -594,7 +606,7 @@ def fidelity_markdown(ratio_rows, all_rows, sources, reruns=()) -> str:
         for v in per_profile[p]:
             if v.detail:
                 out += [f"### {v.name} (`{p}`)", "", *v.detail, ""]
-    out += cap_section(ratio_rows, all_rows, reruns, profiles, per_profile)
+    out += cap_section(ratio_rows, all_rows, reruns, profiles, per_profile, longer)
     out += steady_reading(ratio_rows, all_rows, profiles, per_profile)
     return "\n".join(out)
 
@@ -615,7 +627,11 @@ def with_reruns(rows, reruns) -> list:
     return [best.get(_identity(r), r) for r in rows]
 
 
-def cap_section(ratio_rows, all_rows, reruns, profiles, per_profile) -> list:
+def _capped(row) -> bool:
+    return row.get("decision") is None or row.get("sim_time_s", 0) >= float(cap_of(row) or 0) - 0.05
+
+
+def cap_section(ratio_rows, all_rows, reruns, profiles, per_profile, longer) -> list:
     """Every verdict again with the runs that reached their cap rerun under a
     longer one (paired by seed: the same cell and seed), beside the table's."""
     reruns = list(reruns)
@@ -629,12 +645,14 @@ def cap_section(ratio_rows, all_rows, reruns, profiles, per_profile) -> list:
                                        b.get("dm_robots_steady")) == (
         r.get("decision"), r.get("decision_time_s"), r.get("dm_robots_steady")))
     same_trace = sum(1 for b, r in early if b.get("trace_sha256") == r.get("trace_sha256"))
-    old = sorted({float(cap_of(b)) for b, _ in matched})
-    new = sorted({float(cap_of(r)) for _, r in matched})
-    cap0 = "/".join(f"{c:g}" for c in old)
-    cap1 = "/".join(f"{c:g}" for c in new)
+    cap0 = "/".join(f"{c:g}" for c in sorted({float(cap_of(b)) for b, _ in matched}))
+    cap1 = "/".join(f"{c:g}" for c in sorted({float(cap_of(r)) for _, r in matched}))
     decided = [r for _, r in capped if r.get("decision") is not None]
     right = sum(1 for r in decided if r.get("correct") is True)
+    rerun_keys = {_identity(r) for r in reruns}
+    left = {p: sum(1 for r in _by_profile(list(base.values()), p)
+                   if _capped(r) and _identity(r) not in rerun_keys) for p in profiles}
+    shown = [p for p in profiles if p in longer]
     out = ["## The time cap: every verdict under both caps", "",
            f"A run undecided at its cap counts as not correct, and its decision time is the cap. "
            f"The {len(capped)} runs that reached the {cap0} s cap were rerun under a {cap1} s cap "
@@ -643,23 +661,22 @@ def cap_section(ratio_rows, all_rows, reruns, profiles, per_profile) -> list:
            f"{len(capped) - len(decided)} are still undecided. Control: {len(early)} reruns of "
            f"runs that had ended before the cap give the same decision, decision time and DM "
            f"count in {same} ({same_trace} with the same trace hash), so a longer cap changes "
-           "only the runs that reached it. The table above is under the sweeps' own cap; here "
-           "each verdict with the capped runs replaced by their reruns.", "",
-           "| claim | " + " | ".join(f"`{p}`, {cap0} s | `{p}`, {cap1} s (reruns)" for p in profiles)
-           + " |", "|---|" + "---|---|" * len(profiles)]
-    alt = {}
-    for p in profiles:
-        rr, ar = _by_profile(ratio_rows, p), _by_profile(all_rows, p)
-        mine = _by_profile(reruns, p)
-        alt[p] = evaluate(with_reruns(rr, mine), with_reruns(ar, mine)) if mine else per_profile[p]
+           "only the runs that reached it, and the reruns give each verdict as a whole sweep "
+           f"under {cap1} s would. The table above is under the sweeps' own cap (a cell whose "
+           "verdict differs says so); here each verdict with the capped runs replaced by their "
+           "reruns."
+           + "".join(f" Runs of the `{p}` profile that reached the cap and were not rerun: "
+                     f"{n}." for p, n in left.items() if n), "",
+           "| claim | " + " | ".join(f"`{p}`, {cap0} s | `{p}`, {cap1} s (reruns)" for p in shown)
+           + " |", "|---|" + "---|---|" * len(shown)]
     for i, v in enumerate(per_profile[profiles[0]]):
         cells = []
-        for p in profiles:
-            cells += [status_cell(per_profile[p][i]), status_cell(alt[p][i])]
+        for p in shown:
+            cells += [status_cell(per_profile[p][i]), status_cell(longer[p][i])]
         out.append(f"| {v.name} | " + " | ".join(cells) + " |")
     out.append("")
-    for p in profiles:
-        for v0, v1 in zip(per_profile[p], alt[p]):
+    for p in shown:
+        for v0, v1 in zip(per_profile[p], longer[p]):
             if v0.measured != v1.measured or v0.text != v1.text:
                 out += [f"- {v1.name} (`{p}`), under the {cap1} s cap: {v1.measured}; {v1.text}"]
     return out + [""]
