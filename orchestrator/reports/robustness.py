@@ -425,22 +425,23 @@ def moran_at(row, cells: int):
     return None if v != v else float(v)
 
 
-def pooled_moran(rows, cells: int, boot: int = 0, seed: int = 12):
+def pooled_moran(rows, cells: int, jackknife: bool = False):
     """Moran's I of the coverage summed over the runs (the other reading of
-    "over one hundred runs"), and with ``boot`` a percentile interval from
-    resampling the runs."""
+    "over one hundred runs"), and with ``jackknife`` its delete-one jackknife
+    standard error (a bootstrap would not do: resampling with replacement
+    repeats runs, which makes the summed map rougher and biases its index
+    down, below the full sample's own value)."""
     grids = [regrid(r["coverage"]["counts"], cells) for r in rows]
     grids = np.array([g for g in grids if g is not None])
     if not len(grids):
-        return math.nan, math.nan, math.nan
-    value = float(moran_i(grids.sum(axis=0)))
-    if not boot:
-        return value, math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    vals = [moran_i(grids[rng.integers(0, len(grids), len(grids))].sum(axis=0))
-            for _ in range(boot)]
-    lo, hi = np.nanpercentile(vals, [2.5, 97.5])
-    return value, float(lo), float(hi)
+        return math.nan, math.nan
+    total = grids.sum(axis=0)
+    value = float(moran_i(total))
+    n = len(grids)
+    if not jackknife or n < 3:
+        return value, math.nan
+    loo = np.array([moran_i(total - g) for g in grids], float)
+    return value, float(math.sqrt((n - 1) / n * np.nansum((loo - np.nanmean(loo)) ** 2)))
 
 
 def fixed_window(row) -> bool:
@@ -497,7 +498,8 @@ def claim_spatial(rows):
     present = [s for s in ("leader", "distributed", "swarm") if by_s[s]]
     detail = ["| cells a side | " + " | ".join(f"{LABEL[s]}: per run, mean [95 %]" for s in present)
               + " | leader-based - distributed, paired [95 %] | "
-              + " | ".join(f"{LABEL[s]}: pooled map [95 %]" for s in present) + " |",
+              + " | ".join(f"{LABEL[s]}: pooled map (+- 1.96 jackknife s.e.)" for s in present)
+              + " |",
               "|---|" + "---|" * (2 * len(present) + 1)]
     window = next(iter(by_s["leader"].values()))["coverage"].get("window_s")
     pooled_read = {}
@@ -506,7 +508,7 @@ def claim_spatial(rows):
         mean = {s: float(np.mean([v for v in vs.values() if v is not None])) if vs else math.nan
                 for s, vs in vals.items()}
         ci = {s: _mean_interval([v for v in vs.values() if v is not None]) for s, vs in vals.items()}
-        pooled = {s: pooled_moran(list(by_s[s].values()), g, boot=400) for s in present}
+        pooled = {s: pooled_moran(list(by_s[s].values()), g, jackknife=True) for s in present}
         numbers[g] = {"per_run": mean, "pooled": {s: v[0] for s, v in pooled.items()}}
 
         def paired(a, b):
@@ -536,24 +538,25 @@ def claim_spatial(rows):
                       f"{max(margin, 0):.3f} = half the leader-based excess)",
                       pds.mean, pds.lo, pds.hi, pds.n)
         if by_s["swarm"]:
-            # the pooled reading, judged by the same rules on its bootstrap
-            # intervals (shown, not the verdict's: see the module docstring)
-            (pl, pl_lo, _), (ps, ps_lo, ps_hi), (pd_, pd_lo, pd_hi) = (
-                pooled["leader"], pooled["swarm"], pooled["distributed"])
+            # the pooled reading, judged by the same rules with its jackknife
+            # errors (shown, not the verdict's: see the module docstring)
+            (pl, el), (ps, es), (pdv, ed) = pooled["leader"], pooled["swarm"], pooled["distributed"]
             half = EVEN_SHARE * (pl - ps)
-            pooled_read[g] = (pl_lo > ps_hi, half > 0 and pd_hi <= ps + half and pd_lo >= -half)
+            pooled_read[g] = (bool(pl - ps > 1.96 * math.hypot(el, es)),
+                              bool(half > 0 and pdv - ps + 1.96 * math.hypot(ed, es) <= half
+                                   and pdv - 1.96 * ed >= -half))
         detail.append(f"| {g} | " + " | ".join(
             f"{mean[s]:.3f} [{ci[s][0]:.3f}, {ci[s][1]:.3f}]" for s in present)
             + f" | {pr.mean:+.3f} [{pr.lo:+.3f}, {pr.hi:+.3f}] | " + " | ".join(
-            f"{pooled[s][0]:.3f} [{pooled[s][1]:.3f}, {pooled[s][2]:.3f}]" for s in present) + " |")
+            f"{pooled[s][0]:.3f} (+- {1.96 * pooled[s][1]:.3f})" for s in present) + " |")
         measured.append(f"{g}x{g}: " + " / ".join(f"{mean[s]:.3f}" for s in present)
                         + " per run, " + " / ".join(f"{pooled[s][0]:.3f}" for s in present)
                         + " pooled")
     least = min(len(v) for v in by_s.values() if v)
     if pooled_read:
         measured.append(
-            "under the pooled reading the leader-based map is above the whole swarm's (bootstrap "
-            f"intervals apart) at {sum(c for c, _ in pooled_read.values())} of {len(pooled_read)} "
+            "under the pooled reading the leader-based map is above the whole swarm's "
+            f"(significantly, jackknife) at {sum(c for c, _ in pooled_read.values())} of {len(pooled_read)} "
             "grids and the distributed one within the even window at "
             f"{sum(e for _, e in pooled_read.values())} of {len(pooled_read)}")
         numbers["pooled_reading"] = pooled_read
