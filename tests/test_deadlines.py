@@ -141,8 +141,9 @@ def refused_run(run, start_timeout, *needles):
 @pytest.mark.timeout(60)
 def test_an_unreachable_router_is_a_one_line_error_within_the_start_timeout(cli, tmp_path):
     port = free_port()            # bound and released: nothing listens there
+    # --trace: a run that never started leaves no (empty) trace file either
     run = cli("--robots", "10", "--max-time", "5", "--connect", f"tcp/127.0.0.1:{port}",
-              "--start-timeout", "5")
+              "--start-timeout", "5", "--trace")
     elapsed = refused_run(run, 5, f"--connect tcp/127.0.0.1:{port}", "within 5 s",
                           "nothing accepts connections")
     measured("unreachable router, --start-timeout 5: exit 2 after, s", round(elapsed, 2))

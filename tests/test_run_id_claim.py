@@ -23,11 +23,11 @@ from orchestrator.running.inprocess import InProcessEngine
 RUN_ID = "claimed-run"
 
 
-def subcdm_run(tmp_path, endpoint, creds, seed, max_time):
+def subcdm_run(tmp_path, endpoint, creds, seed, max_time, *extra):
     env = dict(os.environ, SUBCDM_USER="orchestrator", SUBCDM_CREDENTIALS=creds["router"])
     argv = [sys.executable, "-m", "orchestrator", "run", "--robots", "10", "--seed", str(seed),
             "--max-time", str(max_time), "--run-id", RUN_ID, "--connect", endpoint, "--quiet",
-            "--out", str(tmp_path / f"out{seed}"), *run_flags()]
+            "--out", str(tmp_path / f"out{seed}"), *extra, *run_flags()]
     return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
 
@@ -63,7 +63,8 @@ def _two_orchestrators(kind, tmp_path, zenohd_bin=None):
         first = subcdm_run(tmp_path, endpoint, creds, 7, 30.0)
         wait_for_orchestrator(endpoint, creds)
         t0 = time.monotonic()
-        second = subcdm_run(tmp_path, endpoint, creds, 8, 30.0)
+        # --trace: the refused run must leave no file at all in its --out
+        second = subcdm_run(tmp_path, endpoint, creds, 8, 30.0, "--trace")
         out2, err2 = second.communicate(timeout=60)
         refused_in = time.monotonic() - t0
         out1, err1 = first.communicate(timeout=300)
@@ -75,8 +76,8 @@ def _two_orchestrators(kind, tmp_path, zenohd_bin=None):
     assert second.returncode == 2, (out2, err2)
     lines = err2.strip().splitlines()
     assert len(lines) == 1 and f"run id {RUN_ID!r} is in use" in lines[0], err2
-    assert not (tmp_path / "out8").exists() or not list((tmp_path / "out8").glob("*.json")), \
-        "the refused run wrote a result"
+    assert not (tmp_path / "out8").exists() or not os.listdir(tmp_path / "out8"), \
+        f"the refused run left {os.listdir(tmp_path / 'out8')}"
     assert first.returncode == 0, (out1, err1)
     [path] = (tmp_path / "out7").glob("*.json")
     result = json.loads(path.read_text())

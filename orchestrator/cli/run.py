@@ -132,8 +132,10 @@ def cmd_run(args) -> int:
             try:
                 result = em.run()
             except (ConfigError, RunIdInUse):
-                # the router unreachable, or the run id live on it: nothing ran
+                # the router unreachable, or the run id live on it: nothing ran,
+                # so nothing of it stays (an empty trace would also take the name)
                 discard_recording(recording)
+                discard_file(trace)
                 raise
         except BaseException:
             outputs.abandon()
@@ -161,6 +163,14 @@ def discard_recording(recording):
     recording.close()
     if recording.rrd_path and os.path.exists(recording.rrd_path):
         os.remove(recording.rrd_path)
+
+
+def discard_file(path):
+    if path:
+        try:
+            os.remove(path)
+        except FileNotFoundError:
+            pass
 
 
 def register(sub):
