@@ -3,7 +3,9 @@ gate in one process)."""
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import time
 
 from orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
@@ -25,21 +27,34 @@ def cmd_simulate(args) -> int:
                       monitor.white_all_per_s[-1] if monitor.white_all_per_s else None,
                       tick / cfg.tick_rate / max(wall, 1e-9))
 
+    # SIGINT/SIGTERM from here on end the run at the next tick (interrupted);
+    # one that comes while the result is written lets the writing finish, as
+    # in `subcdm run` (SIGTERM killed the process, a second Ctrl-C lost the result)
+    stop = threading.Event()
+    old = {sig: signal.signal(sig, lambda *_: stop.set())
+           for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        recording = recorder.open_recording(recording_options(args, name), cfg, "in-process")
-        engine = InProcessEngine(cfg, trace_path=trace, progress=None if args.quiet else progress,
-                                 observers=recorder.observers_of(recording))
-        result = engine.run()
-    except BaseException:
-        outputs.abandon()
-        raise
-    disk_problem = save_result(result, outputs, recording, "simulate")
+        try:
+            recording = recorder.open_recording(recording_options(args, name), cfg,
+                                                "in-process")
+            engine = InProcessEngine(cfg, trace_path=trace,
+                                     progress=None if args.quiet else progress,
+                                     observers=recorder.observers_of(recording), stop=stop)
+            result = engine.run()
+        except BaseException:
+            outputs.abandon()
+            raise
+        disk_problem = save_result(result, outputs, recording, "simulate", serve=False)
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    recorder.serve_recording(recording)      # --serve-web: up until Ctrl-C, as before
     if result["status"] == "failed":     # a strategy's error at run time, named
         print(f"subcdm simulate: {result.get('error')}", file=sys.stderr)
         return 1
     if disk_problem:
         return 2                     # a full disk: said on stderr, the result kept if it could be
-    return 130 if result["status"] == "interrupted" else 0
+    return 130 if result["status"] == "interrupted" or stop.is_set() else 0
 
 
 def register(sub):

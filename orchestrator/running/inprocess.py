@@ -109,10 +109,14 @@ def outputs_look_valid(outs, keys) -> bool:
 
 
 class InProcessEngine:
-    def __init__(self, cfg, trace_path=None, progress=None, observers=()):
+    def __init__(self, cfg, trace_path=None, progress=None, observers=(), stop=None):
         """``progress(ticks, monitor)`` every 10 simulated s; ``observers``:
-        callables (tick, poses, telemetry, monitor) after every tick."""
+        callables (tick, poses, telemetry, monitor) after every tick;
+        ``stop``: a threading.Event that ends the run (interrupted) at the
+        next tick once set (the caller's signal handlers; KeyboardInterrupt
+        does it too)."""
         self.cfg = cfg
+        self.stop = stop
         self.plan = plan = RunPlan.of(cfg)
         self.schedule = plan.schedule
         self.stepper = WorldStepper.of_plan(plan)
@@ -214,7 +218,10 @@ class InProcessEngine:
         status, extra = "complete", None
         try:
             with quiet_gc(gc_threshold(cfg.robots)):
+                stop = self.stop
                 while self.tick < cfg.max_ticks:
+                    if stop is not None and stop.is_set():
+                        raise KeyboardInterrupt
                     if self.step():
                         break
         except KeyboardInterrupt:
