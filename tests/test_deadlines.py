@@ -310,6 +310,24 @@ def test_a_strategy_error_ends_an_emulator_run_within_a_second(mode, faulty_on_p
     assert reference["error"] == result["error"]
 
 
+@pytest.mark.timeout(90)
+def test_a_stop_just_after_a_strategy_error_still_fails_the_run_naming_it(faulty_on_path):
+    """Ctrl-C or SIGTERM while a robot's report of its error is on its way:
+    the run failed at tick 200 all the same, and says so (found by the probe
+    of issue 26: status 'interrupted', exit 130, the error nowhere)."""
+    stop = threading.Event()
+
+    def watch():        # the stop the moment the robot goes wrong (its stamp)
+        end = time.monotonic() + 80
+        while not faulty_on_path.exists() and time.monotonic() < end:
+            time.sleep(0.001)
+        stop.set()
+    threading.Thread(target=watch, daemon=True).start()
+    result = Emulator(faulty_cfg(), stop=stop).run()
+    assert faulty_on_path.exists() and stop.is_set()
+    assert_names_it(result, IN_PROCESS_CASES["raise"])
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(60)
 def test_a_strategy_error_in_subcdm_run_and_simulate_is_exit_1_naming_it(tmp_path):

@@ -426,6 +426,10 @@ class Emulator:
             self._start()
             status, ticks = self._ticks()
             self._stop(ticks)
+            if status == "interrupted":
+                # a robot's error whose report was on its way when the stop
+                # came (it arrives during _stop): the run failed there, say so
+                self._check_strategy()
             if status == "complete":
                 self._check_crashes_seen(ticks)
         except KeyboardInterrupt:
