@@ -156,6 +156,19 @@ def _check_name(name: Optional[str]) -> None:
         check_name(name, "name")
 
 
+def _check_out(out: Optional[str]) -> None:
+    """``out``: a results directory (made if missing), checked before the run
+    (a file there was a raw OSError after the run, and the result lost)."""
+    if out:
+        try:
+            os.makedirs(out, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"out={out!r}: cannot create the results directory "
+                              f"({exc.strerror})") from None
+        if not os.access(out, os.W_OK):
+            raise ConfigError(f"out={out!r}: cannot write in it")
+
+
 def _finish(result: dict, out: Optional[str], name: Optional[str]) -> Result:
     path = None
     if out:
@@ -182,6 +195,7 @@ def simulate(strategy: str = "distributed", black: float = 0.44, seed: int = 7, 
     (tick, poses, telemetry, monitor) after every tick."""
     from orchestrator.running.inprocess import InProcessEngine
     _check_name(name)
+    _check_out(out)
     cfg = config(strategy, black, seed, **settings)
     result = InProcessEngine(cfg, trace_path=trace, observers=observers).run()
     return _finish(result, out, name)
@@ -199,6 +213,7 @@ def run(strategy: str = "distributed", black: float = 0.44, seed: int = 7, *,
     from orchestrator.running.emulator import Emulator
     from orchestrator.running.processes import check_room_for_robots
     _check_name(name)
+    _check_out(out)
     cfg = config(strategy, black, seed, **settings)
     check_room_for_robots(cfg.robots, embedded_router=not connect)
     em = Emulator(cfg, connect=connect, trace_path=trace, observers=observers,

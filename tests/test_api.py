@@ -83,3 +83,17 @@ def test_the_readme_one_liner_runs_from_anywhere(tmp_path):
     assert p.returncode == 0, p.stderr
     decision, steady = p.stdout.split()
     assert decision in ("0", "1", "None") and float(steady) >= 0
+
+
+@pytest.mark.parametrize("what", ["a file", "under a file"])
+def test_a_bad_out_is_a_config_error_before_the_run(tmp_path, what):
+    """``out=`` that cannot be a results directory: a ConfigError naming it
+    before the run, as the CLI's --out (found by the probe of issue 26: a raw
+    FileExistsError / NotADirectoryError after the run, its result lost)."""
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    out = afile if what == "a file" else afile / "sub"
+    trace = tmp_path / "t.jsonl"
+    with pytest.raises(ConfigError, match="out="):
+        subcdm.simulate(robots=10, max_time=5, out=str(out), trace=str(trace))
+    assert not trace.exists()           # refused before the run started
