@@ -73,3 +73,25 @@ def test_a_second_ctrl_c_does_not_lose_the_result(tmp_path):
     if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGINT)
     assert_interrupted_and_whole(proc, tmp_path, t0)
+
+
+@pytest.mark.timeout(120)
+def test_a_killed_runs_reserved_result_file_is_cleared_by_the_next_claim(tmp_path):
+    """kill -9 leaves the killed run's reserved ``<name>.json.tmpPID`` (100 KB
+    or more each, found by the probe of issue 26: never removed). The next
+    run that claims the name (and so holds its lock: only a holder writes
+    that file) removes it, whether it takes the name or moves on to -2."""
+    proc = start(tmp_path)
+    [tmp] = [n for n in os.listdir(tmp_path) if ".json.tmp" in n]
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate()
+    assert os.path.exists(tmp_path / tmp)               # what kill -9 leaves
+    p = subprocess.run([sys.executable, "-m", "orchestrator", "simulate", "--robots", "10",
+                        "--max-time", "5", "--quiet", "--out", str(tmp_path), "--name", NAME],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().splitlines()[-1] == str(tmp_path / f"{NAME}-2.json")
+    left = sorted(os.listdir(tmp_path))
+    assert not [n for n in left if ".tmp" in n], left
+    # the killed run's recording and trace are kept (complete up to its end)
+    assert {f"{NAME}.rrd", f"{NAME}.trace.jsonl"} <= set(left), left

@@ -99,6 +99,7 @@ class RunClaim:
             except OSError as exc:          # a read-only or full results directory
                 raise OutputError(f"--out {out_dir}: cannot write in it "
                                   f"({exc.strerror})") from None
+            _remove_stale_reservations(out_dir, cand)
             if any(os.path.lexists(os.path.join(out_dir, cand + s)) for s in OUTPUT_SUFFIXES):
                 lock.release()
                 continue
@@ -116,6 +117,23 @@ class RunClaim:
 
     def release(self) -> None:
         self.lock.release()
+
+
+def _remove_stale_reservations(out_dir: str, name: str) -> None:
+    """``<name>.json.tmpPID`` files of a run killed with -9 (the room it
+    reserved, never filled): with the name's lock held, no one else writes
+    them."""
+    prefix = f"{name}.json.tmp"
+    try:
+        names = os.listdir(out_dir)
+    except OSError:
+        return
+    for n in names:
+        if n.startswith(prefix) and n[len(prefix):].isdigit():
+            try:
+                os.unlink(os.path.join(out_dir, n))
+            except OSError:
+                pass
 
 
 def reserve_size(cfg) -> int:
