@@ -141,8 +141,9 @@ def refused_run(run, start_timeout, *needles):
 @pytest.mark.timeout(60)
 def test_an_unreachable_router_is_a_one_line_error_within_the_start_timeout(cli, tmp_path):
     port = free_port()            # bound and released: nothing listens there
+    # --trace: a run that never started leaves no (empty) trace file either
     run = cli("--robots", "10", "--max-time", "5", "--connect", f"tcp/127.0.0.1:{port}",
-              "--start-timeout", "5")
+              "--start-timeout", "5", "--trace")
     elapsed = refused_run(run, 5, f"--connect tcp/127.0.0.1:{port}", "within 5 s",
                           "nothing accepts connections")
     measured("unreachable router, --start-timeout 5: exit 2 after, s", round(elapsed, 2))
@@ -307,6 +308,24 @@ def test_a_strategy_error_ends_an_emulator_run_within_a_second(mode, faulty_on_p
     assert t_end - went_wrong < 2.5       # report (ms) + the stop: SIGTERM, 1 s grace
     reference = InProcessEngine(faulty_cfg(mode)).run()
     assert reference["error"] == result["error"]
+
+
+@pytest.mark.timeout(90)
+def test_a_stop_just_after_a_strategy_error_still_fails_the_run_naming_it(faulty_on_path):
+    """Ctrl-C or SIGTERM while a robot's report of its error is on its way:
+    the run failed at tick 200 all the same, and says so (found by the probe
+    of issue 26: status 'interrupted', exit 130, the error nowhere)."""
+    stop = threading.Event()
+
+    def watch():        # the stop the moment the robot goes wrong (its stamp)
+        end = time.monotonic() + 80
+        while not faulty_on_path.exists() and time.monotonic() < end:
+            time.sleep(0.001)
+        stop.set()
+    threading.Thread(target=watch, daemon=True).start()
+    result = Emulator(faulty_cfg(), stop=stop).run()
+    assert faulty_on_path.exists() and stop.is_set()
+    assert_names_it(result, IN_PROCESS_CASES["raise"])
 
 
 @pytest.mark.slow
