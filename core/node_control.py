@@ -19,21 +19,26 @@ class Counters:
 
 
 class Control:
-    """ctl start/stop as seen by a node (the orchestrator's only say in a run)."""
+    """ctl start/stop as seen by a node (the orchestrator's only say in a run),
+    and how far the orchestrator has delivered its faults (ctl faults)."""
 
     def __init__(self, run: str, counters: Counters, cond: threading.Condition):
         self.run, self.counters, self.cond = run, counters, cond
         self.started = threading.Event()
         self.stop_tick = None
+        self.faults_done = -1     # ctl faults: the orchestrator's faults are delivered to here
 
     def on_ctl(self, sample):
         msg = P.receive(sample, "ctl", self.run, self.counters.drop)
         if msg is None:
             return
         with self.cond:
-            if msg["op"] == "stop":
-                self.stop_tick = msg["tick"]
-            self.started.set()
+            if msg["op"] == "faults":
+                self.faults_done = max(self.faults_done, msg["tick"])
+            else:
+                if msg["op"] == "stop":
+                    self.stop_tick = msg["tick"]
+                self.started.set()
             self.cond.notify_all()
 
     def stopped(self, stop: threading.Event, tick: int) -> bool:

@@ -80,7 +80,16 @@ class RunPlan:
         """A process's plan from the orchestrator's config message."""
         down = {int(k): [tuple(iv) for iv in v]
                 for k, v in (msg.get("down_schedule") or {}).items()}
-        return cls(from_dict(msg["config"]), msg.get("leader_id"), down)
+        crashes = [tuple(c) for c in msg.get("crashes") or ()]
+        return cls(from_dict(msg["config"]), msg.get("leader_id"), down, crashes)
+
+    @property
+    def return_ticks(self) -> frozenset:
+        """The ticks at which a robot comes back from a scheduled absence (a
+        freeze's end, a respawn's return): the gate starts one only once the
+        orchestrator has delivered every fault due before it (ctl ``faults``)."""
+        return frozenset(b for ivs in self.down.values() for _, b in ivs
+                         if b is not None and b < self.cfg.max_ticks)
 
     @property
     def lease_ms(self) -> int:
@@ -112,4 +121,5 @@ class RunPlan:
     def to_message(self) -> dict:
         """The body of the ``config`` message (core/protocol.py)."""
         return {"config": to_dict(self.cfg), "leader_id": self.leader_id,
-                "down_schedule": {str(k): v for k, v in self.down.items()}}
+                "down_schedule": {str(k): v for k, v in self.down.items()},
+                "crashes": [list(c) for c in self.crashes]}

@@ -241,16 +241,81 @@ def _idle_connections(em, n, box):
     return hold
 
 
+def test_an_orchestrator_trailing_the_gate_still_kills_and_respawns_in_time():
+    """The orchestrator times its faults by the world states it observes,
+    which may trail the gate by many ticks: here it stalls 1.5 s at tick 95
+    (a slow observer; 2,000 idle connections on the router did the same).
+    Before, the world ran past the return tick (150) before the SIGKILL of
+    tick 99, the old processes answered as their own respawns, and the run
+    failed (every 3 of 3 tries: "the gate never saw 5 crashed robot
+    process(es) leave"). Now the gate starts a return tick only once the
+    orchestrator says (ctl faults) it has delivered the faults before it:
+    the in-process engine's trace, every robot back, none lost."""
+    from orchestrator.running.inprocess import InProcessEngine
+    cfg = _crash_cfg()
+    reference = InProcessEngine(cfg).run()
+    em = Emulator(cfg)
+
+    def trail(tick, poses, telemetry, monitor):
+        if tick == 95:       # the crash's SIGKILLs are due at tick 99
+            time.sleep(1.5)
+    em.observers.append(trail)
+    result = em.run()
+    assert result["status"] == "complete", result.get("error")
+    assert result["trace_sha256"] == reference["trace_sha256"]
+    assert result["lost_robots"] == []
+
+
+def test_a_respawn_is_not_back_until_its_crashed_process_is_seen_leave():
+    """The gate's rule (world/gate_node.py Membership): a robot crashed and
+    respawned is expected again only once the killed process's liveliness
+    token has gone (a DELETE since the crash) and a token is there again. A
+    token that never went is the old life's (the router keeps one token per
+    key for both lives if the respawn declares first): not back, and the
+    reason says so."""
+    import threading
+
+    import zenoh
+
+    from world.gate_node import Membership
+    Kind = zenoh.SampleKind
+
+    class Sample:                    # what on_alive reads of a liveliness sample
+        def __init__(self, rid, kind):
+            self.key_expr, self.kind = f"subcdm/r/alive/agent/{rid}", kind
+
+    def run(departed: bool):
+        m = Membership(3, threading.Condition(), {1: [(10, 20)]}, [(1, 10, 20)])
+        for r in range(3):
+            m.on_alive(Sample(r, Kind.PUT))
+        with m.cond:
+            assert m.expected(9, [], 0.05, lambda: False) == {0, 1, 2}
+            m.expected(10, [1], 0.05, lambda: False)
+        if departed:
+            m.on_alive(Sample(1, Kind.DELETE))
+            m.on_alive(Sample(1, Kind.PUT))          # the respawn's token
+        with m.cond:
+            got = m.expected(20, [], 0.05, lambda: False)
+        return got, m.take_reports()
+    got, reports = run(departed=True)
+    assert got == {0, 1, 2} and reports == []
+    got, reports = run(departed=False)               # its token never went
+    assert got == {0, 2}
+    [report] = reports
+    assert report["id"] == 1 and report["tick"] == 20 and report["returning"]
+    assert "never seen leave" in report["reason"]
+
+
 @pytest.mark.slow          # two 20-robot runs and 2,000 sockets
-def test_2000_idle_connections_during_a_crash_run_never_give_a_wrong_complete():
+def test_2000_idle_connections_during_a_crash_run_give_the_same_trace():
     """2,000 TCP connections that never handshake (no credentials), held for
     the whole run. With Zenoh's accept_pending (our former 1024) they kept
     every new link out and the respawned robots rejoined 12 s late: a
-    different trace, "complete". Now the respawns get in; but the router, with
-    the 2,000 links, sometimes tells the gate of the killed processes'
-    departure (liveliness DELETE) up to ~7 s late, after their respawns
-    (measured: 4 of 8 runs; cause inside Zenoh not found): such a run must
-    fail and say so, never end "complete" with another trace."""
+    different trace, "complete". Then, with the respawns getting in, in about
+    half the runs the SIGKILLs came 50-90 gate ticks late (the orchestrator
+    trailed the gate; the observer that opens the 2,000 blocks it ~1 s),
+    after the return tick, and the run failed (the gate never saw them
+    leave). Now the same trace as the in-process engine every time."""
     from conftest import measured
     from orchestrator.running.inprocess import InProcessEngine
     cfg = _crash_cfg()
@@ -267,12 +332,9 @@ def test_2000_idle_connections_during_a_crash_run_never_give_a_wrong_complete():
     assert box["held"] == ["held", "2000"], box["held"]
     assert box["router_fds"] >= 2000, "the connections reached the router"
     same = result["trace_sha256"] == reference["trace_sha256"]
-    if result["status"] == "complete":
-        assert same, "complete with another trace than the in-process engine's"
-        assert result["lost_robots"] == []
-    else:
-        assert result["status"] == "failed"
-        assert result["error"].startswith("the gate never saw"), result["error"]
+    assert result["status"] == "complete", result.get("error")
+    assert same, "another trace than the in-process engine's"
+    assert result["lost_robots"] == []
     measured("2000 idle connections: status, same trace, router fds, RSS, wall s, reopened",
              (result["status"], same, box["router_fds"], f"{box['router_rss_kb'] / 1024:.0f} MB",
               round(wall, 1), tail[1] if tail else None))

@@ -28,6 +28,7 @@ def test_a_process_rebuilds_the_orchestrators_plan():
         assert theirs.opinions == plan.opinions
         assert theirs.leader_id == plan.leader_id
         assert theirs.down == plan.down, scenario
+        assert theirs.crashes == plan.crashes and theirs.return_ticks == plan.return_ticks
         assert theirs.radio_seed == plan.radio_seed and theirs.stall_s == plan.stall_s
         assert theirs.robot_lease_ms == plan.robot_lease_ms
 
@@ -56,5 +57,5 @@ def test_respawns_are_counted_once_per_robot():
 def test_the_config_message_is_json():
     plan = RunPlan.of(apply_scenario(cfg_for("swarm", max_time=120.0), "faulty-robots"))
     body = orjson.loads(orjson.dumps(plan.to_message()))
-    assert set(body) == {"config", "leader_id", "down_schedule"}
+    assert set(body) == {"config", "leader_id", "down_schedule", "crashes"}
     assert all(isinstance(k, str) for k in body["down_schedule"])

@@ -48,9 +48,15 @@ class Membership:
     run no longer follows its plan), which the gate sends the orchestrator
     (status ``lost``); the orchestrator keeps no rule of its own."""
 
-    def __init__(self, n: int, cond: threading.Condition, schedule=None):
+    def __init__(self, n: int, cond: threading.Condition, schedule=None, crashes=()):
         self.n, self.cond = n, cond
         self.schedule = schedule or {}     # robot -> [(from, to)] (core/faults.py)
+        # robot -> the ticks of its crashes that a respawn follows
+        self.respawned = {}
+        for rid, at, back in crashes:
+            if back is not None:
+                self.respawned.setdefault(rid, []).append(at)
+        self.left_at = {}         # robot -> the tick of the last liveliness DELETE seen
         self.down = frozenset()   # the robots down at self.tick
         self.alive = set()
         self.gone = set()
@@ -71,6 +77,7 @@ class Membership:
         with self.cond:
             if sample.kind == sample.kind.DELETE:
                 self.alive.discard(rid)
+                self.left_at[rid] = int(self.tick)
                 self.lost.append({"id": rid, "tick": int(self.tick), "time": time.time()})
                 if rid not in self.down:
                     self.gone.add(rid)
@@ -90,25 +97,59 @@ class Membership:
         self.tick, self.down = tick, frozenset(down)
         want = [r for r in range(self.n) if r not in self.gone and r not in self.down]
         end = time.monotonic() + deadline_s
-        while not stop() and any(r not in self.alive for r in want):
+        while not stop() and not all(self._ready(r, tick) for r in want):
             left = end - time.monotonic()
             if left <= 0:
                 break
             self.cond.wait(left)
         if stop():
-            return frozenset(r for r in want if r in self.alive)
+            return frozenset(r for r in want if self._ready(r, tick))
         for r in want:
-            if r not in self.alive:
+            if not self._ready(r, tick):
                 self.gone.add(r)
                 returning = tick > 0 and self._scheduled_down(r, (tick - 1,))
+                if r in self.alive:
+                    why = (f"its crashed process (SIGKILL at tick {self._crash_of(r, tick) - 1}) "
+                           f"was never seen leave (liveliness): its respawn cannot be told "
+                           f"from it")
+                else:
+                    why = "no liveliness token: its process never reached the router"
                 self.reports.append({
                     "id": r, "tick": tick, "returning": returning,
                     "reason": (f"not back within {deadline_s:g} s of its scheduled return at "
-                               f"tick {tick} (no liveliness token: its process never reached "
-                               f"the router)") if returning else
+                               f"tick {tick} ({why})") if returning else
                               f"no liveliness token at tick {tick} within the {deadline_s:g} s "
                               f"deadline"})
-        return frozenset(r for r in want if r in self.alive)
+        return frozenset(r for r in want if self._ready(r, tick))
+
+    def _crash_of(self, rid: int, tick: int):
+        """The tick of robot ``rid``'s last crash at or before ``tick`` that a
+        respawn follows, or None."""
+        return max((c for c in self.respawned.get(rid, ()) if c <= tick), default=None)
+
+    def _ready(self, rid: int, tick: int) -> bool:
+        """Alive, and if it was crashed and respawned, seen leave since that
+        crash: until the killed process's token is gone (the orchestrator's
+        SIGKILL at the tick before the crash may come late, and the router
+        then holds one token for both lives) the token is the old life's."""
+        if rid not in self.alive:
+            return False
+        crash = self._crash_of(rid, tick)
+        return crash is None or self.left_at.get(rid, -2) >= crash - 1
+
+    def missed_faults(self, tick: int, waited_s: float):
+        """The orchestrator did not confirm, within ``waited_s``, the faults
+        due before return tick ``tick`` (ctl faults): every robot returning
+        there is no longer expected, and the run no longer follows its plan."""
+        for r in range(self.n):
+            if (r not in self.gone and self._scheduled_down(r, (tick - 1,))
+                    and not self._scheduled_down(r, (tick,))):
+                self.gone.add(r)
+                self.reports.append({
+                    "id": r, "tick": tick, "returning": True,
+                    "reason": f"not back at its scheduled return at tick {tick}: the "
+                              f"orchestrator had not delivered the faults due before it "
+                              f"within {waited_s:g} s"})
 
     def take_reports(self) -> list:
         with self.cond:
@@ -128,7 +169,8 @@ class GateNode:
         self.counters = Counters()
         self.cond = threading.Condition()
         self.control = Control(run, self.counters, self.cond)
-        self.members = Membership(self.n, self.cond, self.plan.down)
+        self.members = Membership(self.n, self.cond, self.plan.down, self.plan.crashes)
+        self.returns = self.plan.return_ticks
         self.frames = {}          # tick -> frame message (the world sends one per tick)
         self.tick = -1            # the tick whose outputs are collected
         self.expected = frozenset()
@@ -209,6 +251,10 @@ class GateNode:
                 frame = self.frames.pop(tick, None)
                 if frame is None:
                     break      # stopped, or the world is gone
+                if tick in self.returns and not self._faults_delivered(stop, tick, stall):
+                    if self._stopped(stop, tick):
+                        break
+                    self.members.missed_faults(tick, stall)
                 expected = self.members.expected(tick, frame["down"], deadline_s,
                                                  lambda: self._stopped(stop, tick))
                 self.tick, self.expected, self.outs = tick, expected, {}
@@ -246,6 +292,21 @@ class GateNode:
             # robots still talk through it (ctl stop, the robots' reports)
             # until the orchestrator ends the run's processes (SIGTERM)
             stop.wait()
+
+    def _faults_delivered(self, stop, tick: int, wait_s: float) -> bool:
+        """Wait (lock held) until the orchestrator has delivered every fault due
+        before ``tick`` (ctl faults, tick - 1). It times its signals by the
+        world states it observes, which may trail this loop by many ticks
+        (measured: 50-90 ticks, with 2,000 idle connections on the router): a
+        robot's SIGKILL, respawn or SIGCONT landing after its return tick
+        would change the run."""
+        end = time.monotonic() + wait_s
+        while self.control.faults_done < tick - 1 and not self._stopped(stop, tick):
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            self.cond.wait(min(left, 0.5))
+        return self.control.faults_done >= tick - 1
 
     def _send_reports(self):
         """The robots no longer expected, to the orchestrator (from this

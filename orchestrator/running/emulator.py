@@ -364,7 +364,20 @@ class Emulator:
                     old.wait(2.0)
                 except Exception:
                     pass
+            self._wait_token_gone(rid)
             self._spawn_agent(rid, life)
+
+    def _wait_token_gone(self, rid: int):
+        """Until the router has dropped the killed process's liveliness token
+        (we see its DELETE), at most deadline_s: a respawn's token declared
+        before that is one token for both lives to the router, and the gate
+        would see neither the old life leave nor the new one come."""
+        end = time.monotonic() + self.cfg.emulator.deadline_s
+        while time.monotonic() < end:
+            with self.lock:
+                if str(rid) not in self.alive["agent"]:
+                    return
+            time.sleep(0.002)
 
     def agent_pid(self, rid: int) -> int:
         return self.procs.pid(f"agent/{rid}")
@@ -629,6 +642,10 @@ class Emulator:
         for text in noticed:
             self.event(tick, text)
         self.injector.on_tick(tick)     # faults due now, before the observers log the tick
+        if tick + 1 in self.plan.return_ticks:
+            # the gate starts a return tick only once the faults before it are
+            # delivered: our ticks may trail the gate's by many (world/gate_node.py)
+            self.ctl_pub.put(P.encode("ctl", self.run_id, tick, op="faults"))
         before = len(self.monitor.events)
         self.observer.observe(tick, poses, telemetry)
         for t, text in self.monitor.events[before:]:
