@@ -234,7 +234,12 @@ def _idle_connections(em, n, box):
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
             box["held"] = box["proc"].stdout.readline().split()
             gate = em.procs.pid("gate")         # the router's process (router = "gate")
-            box["router_fds"] = len(os.listdir(f"/proc/{gate}/fd"))
+            # connect() returns once the kernel has queued a link, before the
+            # router accepts it: the most descriptors seen within 3 s
+            end, box["router_fds"] = time.monotonic() + 3.0, 0
+            while box["router_fds"] < n and time.monotonic() < end:
+                box["router_fds"] = max(box["router_fds"], len(os.listdir(f"/proc/{gate}/fd")))
+                time.sleep(0.05)
             with open(f"/proc/{gate}/status") as fh:
                 box["router_rss_kb"] = next(int(line.split()[1]) for line in fh
                                             if line.startswith("VmRSS:"))

@@ -4,7 +4,9 @@ the clock of the lock-step.
 It runs the radio's side of the shared tick (world/rangegate.RangeGate) and
 hands each robot its one input and takes its one output. Tick t:
   1. take the world's frame(t) (poses, readings, who is down);
-  2. expect every robot that is alive (liveliness) and not down;
+  2. expect every robot that is alive (liveliness) and not down; a return
+     tick (a freeze's end, a respawn's return) starts only once the
+     orchestrator has delivered the faults before it (ctl ``faults``);
   3. send each expected robot ``in``: its sense(t) and its inbox(t), the
      broadcasts of tick t-1 routed with the poses of tick t-1;
   4. collect ``out`` (wheels, telemetry, broadcast) from every expected robot
@@ -40,7 +42,8 @@ class Membership:
     kill -9). A robot
     returning from a scheduled absence (a respawn) is waited for, up to the
     deadline, until its liveliness token (declared after its subscribers)
-    is back; the lock is the node's condition variable.
+    is back (and, for a respawn, the crashed process's token seen to go);
+    the lock is the node's condition variable.
 
     The one authority on "is a robot lost" (issue 26): every robot the gate
     stops expecting out of the fault schedule is a record in ``reports``
