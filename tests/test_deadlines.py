@@ -151,6 +151,7 @@ def test_an_unreachable_router_is_a_one_line_error_within_the_start_timeout(cli,
     assert not (tmp_path / "out").exists() or not os.listdir(tmp_path / "out")
 
 
+@pytest.mark.slow          # 6 s; the fast tier keeps the unreachable router
 @pytest.mark.timeout(60)
 def test_wrong_credentials_against_an_authenticating_router(cli, router, tmp_path):
     r = router({"orchestrator": "the-right-one"})

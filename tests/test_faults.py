@@ -246,6 +246,7 @@ def _idle_connections(em, n, box):
     return hold
 
 
+@pytest.mark.slow          # 5 s; the fast tier keeps Membership's own test
 def test_an_orchestrator_trailing_the_gate_still_kills_and_respawns_in_time():
     """The orchestrator times its faults by the world states it observes,
     which may trail the gate by many ticks: here it stalls 1.5 s at tick 95

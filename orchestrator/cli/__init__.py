@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 from core.config import ConfigError
@@ -60,8 +61,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    code = _dispatch(args)
+    if argv is None:
+        # The program itself, its work done and written: a Ctrl-C or SIGTERM
+        # from here (a second press, say) ends it at once with the code it
+        # has, not by a KeyboardInterrupt in the interpreter's teardown
+        # (measured: exit -2 instead of 130 after `simulate` wrote its result)
+        def done(*_):
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+        signal.signal(signal.SIGINT, done)
+        signal.signal(signal.SIGTERM, done)
+    if argv is None and args.command in ("run", "simulate"):
+        # The program itself (not a caller of main): the result is written, the
+        # recording flushed and closed and every child reaped, so skip the
+        # interpreter's teardown of Zenoh, Rerun and pyarrow, which took
+        # 0.5-0.9 s of the 3 s stop budget on a loaded machine (measured at 100
+        # robots), and in which a second Ctrl-C found SIGINT reset to its
+        # default and killed `simulate` (exit -2 instead of 130, 5 of 5).
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _dispatch(args) -> int:
     try:
-        code = args.func(args)
+        return args.func(args)
     except ConfigError as exc:
         from orchestrator.observing.results import OutputError
         kind = "" if isinstance(exc, OutputError) else "config error: "
@@ -70,15 +97,6 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:      # Ctrl-C before a run's own handlers were up
         print("subcdm: interrupted", file=sys.stderr)
         return 130
-    if argv is None and args.command == "run":
-        # The program itself (not a caller of main): the result is written and
-        # every child reaped, so skip the interpreter's teardown of Zenoh,
-        # Rerun and pyarrow, which took 0.5-0.9 s of the 3 s stop budget on a
-        # loaded machine (measured at 100 robots).
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    return code
 
 
 if __name__ == "__main__":
