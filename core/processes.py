@@ -45,3 +45,20 @@ def stop_all(procs, grace_s: float) -> None:
             p.wait(2.0)
         except subprocess.TimeoutExpired:
             pass
+
+
+def stop_group(proc, grace_s: float = 3.0) -> None:
+    """SIGTERM the process group ``proc`` leads (started with
+    start_new_session: a viewer and its helpers), SIGKILL after ``grace_s``;
+    reap it."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(grace_s)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    proc.wait()

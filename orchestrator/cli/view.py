@@ -94,17 +94,8 @@ def _start(argv: list[str]) -> subprocess.Popen:
 
 def _stop(proc: subprocess.Popen) -> None:
     """SIGTERM the viewer's process group, SIGKILL after 3 s; reap it."""
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(3.0)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    proc.wait()
+    from core.processes import stop_group
+    stop_group(proc, 3.0)
 
 
 def _tail(proc: subprocess.Popen) -> str:

@@ -10,7 +10,7 @@ import sys
 from typing import Optional
 
 from orchestrator.experiments.sweep_spec import fixed_s_of
-from orchestrator.observing.results import OutputError
+from orchestrator.observing.results import OutputError, replace_atomically
 
 CSV_FIELDS = ("key", "rep", "seed", "root_seed", "scenario", "strategy", "black",
               "black_white_ratio", "robots", "fixed_s", "decision", "correct",
@@ -207,19 +207,15 @@ def write_csv(rows: list, path: str) -> str:
             if k not in axis_keys:
                 axis_keys.append(k)
     fields = list(CSV_FIELDS) + [f"axis:{k}" for k in axis_keys]
-    tmp = f"{path}.tmp{os.getpid()}"
+
+    def write(fh):
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        for r in rows:
+            w.writerow(csv_row(r, axis_keys))
     try:
-        with open(tmp, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=fields)
-            w.writeheader()
-            for r in rows:
-                w.writerow(csv_row(r, axis_keys))
-        os.replace(tmp, path)
+        replace_atomically(path, write, newline="")
     except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
         raise StoreError(f"cannot write the summary {path} ({exc.strerror}); the runs are "
                          f"in the store") from None
     return path

@@ -135,18 +135,8 @@ class RerunStream:
         self.rec.disconnect()
         proc, self.web_proc = self.web_proc, None
         if proc is not None:
-            import signal
-            import subprocess
-            for sig in (signal.SIGTERM, signal.SIGKILL):
-                try:
-                    os.killpg(proc.pid, sig)
-                except ProcessLookupError:
-                    break
-                try:
-                    proc.wait(3.0)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
+            from core.processes import stop_group
+            stop_group(proc, 3.0)
 
 
 def _url_host(bind: str) -> str:

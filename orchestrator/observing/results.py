@@ -42,22 +42,34 @@ def build_result(cfg, monitor, *, engine: str, ticks: int, wall_time_s: float,
     return result
 
 
-def write_json(path: str, data: dict) -> str:
-    """Write to a temporary file and rename, so a reader never sees half a
-    file; a write that fails (a full disk) leaves no temporary file and is an
-    OutputError naming the file."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+def replace_atomically(path: str, write, newline=None) -> None:
+    """``write(fh)`` into a temporary file beside ``path``, then rename it
+    over ``path``, so a reader never sees half a file; an OSError (a full
+    disk) leaves no temporary file and is raised for the caller to name."""
     tmp = f"{path}.tmp{os.getpid()}"
     try:
-        with open(tmp, "w") as fh:
-            json.dump(data, fh, indent=1)
-            fh.write("\n")
+        with open(tmp, "w", newline=newline) as fh:
+            write(fh)
         os.replace(tmp, path)
-    except OSError as exc:
+    except OSError:
         try:
             os.unlink(tmp)
-        except FileNotFoundError:
+        except OSError:
             pass
+        raise
+
+
+def write_json(path: str, data: dict) -> str:
+    """Write atomically (replace_atomically); a write that fails is an
+    OutputError naming the file."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+
+    def write(fh):
+        json.dump(data, fh, indent=1)
+        fh.write("\n")
+    try:
+        replace_atomically(path, write)
+    except OSError as exc:
         raise OutputError(f"cannot write {path} ({exc.strerror})") from None
     return path
 
