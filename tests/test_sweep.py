@@ -330,3 +330,53 @@ def test_interrupted_sweep_resumes_without_redoing_or_losing_runs(tmp_path, sig)
                            timeout=120)
     assert again.returncode == 0 and f"{TOTAL} already in" in again.stderr
     assert len(read_rows(out)) == TOTAL
+
+
+# ------------------------------------------------ a plugin's own axes (issue 28)
+
+PLUGINS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "plugins")
+QUORUM = "quorum_strategy:Quorum"
+
+
+def test_plugin_axis_is_crossed_only_with_its_strategy(tmp_path, monkeypatch):
+    """`--strategy PLUGIN,leader --set strategy.PLUGIN.k=2:4` is 3 plugin runs and
+    1 leader run per repetition (it was 3 leader runs with one trace); the leader
+    run's key is the one a sweep without the plugin gives it."""
+    monkeypatch.syspath_prepend(PLUGINS)
+    flags = {"strategy": f"{QUORUM},leader", f"strategy.{QUORUM}.k": "2:4",
+             "robots": "10", "max_time": "6", "black": "0.4"}
+    spec = load_spec(None, flags, {"reps": 2, "seed0": 5})
+    tasks = expand(spec)
+    assert len(tasks) == 2 * (3 + 1)
+    leader = [t for t in tasks if t["point"]["strategy"] == "leader"]
+    assert len(leader) == 2 and all(f"strategy.{QUORUM}.k" not in t["point"] for t in leader)
+    assert leader[0]["axes"] == {"strategy": "leader"}
+    plain = expand(load_spec(None, {"strategy": "leader", "robots": "10", "max_time": "6",
+                                    "black": "0.4"}, {"reps": 2, "seed0": 5}))
+    assert [t["key"] for t in leader] == [t["key"] for t in plain]
+    out = str(tmp_path / "p.jsonl")
+    s = run_sweep(spec, out, jobs=1, quiet=True)
+    assert (s["runs"], s["ran"], s["failed"]) == (8, 8, 0)
+    rows = read_rows(out)
+    for rep in range(2):
+        mine = [r for r in rows if r["rep"] == rep]
+        assert sorted((r["strategy"], r["point"].get(f"strategy.{QUORUM}.k")) for r in mine) == \
+            sorted([(QUORUM, 2), (QUORUM, 3), (QUORUM, 4), ("leader", None)])
+        quorum = {r["point"][f"strategy.{QUORUM}.k"]: r for r in mine if r["strategy"] == QUORUM}
+        assert quorum[2]["config"]["strategy_params"][QUORUM] == {"k": 2}
+        assert len({r["trace_sha256"] for r in quorum.values()}) == 3   # k changes the run
+    # the same in a sweep TOML ([strategy] name = [...] and [strategy."<name>"] k = [...])
+    toml = tmp_path / "p.toml"
+    toml.write_text(f'robots = 10\nmax_time = 6\nblack = 0.4\n[strategy]\n'
+                    f'name = ["{QUORUM}", "leader"]\n[strategy."{QUORUM}"]\nk = [2, 3, 4]\n'
+                    f'[sweep]\nreps = 2\nseed0 = 5\n')
+    assert len(expand(load_spec(str(toml)))) == 8
+    # a resume runs nothing
+    assert run_sweep(spec, out, jobs=1, quiet=True)["ran"] == 0
+
+
+def test_a_strategy_axis_of_a_strategy_not_in_the_sweep_is_an_error(monkeypatch):
+    monkeypatch.syspath_prepend(PLUGINS)
+    spec = load_spec(None, {"strategy": "leader,swarm", f"strategy.{QUORUM}.k": "2:4"})
+    with pytest.raises(ConfigError, match=f"strategy.{QUORUM}.k.*not one of"):
+        expand(spec)

@@ -278,12 +278,47 @@ def run_key(point: dict, seed: int, engine: str, coverage: Optional[dict]) -> st
     return hashlib.sha256(canonical(body).encode()).hexdigest()[:16]
 
 
+def owner_of(key: str) -> Optional[str]:
+    """The strategy a ``strategy.<name>.<key>`` setting belongs to (the name
+    may hold dots: ``pkg.mod:Class``; a Params field cannot), else None."""
+    if key.startswith("strategy.") and key.count(".") >= 2:
+        return key[len("strategy."):].rsplit(".", 1)[0]
+    return None
+
+
+def strategy_of(point: dict) -> Optional[str]:
+    """The strategy a point names (``strategy``, or ``strategy.name`` from a
+    TOML ``[strategy]`` table), or None if it leaves it to the defaults."""
+    return point.get("strategy.name", point.get("strategy"))
+
+
+def own_point(point: dict) -> dict:
+    """The point without the other strategies' own settings: a strategy's axes
+    are crossed only with that strategy (a leader-based run does not read
+    ``strategy.quorum.k``, so three values of it would be three identical
+    runs). A point that names no strategy keeps everything."""
+    name = strategy_of(point)
+    if name is None:
+        return point
+    return {k: v for k, v in point.items() if owner_of(k) in (None, name)}
+
+
 def expand(spec: SweepSpec) -> list:
     """Every run of the sweep, repetition-major (all points of rep 0 first, so an
-    interrupted sweep has whole repetitions), one dict per run."""
+    interrupted sweep has whole repetitions), one dict per run. Each point
+    keeps only its own strategy's ``strategy.<name>.<key>`` settings, so the
+    same run is planned once (its key is the one a sweep without the other
+    strategy's axes gives it)."""
     keys = list(spec.settings)
-    combos = [dict(zip(keys, values))
+    combos = [own_point(dict(zip(keys, values)))
               for values in itertools.product(*(spec.settings[k] for k in keys))]
+    named = {strategy_of(c) for c in combos}
+    if None not in named:
+        for k in keys:
+            owner = owner_of(k)
+            if owner is not None and owner not in named:
+                raise ConfigError(f"'{k}': strategy {owner!r} is not one of this sweep's "
+                                  f"strategies ({', '.join(sorted(named))})")
     axes = spec.axes
     cov = ({"cells": spec.coverage_cells, "window_s": spec.coverage_window_s}
            if spec.coverage else None)
@@ -297,7 +332,7 @@ def expand(spec: SweepSpec) -> list:
             seen.add(key)
             tasks.append({"key": key, "rep": rep, "seed": seed, "root_seed": spec.seed0
                           if spec.seeds is None else None,
-                          "point": point, "axes": {k: point[k] for k in axes},
+                          "point": point, "axes": {k: point[k] for k in axes if k in point},
                           "engine": spec.engine, "coverage": cov})
     return tasks
 
