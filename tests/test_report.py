@@ -351,3 +351,27 @@ def test_readme_fidelity_table_is_the_committed_sweeps(committed):
     for v in evaluate(ratio_rows(rows), rows)[:7]:
         assert v.status != NOT_MEASURED and not v.indicative, (v.key, v.text)
     assert table.startswith("**Summary (generated from the verdicts):**")
+
+
+def test_report_keeps_a_plugins_parameter_points_apart(tmp_path, monkeypatch):
+    """Two parameter points of a plugin are two rows of every table (`quorum k=2`,
+    `quorum k=10`, in numeric order), beside the built-in strategy, never one
+    pooled row (issue 28): real in-process runs of tests/plugins/quorum_strategy.py."""
+    from orchestrator.reports.rows import arm_of
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                             "plugins"))
+    q = "quorum_strategy:Quorum"
+    out = str(tmp_path / "q.jsonl")
+    spec = load_spec(None, {"strategy": f"{q},leader", f"strategy.{q}.k": "2,10",
+                            "robots": "12", "max_time": "8", "black": "0.4"},
+                     {"reps": 2, "seed0": 2})
+    assert run_sweep(spec, out, jobs=1, quiet=True)["done"] == 6
+    rows = load_rows(out)
+    assert sorted(arm_of(r) for r in rows) == sorted([f"{q} k=2"] * 2 + [f"{q} k=10"] * 2
+                                                     + ["leader"] * 2)
+    write_report(out, str(tmp_path / "rep"), only=["accuracy_vs_ratio"])
+    md = open(tmp_path / "rep" / "report.md").read()
+    assert "6 runs" in md
+    lines = [ln for ln in md.splitlines() if ln.startswith("| ") and "0.40 (0.67)" in ln]
+    assert [ln.split(" | ")[0] for ln in lines] == ["| leader-based", f"| {q} k=2", f"| {q} k=10"]
+    assert all(ln.split(" | ")[2] == "2" for ln in lines)     # 2 runs each, not 4 pooled

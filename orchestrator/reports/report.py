@@ -17,7 +17,7 @@ from orchestrator.reports.figures import (fig_accuracy, fig_bands, fig_coverage,
 from orchestrator.reports.fidelity import profile_order
 from orchestrator.reports.methods import methods_markdown
 from orchestrator.reports.verdict import split_reruns
-from orchestrator.reports.rows import (STRATEGY_LABEL, STRATEGY_ORDER, accuracy, by,
+from orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, arm_of, arm_order, by,
                                        common_blacks, load_rows, method_of, pct, profile_of,
                                        ratio_rows, scenario_of)
 
@@ -46,10 +46,12 @@ def table(rows, group_keys, header) -> list:
     if has_cov:
         cols += ["Moran's I, median [p25, p75]", "Moran's I interior"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    g = by(rows, *group_keys)
+    # the first key is the strategy: grouped by its arm (a plugin's parameter
+    # points apart: `quorum k=2`, `quorum k=3`)
+    keys = tuple(arm_of if k == "strategy" else k for k in group_keys)
+    g = by(rows, *keys)
     order = sorted(g, key=lambda k: tuple(
-        (STRATEGY_ORDER.index(v) if v in STRATEGY_ORDER else 9, "") if i == 0 else (0, v)
-        for i, v in enumerate(k)))
+        arm_order(g[k][0]) if i == 0 else (0, v) for i, v in enumerate(k)))
     for k in order:
         runs = g[k]
         a, kk, n = accuracy(runs)

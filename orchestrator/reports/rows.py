@@ -9,7 +9,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from orchestrator.experiments.sweep_spec import fixed_s_of
+from orchestrator.experiments.sweep_spec import fixed_s_of, owner_of
 from orchestrator.experiments.sweep_store import read_rows
 
 STRATEGY_ORDER = ("leader", "distributed", "swarm")
@@ -65,6 +65,41 @@ def load_rows(paths) -> list:
         if ident not in by_run or (row.get("coverage") and not by_run[ident].get("coverage")):
             by_run[ident] = row
     return list(by_run.values())
+
+
+def own_params_of(row) -> dict:
+    """The strategy's own parameters the run set (its ``[strategy.<name>]``
+    keys, from the recorded config, else from the sweep point's
+    ``strategy.<name>.<key>``); {} for a built-in strategy."""
+    name = row.get("strategy")
+    own = ((row.get("config") or {}).get("strategy_params") or {}).get(name)
+    if own:
+        return dict(own)
+    return {k.rsplit(".", 1)[1]: v for k, v in (row.get("point") or {}).items()
+            if owner_of(k) == name}
+
+
+def arm_of(row) -> str:
+    """The strategy as the report's tables group it: its name, and a plugin's
+    own parameters after it (``quorum k=2``), so two parameter points of one
+    plugin are two rows, never pooled. A built-in strategy is its bare name
+    (the fidelity verdicts and the committed reports read it so)."""
+    own = own_params_of(row)
+    name = row.get("strategy")
+    if not own:
+        return name
+    return f"{name} " + " ".join(f"{k}={v}" for k, v in sorted(own.items()))
+
+
+def arm_order(row) -> tuple:
+    """Sort key of a row's arm: the built-ins in STRATEGY_ORDER, then the
+    plugins by name and their parameters' values (numbers as numbers: k=2
+    before k=10)."""
+    name = row.get("strategy")
+    rank = STRATEGY_ORDER.index(name) if name in STRATEGY_ORDER else len(STRATEGY_ORDER)
+    values = tuple((k, (0, float(v), "") if isinstance(v, (int, float)) else (1, 0.0, str(v)))
+                   for k, v in sorted(own_params_of(row).items()))
+    return rank, str(name), values
 
 
 def strategies_in(rows) -> list:
