@@ -87,7 +87,10 @@ class Sweep:
     fields: key, rep, axes, point, ...) and what a run had as ``Result``."""
     rows: list = field(repr=False)
     path: Optional[str] = None
-    failed: int = 0
+    # the rows of the runs that failed in the sweep call that returned this
+    # (status "failed", "error", "traceback", key, rep, seed, axes, point):
+    # a failed run is not stored (a rerun retries it), so a loaded store has none
+    failed: list = field(default_factory=list, repr=False)
     # lines skipped on loading, each naming its file and line (a torn last
     # line: a writer killed mid-line, or one appending right now)
     warnings: list = field(default_factory=list, repr=False)
@@ -100,14 +103,29 @@ class Sweep:
         return len(self.rows)
 
     def to_pandas(self):
-        """One row per run, its scalar values and its axes (needs pandas)."""
+        """One row per run, its scalar values and its axes (needs pandas).
+
+        Columns whose mean is what ``subcdm report`` says: ``decided`` (bool:
+        the run reached a decision), ``correct`` (bool: it decided for the
+        majority colour; False, not None, for an undecided run, so
+        ``correct.mean()`` is the report's accuracy and ``decided &
+        ~correct`` its "wrong"); ``decision_time_s`` is NaN for an undecided
+        run, so its mean and median are of the runs that decided, as in the
+        report. ``Result.correct`` and the stored rows keep None."""
         pd = _pandas()
         flat = []
         for r in self.rows:
             item = {k: v for k, v in r.items() if not isinstance(v, (dict, list))}
+            item["decided"] = r.get("decision") is not None
+            item["correct"] = r.get("correct") is True
             item.update({k: v for k, v in (r.get("axes") or {}).items() if k not in item})
             flat.append(item)
-        return pd.DataFrame(flat)
+        frame = pd.DataFrame(flat)
+        for k in ("decided", "correct"):        # bool even with no rows
+            frame[k] = frame[k].astype(bool) if k in frame else pd.Series(dtype=bool)
+        if "decision_time_s" in frame:
+            frame["decision_time_s"] = pd.to_numeric(frame["decision_time_s"], errors="coerce")
+        return frame
 
 
 def _pandas():
@@ -246,7 +264,7 @@ def sweep(spec_or_path: Union[str, dict, None] = None, *, out: str,
         os.makedirs(parent, exist_ok=True)
     summary = run_sweep(spec, out, None, jobs, quiet)
     got = load(out)
-    got.failed = summary["failed"]
+    got.failed = list(summary["failed_rows"])
     return got
 
 

@@ -42,7 +42,7 @@ def test_result_files_and_sweep_stores_load(tmp_path):
     store = str(tmp_path / "s.jsonl")
     s = subcdm.sweep(strategy=["swarm", "distributed"], black=0.44, robots=12, max_time=10,
                      reps=2, out=store, jobs=1)
-    assert isinstance(s, subcdm.Sweep) and len(s) == 4 and s.failed == 0
+    assert isinstance(s, subcdm.Sweep) and len(s) == 4 and s.failed == []
     assert {x.strategy for x in s.results} == {"swarm", "distributed"}
     assert len(subcdm.sweep(strategy=["swarm", "distributed"], black=0.44, robots=12,
                             max_time=10, reps=2, out=store, jobs=1)) == 4    # resumed: same 4
@@ -97,3 +97,42 @@ def test_a_bad_out_is_a_config_error_before_the_run(tmp_path, what):
     with pytest.raises(ConfigError, match="out="):
         subcdm.simulate(robots=10, max_time=5, out=str(out), trace=str(trace))
     assert not trace.exists()           # refused before the run started
+
+
+# ------------------------------------- result semantics a data scientist cannot misread
+
+def test_sweep_frame_means_are_the_reports_and_failed_is_the_failed_rows(tmp_path, monkeypatch):
+    """to_pandas(): `correct` is False (not None) for an undecided run and `decided`
+    says which decided, so their means are report.md's accuracy and decided share
+    (a mean over None-dropped values gave 100 % where the report said 67 %);
+    Sweep.failed lists the failed runs' rows (issue 28). Real in-process runs:
+    20 robots, black 0.30, capped at 10 s (never decides) and 300 s (decides),
+    and a plugin that raises at robot 3 from tick 50."""
+    pd = pytest.importorskip("pandas")
+    from orchestrator.reports.rows import accuracy
+    monkeypatch.syspath_prepend(os.path.join(ROOT, "tests", "plugins"))
+    faulty = "faulty_strategy:Faulty"
+    s = subcdm.sweep(strategy=["swarm", faulty], black=0.3, robots=20, max_time=[10, 300],
+                     reps=2, jobs=1, out=str(tmp_path / "s.jsonl"),
+                     **{f"strategy.{faulty}.fail_tick": 50})
+    assert len(s) == 4 and len(s.failed) == 4          # every faulty run failed, none stored
+    for row in s.failed:
+        assert row["status"] == "failed" and row["point"]["strategy"] == faulty
+        assert f"strategy '{faulty}' failed at robot 3, tick 50" in row["error"]
+    df = s.to_pandas()
+    assert df["correct"].dtype == bool and df["decided"].dtype == bool
+    assert df["decided"].tolist() == [r["decision"] is not None for r in s.rows]
+    assert 0 < df["decided"].sum() < len(df)           # both kinds are in the frame
+    assert df["correct"].mean() == accuracy(s.rows)[0]
+    wrong = sum(1 for r in s.rows if r["decision"] is not None and r["correct"] is not True)
+    assert (df["decided"] & ~df["correct"]).sum() == wrong
+    decided_times = [r["decision_time_s"] for r in s.rows if r["decision"] is not None]
+    assert df["decision_time_s"].mean() == pytest.approx(np.mean(decided_times))
+    # the stored rows and Result keep the result's own None
+    assert any(x.correct is None for x in s.results)
+    # a store loaded back holds no failed run; a resume runs only the failed again
+    assert subcdm.load(str(tmp_path / "s.jsonl")).failed == []
+    again = subcdm.sweep(strategy=["swarm", faulty], black=0.3, robots=20, max_time=[10, 300],
+                         reps=2, jobs=1, out=str(tmp_path / "s.jsonl"),
+                         **{f"strategy.{faulty}.fail_tick": 50})
+    assert len(again) == 4 and len(again.failed) == 4

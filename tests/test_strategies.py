@@ -202,7 +202,7 @@ def test_a_sweep_over_a_plugins_parameter(example_on_path, tmp_path):
     s = subcdm.sweep(strategy=PLUGIN, black=0.44, robots=20, max_time=20, jobs=1,
                      out=str(tmp_path / "s.jsonl"),
                      **{f"strategy.{PLUGIN}.p_member": [0.2, 0.8]})
-    assert len(s) == 2 and s.failed == 0
+    assert len(s) == 2 and s.failed == []
     by_p = {r["config"]["strategy_params"][PLUGIN]["p_member"]: r["dm_robots_steady"]
             for r in s.rows}
     assert set(by_p) == {0.2, 0.8} and by_p[0.2] < by_p[0.8]

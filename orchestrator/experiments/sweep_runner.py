@@ -289,7 +289,8 @@ def _run_locked(spec, out, csv_path, jobs, quiet, stream, cluster) -> dict:
     except StoreError as exc:
         store_error = f"{store_error}; {exc}" if store_error else str(exc)
     summary = {"runs": len(tasks), "done": len({r['key'] for r in mine}),
-               "ran": progress.done, "failed": len(failed), "skipped": already,
+               "ran": progress.done, "failed": len(failed), "failed_rows": failed,
+               "skipped": already,
                "wall_time_s": round(time.perf_counter() - start, 2), "jsonl": out,
                "csv": csv_path, "jobs": jobs, "interrupted": interrupted,
                "cluster": cluster, "cluster_error": cluster_error, "store_error": store_error}
