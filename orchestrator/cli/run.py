@@ -129,6 +129,7 @@ def cmd_run(args) -> int:
                                progress=None if args.quiet else progress,
                                log_dir=args.log_dir, trace_path=trace,
                                observers=recorder.observers_of(recording), stop=stop)
+            em.on_accepted = outputs.announce   # the rename note, once it cannot be refused
             try:
                 result = em.run()
             except (ConfigError, RunIdInUse):
@@ -140,6 +141,7 @@ def cmd_run(args) -> int:
         except BaseException:
             outputs.abandon()
             raise
+        outputs.announce()       # if it was stopped before it was accepted
         disk_problem = save_result(result, outputs, recording, "run", serve=False)
     except RunIdInUse as exc:            # refused before anything of the run started
         print(f"subcdm run: {exc}", file=sys.stderr)

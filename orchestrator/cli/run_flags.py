@@ -124,8 +124,8 @@ class Outputs:
             self.release_rrd()
             raise
         self.name = self.claim.name
-        if self.claim.renamed:
-            print(f"subcdm {command}: {self.claim.note()}", file=sys.stderr)
+        self.command = command
+        self.announced = False
         self.trace = os.path.join(args.out, f"{self.name}.trace.jsonl") if args.trace else None
         try:
             self.result_file = ResultFile(os.path.join(args.out, f"{self.name}.json"),
@@ -134,6 +134,14 @@ class Outputs:
             self.claim.release()
             self.release_rrd()
             raise
+
+    def announce(self) -> None:
+        """Say on stderr that the name was taken and this run got ``-2``;
+        called once the run starts, so a run refused before it starts says
+        only why (one line), and its note is said once."""
+        if self.claim.renamed and not self.announced:
+            self.announced = True
+            print(f"subcdm {self.command}: {self.claim.note()}", file=sys.stderr)
 
     def release_rrd(self) -> None:
         if self.rrd_lock is not None:

@@ -18,6 +18,7 @@ def cmd_simulate(args) -> int:
     cfg = config_from_args(args)
     outputs = Outputs(args, cfg, "simulate")   # the name claimed, the result's room reserved
     name, trace = outputs.name, outputs.trace
+    outputs.announce()                         # nothing can refuse it now
 
     started = time.perf_counter()
 

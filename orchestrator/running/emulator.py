@@ -86,6 +86,9 @@ class Emulator:
         self.run_id = run_id or new_run_id(cfg)
         self.secure = secure and self.router != "external"
         self.credentials = RunCredentials(self.run_id, cfg.robots) if self.secure else None
+        # called once the run can no longer be refused (its router reached,
+        # its run id claimed): `subcdm run` says its output name's rename then
+        self.on_accepted = None
         self.observer = RunObserver(cfg, trace_path, observers, progress)
         self.monitor, self.trace = self.observer.monitor, self.observer.trace
         self.observers = self.observer.observers   # the same list: appending adds one
@@ -476,6 +479,8 @@ class Emulator:
         if self.router == "gate":
             self._spawn_router_gate()
         self._open()
+        if self.on_accepted is not None:   # the router reached, the run id ours
+            self.on_accepted()
         self._spawn()
         self._wait_ready()
         self.injector.on_tick(-1)       # faults due before the first tick
