@@ -69,7 +69,7 @@ def check_role_args(argv: list, where: str):
     if role == "orchestrator":
         # the entrypoint adds --connect and --run-id; the parser must take it all
         scripts = tomllib.loads(read("pyproject.toml"))["project"]["scripts"]
-        assert program.startswith("subcdm run") and scripts["subcdm"] == "orchestrator.cli:main"
+        assert program.startswith("subcdm run") and scripts["subcdm"] == "orchestrator.entry:main"   # which runs orchestrator.cli.main
         args = build_parser().parse_args(["run", "--connect", f"tcp/router:{ZENOH_PORT}",
                                           "--run-id", "r1", *rest])
         assert args.func.__name__ == "cmd_run"
