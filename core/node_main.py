@@ -97,6 +97,13 @@ def serve(conf: NodeConf, user: str, build, stop: threading.Event | None = None,
         msg = P.decode(fetch_config(session, P.key(conf.run, "config")), "config", conf.run)
         node = build(session, conf, msg)
         stop_on_signals(stop)
+        if hasattr(node, "wake"):
+            # a node waiting on its condition (up to 0.5 s) hears a stop at
+            # once: measured 0.2 s of a world's 0.6 s SIGTERM exit
+            def wake_on_stop():
+                stop.wait()
+                node.wake()
+            threading.Thread(target=wake_on_stop, daemon=True, name="wake-on-stop").start()
         try:
             node.loop(stop)
             time.sleep(0.2)   # let the last messages leave before the session closes

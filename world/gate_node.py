@@ -332,6 +332,11 @@ class GateNode:
             w[rid], tel[rid] = list(wheels), telemetry
         self.commands_pub.put(P.encode("commands", self.run, tick, w=w, tel=tel, late=late))
 
+    def wake(self):
+        """A stop: the loop's waits on the condition end now (core/node_main.py)."""
+        with self.cond:
+            self.cond.notify_all()
+
     def close(self):
         undeclare_all(*self.handles)
 

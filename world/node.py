@@ -102,6 +102,11 @@ class WorldNode:
                                         tel=[list(t) for t in telemetry], late=msg["late"]))
         self.status("finished", dropped=self.counters.dropped, late=self.counters.late)
 
+    def wake(self):
+        """A stop: the loop's waits on the condition end now (core/node_main.py)."""
+        with self.cond:
+            self.cond.notify_all()
+
     def close(self):
         undeclare_all(*self.handles)
 
