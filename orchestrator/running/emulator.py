@@ -101,6 +101,7 @@ class Emulator:
         self.states = queue.Queue()
         self.statuses = {}
         self.alive = {"world": set(), "gate": set(), "agent": set()}
+        self._token_gone_at = {}     # robot -> when its liveliness token went
         self.lost = []             # robots the gate stopped expecting: {"id", "tick", "reason", "exit_code"}
         self._noticed = []         # events seen by Zenoh's threads, for the main loop
         self._plan_broken = None   # why the run no longer follows its plan (a missed return)
@@ -237,7 +238,12 @@ class Emulator:
         with self.lock:
             if self.stopping:
                 return
-            item = {"id": rid, "tick": max(tick, 0), "seen_at": time.time(),
+            # seen_at: when this process saw the robot's token go, if it did.
+            # The gate's report is sent between its ticks, so it can come
+            # seconds later (measured once under load: 6.0 s against the
+            # lease's 1.0 s for 1 of 5 robots of a cut host)
+            seen = self._token_gone_at.get(rid, time.time())
+            item = {"id": rid, "tick": max(tick, 0), "seen_at": seen,
                     "reason": msg["reason"]}
             back = [life for r, life in self.plan.respawn_at.get(tick, ()) if r == rid]
             if msg.get("returning") is True:
@@ -287,11 +293,16 @@ class Emulator:
         if ident not in valid:
             return
         with self.lock:
-            # who is lost is the gate's to say (_on_gate_lost): here only who is alive
+            # who is lost is the gate's to say (_on_gate_lost): here only who is
+            # alive, and when a robot's token went (the loss's seen_at)
             if sample.kind == sample.kind.DELETE:
                 self.alive[kind].discard(ident)
+                if kind == "agent":
+                    self._token_gone_at[int(ident)] = time.time()
             else:
                 self.alive[kind].add(ident)
+                if kind == "agent":
+                    self._token_gone_at.pop(int(ident), None)
 
     def event(self, tick: int, text: str):
         self.monitor.events.append((tick, text))
