@@ -23,6 +23,7 @@ import sys
 import threading
 import time
 
+from core.processes import set_on_signal
 from agent.identity import parse_ids
 from core.processes import die_with_parent, stop_all
 from core.zenoh_session import AGENT_ZENOH_RUNTIME, add_zenoh_flags
@@ -156,7 +157,7 @@ def main(argv=None) -> int:
         ap.error(str(exc))
     launcher = Launcher(args, specs)
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: launcher.stop.set())
+        signal.signal(sig, set_on_signal(launcher.stop))
     return launcher.run()
 
 

@@ -18,6 +18,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from core.processes import set_on_signal
 from core import protocol as P
 from core.zenoh_session import RouterUnreachable, add_zenoh_flags, fetch_config, open_session
 
@@ -69,7 +70,7 @@ def ends_at_once_on_signals() -> None:
 def stop_on_signals(stop: threading.Event) -> threading.Event:
     """From now on SIGTERM/SIGINT set ``stop`` (the node ends cleanly, reports)."""
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, set_on_signal(stop))
     return stop
 
 

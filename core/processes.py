@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import threading
 import time
 
 
@@ -62,3 +63,15 @@ def stop_group(proc, grace_s: float = 3.0) -> None:
         except subprocess.TimeoutExpired:
             continue
     proc.wait()
+
+
+def set_on_signal(event: threading.Event):
+    """A signal handler that sets ``event``. Not ``event.set()`` itself: a
+    handler runs on the main thread between bytecodes, and if the main thread
+    is inside that event's ``wait()`` holding its lock (re-acquiring it), the
+    handler's ``set()`` waits for that lock forever (measured: `subcdm run`
+    hung on a Ctrl-C while connecting, 2 of 10 tries). A short thread sets it."""
+    def handler(*_):
+        if not event.is_set():
+            threading.Thread(target=event.set, name="signal-set", daemon=True).start()
+    return handler

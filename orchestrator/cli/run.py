@@ -9,6 +9,7 @@ import sys
 import threading
 import time
 
+from core.processes import set_on_signal
 from core import protocol as P
 from core.config import ConfigError, build
 from orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
@@ -117,7 +118,7 @@ def cmd_run(args) -> int:
     # one that comes while the result is written lets the writing finish
     # (its status is what the run was) and the exit code says 130
     stop = threading.Event()
-    old = {sig: signal.signal(sig, lambda *_: stop.set())
+    old = {sig: signal.signal(sig, set_on_signal(stop))
            for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         try:

@@ -8,6 +8,7 @@ import sys
 import threading
 import time
 
+from core.processes import set_on_signal
 from orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
                                         progress_line, recording_options, save_result)
 from orchestrator.observing import rerun_log as recorder
@@ -32,7 +33,7 @@ def cmd_simulate(args) -> int:
     # one that comes while the result is written lets the writing finish, as
     # in `subcdm run` (SIGTERM killed the process, a second Ctrl-C lost the result)
     stop = threading.Event()
-    old = {sig: signal.signal(sig, lambda *_: stop.set())
+    old = {sig: signal.signal(sig, set_on_signal(stop))
            for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         try:

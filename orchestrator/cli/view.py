@@ -17,6 +17,8 @@ import subprocess
 import sys
 import time
 
+from core.processes import set_on_signal
+
 RRD_MAGIC = b"RRF2"        # the first bytes of every .rrd that rerun-sdk 0.41 writes
 WEB_PORT = 9090            # the web viewer's page (HTTP)
 GRPC_PORT = 9876           # the recording, to the page (gRPC over HTTP)
@@ -166,7 +168,7 @@ def view_native(path: str, stop_requested) -> int:
 def cmd_view(args) -> int:
     import threading
     stop = threading.Event()
-    old = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    old = {sig: signal.signal(sig, set_on_signal(stop)) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         path = check_recording(args.recording)
         if args.web:

@@ -21,6 +21,7 @@ import threading
 
 import zenoh
 
+from core.processes import set_on_signal
 from core.zenoh_session import make_config
 
 
@@ -46,7 +47,7 @@ def main(argv=None) -> int:
     listen = args.listen or ([] if args.config else ["tcp/[::]:7447"])
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, set_on_signal(stop))
     zenoh.init_log_from_env_or("error")      # RUST_LOG=debug etc. for Zenoh's own log
     session = zenoh.open(router_config(args.config, listen, args.dictionary, args.lease_ms))
     try:

@@ -20,6 +20,7 @@ import uuid
 
 import numpy as np
 
+from core.processes import set_on_signal
 from core import protocol as P
 from core.config import ConfigError
 from core.messages import Telemetry
@@ -447,7 +448,7 @@ class Emulator:
         old = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
-                old[sig] = signal.signal(sig, lambda *_: self.stop_requested.set())
+                old[sig] = signal.signal(sig, set_on_signal(self.stop_requested))
         refused = None
         try:
             self._start()
