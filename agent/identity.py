@@ -25,8 +25,8 @@ import secrets
 import socket
 import time
 
-from core import protocol as P
-from core.zenoh_session import robot_user  # noqa: F401  (re-exported)
+from subcdm.core import protocol as P
+from subcdm.core.zenoh_session import robot_user  # noqa: F401  (re-exported)
 
 CLAIM_USER = "claim"
 
@@ -135,8 +135,8 @@ def claim_id(session, run: str, want: int = -1, timeout_s: float = 60.0,
 def open_robot_session(conf):
     """(session, robot id) of a robot process, following its ``--id``
     (``conf.extra["robot_id"]``, or $SUBCDM_ROBOT_ID); ``conf`` is a
-    core.node_main.NodeConf."""
-    from core.zenoh_session import ROBOT_SHM, open_session
+    subcdm.core.node_main.NodeConf."""
+    from subcdm.core.zenoh_session import ROBOT_SHM, open_session
 
     def connect(user, password=None):
         # no shared memory: a router admits only ~351 SHM clients (core/zenoh_session.py)

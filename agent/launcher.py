@@ -1,7 +1,7 @@
 """Several robot processes on one host: one OS process per robot, supervised.
 
-    python -m agent.launcher --connect tcp/10.0.0.5:7447 --run RUN --ids 0-49
-    python -m agent.launcher --connect tcp/10.0.0.5:7447 --run RUN --claim 25
+    python -m subcdm.agent.launcher --connect tcp/10.0.0.5:7447 --run RUN --ids 0-49
+    python -m subcdm.agent.launcher --connect tcp/10.0.0.5:7447 --run RUN --claim 25
 
 ``--ids`` takes ranges and lists (``0-9,20,30-34``; default $SUBCDM_ROBOT_IDS);
 ``--claim K`` starts K robots that each claim a free id from the orchestrator.
@@ -23,16 +23,16 @@ import sys
 import threading
 import time
 
-from core.processes import set_on_signal
-from agent.identity import parse_ids
-from core.processes import die_with_parent, stop_all
-from core.zenoh_session import AGENT_ZENOH_RUNTIME, add_zenoh_flags
+from subcdm.core.processes import set_on_signal
+from subcdm.agent.identity import parse_ids
+from subcdm.core.processes import die_with_parent, stop_all
+from subcdm.core.zenoh_session import AGENT_ZENOH_RUNTIME, add_zenoh_flags
 
 
 
 
 def child_argv(args, spec: str, life: int = 0) -> list:
-    argv = [sys.executable, "-m", "agent", "--run", args.run, "--id", spec,
+    argv = [sys.executable, "-m", "subcdm.agent", "--run", args.run, "--id", spec,
             "--lease-ms", str(args.lease_ms), "--mode", args.mode]
     for e in args.connect:
         argv += ["--connect", e]
@@ -61,7 +61,7 @@ class Launcher:
         self.logs = []
 
     def log(self, text):
-        print(f"agent.launcher: {text}", file=sys.stderr, flush=True)
+        print(f"subcdm.agent.launcher: {text}", file=sys.stderr, flush=True)
 
     def _out(self, slot):
         if not self.args.log_dir:
@@ -128,7 +128,7 @@ class Launcher:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m agent.launcher", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m subcdm.agent.launcher", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     add_zenoh_flags(ap)
     ap.add_argument("--run", default=os.environ.get("SUBCDM_RUN"), help="run id ($SUBCDM_RUN)")

@@ -17,14 +17,14 @@ import sys
 import threading
 import traceback
 
-from agent.controllers import controller_of
-from agent.identity import open_robot_session
-from core import protocol as P
-from core import strategies
-from core.messages import NOTHING_NEAR, Sense
-from core.node_main import ends_at_once_on_signals, node_parser, parse_conf, serve, undeclare_all
-from core.run_plan import RunPlan
-from core.zenoh_session import RouterUnreachable, blocking_publisher
+from subcdm.agent.controllers import controller_of
+from subcdm.agent.identity import open_robot_session
+from subcdm.core import protocol as P
+from subcdm.core import strategies
+from subcdm.core.messages import NOTHING_NEAR, Sense
+from subcdm.core.node_main import ends_at_once_on_signals, node_parser, parse_conf, serve, undeclare_all
+from subcdm.core.run_plan import RunPlan
+from subcdm.core.zenoh_session import RouterUnreachable, blocking_publisher
 
 
 def _with_inbox(msg):

@@ -23,9 +23,9 @@ import select
 import signal
 import sys
 
-import agent.node  # noqa: F401  (pre-loaded for the children)
-from core import strategies
-from core.processes import die_with_parent
+import subcdm.agent.node as agent_node  # pre-loaded for the children
+from subcdm.core import strategies
+from subcdm.core.processes import die_with_parent
 
 strategies.registered()   # the entry points read once, not in every child
 
@@ -53,7 +53,7 @@ def _child(log: str, argv: list, env: dict, fds: tuple):
     os.environ.update(env)
     code = 1
     try:
-        code = agent.node.main(argv) or 0
+        code = agent_node.main(argv) or 0
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else 1
     except BaseException:

@@ -110,7 +110,7 @@ class Probe:
 
 
 def run_emulator(cfg, router: str, secure: bool = True) -> dict:
-    from orchestrator.running.emulator import Emulator
+    from subcdm.orchestrator.running.emulator import Emulator
     probe = Probe(cfg)
     em = Emulator(cfg, observers=[probe], router=router, secure=secure,
                   log_dir=os.environ.get("BENCH_LOG_DIR"))
@@ -187,9 +187,9 @@ def main():
 
 
 def bench(args, robots: int):
-    from core.config import load
-    from orchestrator.running.inprocess import InProcessEngine
-    from orchestrator.running.processes import check_room_for_robots
+    from subcdm.core.config import load
+    from subcdm.orchestrator.running.inprocess import InProcessEngine
+    from subcdm.orchestrator.running.processes import check_room_for_robots
     arena = args.arena or arena_for(robots)
     cfg = load(None, {"strategy": args.strategy, "robots": robots, "seed": args.seed,
                       "max_time": args.seconds, "black": 0.44, "arena": {"size": arena},

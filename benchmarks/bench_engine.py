@@ -110,7 +110,7 @@ def _timed(fn, bucket: dict, name: str):
 
 def instrument(engine, bucket: dict) -> None:
     """Time the engine's phases without changing what it computes."""
-    import orchestrator.running.inprocess as eng_mod
+    import subcdm.orchestrator.running.inprocess as eng_mod
     for name in PHASES:
         bucket[name] = 0.0
     w = engine.world
@@ -130,8 +130,8 @@ def instrument(engine, bucket: dict) -> None:
 def run_child(spec: dict) -> dict:
     if spec.get("pin") is not None:
         os.sched_setaffinity(0, {spec["pin"]})
-    from core.config import load
-    from orchestrator.running.inprocess import InProcessEngine
+    from subcdm.core.config import load
+    from subcdm.orchestrator.running.inprocess import InProcessEngine
 
     robots, seconds = spec["robots"], spec["seconds"]
     cfg = load(None, {
@@ -154,7 +154,7 @@ def run_child(spec: dict) -> dict:
     step = engine.step
     # InProcessEngine.run() steps under quiet_gc(); so does the benchmark (a
     # baseline tree without it steps under the default collector)
-    import orchestrator.running.inprocess as engine_module
+    import subcdm.orchestrator.running.inprocess as engine_module
     quiet_gc = getattr(engine_module, "quiet_gc", contextlib.nullcontext)
     threshold = getattr(engine_module, "gc_threshold", None)
     with (quiet_gc(threshold(spec["robots"])) if threshold else quiet_gc()):

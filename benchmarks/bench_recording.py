@@ -59,7 +59,7 @@ def machine() -> dict:
 
 
 def config(args):
-    from core.config import build
+    from subcdm.core.config import build
     return build({"strategy": args.strategy, "robots": args.robots, "seed": args.seed,
                   "black": 0.44, "max_time": args.seconds,
                   "decision": {"hold_s": 1e9}})
@@ -86,7 +86,7 @@ def child(args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         rec = None
         if args.record:
-            from orchestrator.observing.rerun_sinks import RerunStream
+            from subcdm.orchestrator.observing.rerun_sinks import RerunStream
             rec = RerunStream(cfg, args.engine, rrd_path=os.path.join(tmp, "run.rrd"),
                             links=args.links)
         clock = Clock()
@@ -99,7 +99,7 @@ def child(args) -> dict:
 
         observers = [clock] + ([timed] if rec else [])
         if args.engine == "in-process":
-            from orchestrator.running.inprocess import InProcessEngine
+            from subcdm.orchestrator.running.inprocess import InProcessEngine
             engine = InProcessEngine(cfg, observers=observers)
             w0, c0 = time.perf_counter(), time.process_time()
             result = engine.run()
@@ -110,7 +110,7 @@ def child(args) -> dict:
             wall, cpu = time.perf_counter() - w0, time.process_time() - c0
             ticks = result["ticks"]
         else:
-            from orchestrator.running.emulator import Emulator
+            from subcdm.orchestrator.running.emulator import Emulator
             result = Emulator(cfg, observers=observers).run()
             assert result["status"] == "complete", result.get("error")
             (w0, c0, first), (w1, c1, last) = clock.first, clock.last

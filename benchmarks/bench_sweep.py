@@ -39,9 +39,9 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from orchestrator.experiments.sweep_runner import default_jobs, run_sweep  # noqa: E402
-from orchestrator.experiments.sweep_spec import load_spec  # noqa: E402
-from orchestrator.experiments.sweep_store import read_rows  # noqa: E402
+from subcdm.orchestrator.experiments.sweep_runner import default_jobs, run_sweep  # noqa: E402
+from subcdm.orchestrator.experiments.sweep_spec import load_spec  # noqa: E402
+from subcdm.orchestrator.experiments.sweep_store import read_rows  # noqa: E402
 
 
 def cpu_seconds() -> float:
@@ -172,8 +172,8 @@ def _process_cpu():
 
 def _warm():
     # what a run imports, imported before timing (the pool forks from here)
-    import orchestrator.experiments.sweep_cluster  # noqa: F401
-    import orchestrator.running.inprocess  # noqa: F401
+    import subcdm.orchestrator.experiments.sweep_cluster  # noqa: F401
+    import subcdm.orchestrator.running.inprocess  # noqa: F401
     return True
 
 
@@ -226,7 +226,7 @@ def compare_with_cluster(args) -> int:
 
     import distributed
 
-    from orchestrator.experiments.sweep_cluster import parse_target
+    from subcdm.orchestrator.experiments.sweep_cluster import parse_target
 
     settings = {"strategy": args.strategy, "black": args.black, "robots": args.robots}
     if args.max_time:

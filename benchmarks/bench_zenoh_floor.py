@@ -20,7 +20,7 @@ import time
 ECHO = r"""
 import sys, threading, zenoh, json, os
 sys.path.insert(0, os.environ["SUBCDM_ROOT"])
-from core.zenoh_session import open_session, blocking_publisher
+from subcdm.core.zenoh_session import open_session, blocking_publisher
 ep, rid, nin, nout = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 s = open_session(mode="client", connect=[ep])
 pubs = [blocking_publisher(s, f"floor/out/{rid}/{k}") for k in range(nout)]
@@ -55,8 +55,8 @@ def main():
     args = ap.parse_args()
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     sys.path.insert(0, root)
-    from core.zenoh_session import blocking_publisher, open_session
-    from orchestrator.running.emulator import free_port
+    from subcdm.core.zenoh_session import blocking_publisher, open_session
+    from subcdm.orchestrator.running.emulator import free_port
     if args.transport == "unix":
         import tempfile
         ep = f"unixsock-stream/{tempfile.mkdtemp(prefix='floor-')}/router.sock"

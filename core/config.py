@@ -12,9 +12,9 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Optional
 
-from core import strategies
-from core.geometry import placement_capacity
-from core.params import (REFERENCE_CODE, STRATEGIES, ArenaParams, BodyParams, CommParams,
+from subcdm.core import strategies
+from subcdm.core.geometry import placement_capacity
+from subcdm.core.params import (REFERENCE_CODE, STRATEGIES, ArenaParams, BodyParams, CommParams,
                          ControllerParams, DistributedParams, DmvdParams, NoiseParams,
                          LeaderParams, WalkParams)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from bisect import bisect_right
 
-from core.seeding import stream
+from subcdm.core.seeding import stream
 
 
 def fault_schedule(cfg, leader_id=None) -> dict:

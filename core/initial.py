@@ -3,7 +3,7 @@ opinion and who leads, so the orchestrator, the in-process engine and every
 robot agree without talking."""
 from __future__ import annotations
 
-from core.seeding import stream
+from subcdm.core.seeding import stream
 
 
 def initial_opinions(root_seed: int, robots: int) -> list:

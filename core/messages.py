@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import NamedTuple, Optional
 
-from core.params import PROXIMITY_COUNT
+from subcdm.core.params import PROXIMITY_COUNT
 
 # The proximity readings of a robot that sees nothing, one shared tuple: the
 # world hands it to every such robot, and a controller that finds this very
@@ -32,7 +32,7 @@ class Received(NamedTuple):
 
 class Telemetry(NamedTuple):
     opinion: int                 # 0 black, 1 white
-    role: int                    # core.params.ROLE_*
+    role: int                    # subcdm.core.params.ROLE_*
     s: int                       # subset parameter (s or s_i), 0 if none
     alpha: Optional[float]       # convergence confidence (distributed)
     final: Optional[int] = None  # leader's final decision, if any
@@ -51,7 +51,7 @@ class RobotSetup(NamedTuple):
     robot_id: int
     opinion: int                 # initial opinion, 0 black or 1 white
     rng: object                  # random.Random: this robot's stream (core/seeding.py)
-    params: object               # core.params.ControllerParams: tick_rate, walk, dmvd, ...
+    params: object               # subcdm.core.params.ControllerParams: tick_rate, walk, dmvd, ...
     strategy_params: object      # the plugin's own Params (its [strategy.<name>]) or None
     leader_id: Optional[int]     # leader-based: the designated initial leader, else None
     robots: int                  # robots in the run

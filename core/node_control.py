@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 
-from core import protocol as P
+from subcdm.core import protocol as P
 
 
 class Counters:

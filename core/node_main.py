@@ -18,9 +18,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from core.processes import set_on_signal
-from core import protocol as P
-from core.zenoh_session import RouterUnreachable, add_zenoh_flags, fetch_config, open_session
+from subcdm.core.processes import set_on_signal
+from subcdm.core import protocol as P
+from subcdm.core.zenoh_session import RouterUnreachable, add_zenoh_flags, fetch_config, open_session
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """Parameters of a run's parts and the foot-bot's sensor layout (stdlib only).
 
 Controller sections (walk, dmvd, leader, distributed) and world sections
-(arena, body, comm, noise); the run's whole schema is core.config.Config.
+(arena, body, comm, noise); the run's whole schema is subcdm.core.config.Config.
 
 Times are in seconds, as in the paper; controllers convert them to ticks with
 ``tick_rate``. Defaults are the paper's values; ``REFERENCE_CODE`` holds the

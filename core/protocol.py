@@ -234,7 +234,7 @@ def decode(data, mtype: str, run: str) -> dict:
 # "faults" (tick t): every fault the orchestrator delivers (signals, respawns)
 # at observed ticks <= t is delivered; the gate waits for it before a return tick
 CTL_OPS = ("start", "stop", "faults")
-ROLES = range(5)      # core.params.ROLE_IDLE .. ROLE_DOWN
+ROLES = range(5)      # subcdm.core.params.ROLE_IDLE .. ROLE_DOWN
 S_MAX = 32767         # the trace stores s as int16
 
 

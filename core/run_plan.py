@@ -19,10 +19,10 @@ the root seed alone).
 """
 from __future__ import annotations
 
-from core.config import from_dict, to_dict
-from core.faults import fault_schedule, longest_down_s
-from core.initial import initial_leader, initial_opinions
-from core.seeding import derive_seed
+from subcdm.core.config import from_dict, to_dict
+from subcdm.core.faults import fault_schedule, longest_down_s
+from subcdm.core.initial import initial_leader, initial_opinions
+from subcdm.core.seeding import derive_seed
 
 # the Zenoh lease grows with the swarm: at least this many ms per robot (robot_lease_ms)
 SCALE_LEASE_MS_PER_ROBOT = 10

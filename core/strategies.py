@@ -7,11 +7,11 @@ in-process engine, every robot, world and gate process and the CLI all go
 through ``resolve``, so a name means the same class everywhere.
 
 The contract of a strategy class (README, "Write your own strategy"):
-  - ``Cls(setup)``: built from a ``core.messages.RobotSetup`` (robot id,
+  - ``Cls(setup)``: built from a ``subcdm.core.messages.RobotSetup`` (robot id,
     initial opinion, the robot's own seeded ``rng``, the run's controller
     parameters, its own parameters, the initial leader, the swarm size);
-  - ``step(sense, inbox) -> core.messages.Output``: wheel speeds, a broadcast
-    (a dict of ``core.protocol.BROADCAST_FIELDS``, JSON as is) or None, and a
+  - ``step(sense, inbox) -> subcdm.core.messages.Output``: wheel speeds, a broadcast
+    (a dict of ``subcdm.core.protocol.BROADCAST_FIELDS``, JSON as is) or None, and a
     ``Telemetry`` (opinion 0/1, role: ROLE_DM or ROLE_LEADER for a
     decision-making robot, s >= 0, alpha or None, final or None);
   - optional ``Params``: a dataclass (every field with a default) holding the
@@ -37,9 +37,9 @@ from typing import Any, NamedTuple, Optional
 
 import orjson
 
-from core import protocol as P
-from core.messages import NOTHING_NEAR, Output, RobotSetup, Sense, Telemetry, Received
-from core.params import STRATEGIES
+from subcdm.core import protocol as P
+from subcdm.core.messages import NOTHING_NEAR, Output, RobotSetup, Sense, Telemetry, Received
+from subcdm.core.params import STRATEGIES
 
 GROUP = "subcdm.strategies"
 BUILTIN = STRATEGIES          # swarm, leader, distributed (registered in pyproject.toml)
@@ -88,7 +88,7 @@ class Strategy(NamedTuple):
     shapes: dict = P.BROADCAST_SHAPES   # broadcast key -> (shape, check): built-in + its own
 
     def broadcast_problems(self, payload: dict) -> list:
-        """``core.protocol.broadcast_problems`` with this strategy's own keys too."""
+        """``subcdm.core.protocol.broadcast_problems`` with this strategy's own keys too."""
         return P.broadcast_problems(payload, self.shapes)
 
     def build(self, setup: RobotSetup):
@@ -119,9 +119,9 @@ def registered() -> dict:
 
 # the built-ins where the entry points are not installed (a source checkout
 # run without `pip install`); tests/test_strategies.py checks pyproject.toml agrees
-BUILTIN_REFS = {"swarm": "agent.controllers.swarm:SwarmController",
-                "leader": "agent.controllers.leader:LeaderController",
-                "distributed": "agent.controllers.distributed:DistributedController"}
+BUILTIN_REFS = {"swarm": "subcdm.agent.controllers.swarm:SwarmController",
+                "leader": "subcdm.agent.controllers.leader:LeaderController",
+                "distributed": "subcdm.agent.controllers.distributed:DistributedController"}
 
 
 def names() -> tuple:
@@ -227,7 +227,16 @@ def _current(cls) -> bool:
 
 
 def _is_builtin(cls) -> bool:
-    return cls.__module__.split(".")[0] in ("agent", "core")
+    """The class is one this project ships (one of its own built-in
+    references): by identity, never by its module's name, so a user's plugin
+    in a package called ``agent`` (or ``subcdm_x``) is still hashed and shipped."""
+    for name, ref in BUILTIN_REFS.items():
+        module, _, attr = ref.partition(":")
+        import sys
+        mod = sys.modules.get(module)
+        if mod is not None and getattr(mod, attr, None) is cls:
+            return True
+    return False
 
 
 def forget(name: str):
@@ -363,10 +372,10 @@ def _synthetic_ticks():
 
 def _output_problem(out, strategy: Strategy) -> Optional[str]:
     if not isinstance(out, Output):
-        return (f"step returned {type(out).__name__}, not core.messages.Output"
+        return (f"step returned {type(out).__name__}, not subcdm.core.messages.Output"
                 f"(command, broadcast, Telemetry(...))")
     if not isinstance(out.telemetry, Telemetry):
-        return "its telemetry is not a core.messages.Telemetry"
+        return "its telemetry is not a subcdm.core.messages.Telemetry"
     try:       # the body of its robot/<id>/out message, as the gate reads it
         msg = orjson.loads(orjson.dumps({"id": 0, "w": list(out.command),
                                          "tel": list(out.telemetry), "b": out.broadcast}))

@@ -44,7 +44,7 @@ WORKDIR /home/subcdm
 # The orchestrator writes its results to /results: compose and Kubernetes mount
 # a directory there. (No VOLUME: each container of the image would leave an
 # anonymous volume behind after `down`.)
-# the router role (python -m orchestrator.deployment.router) listens here;
+# the router role (python -m subcdm.orchestrator.deployment.router) listens here;
 # `dask scheduler` on 8786 (and its HTTP server on 8787)
 EXPOSE 7447 8786 8787
 ENTRYPOINT ["subcdm-entrypoint"]

@@ -25,7 +25,7 @@
 # defaults to the official eclipse/zenoh image when the variable is unset),
 # SUBCDM_PROJECT (compose project name, subcdm), SUBCDM_SECRETS (deploy/secrets),
 # SUBCDM_RESULTS (deploy/results), and compose.yaml's own (deploy/README.md).
-# PYTHON: the Python that runs orchestrator.deployment.acl and pip download (default: .venv's).
+# PYTHON: the Python that runs subcdm.orchestrator.deployment.acl and pip download (default: .venv's).
 set -euo pipefail
 
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -284,7 +284,7 @@ secrets() {
   if ! compgen -G "$SUBCDM_SECRETS/*.txt" >/dev/null; then
     local robots="${SUBCDM_ROBOTS:-100}"
     if (( robots < 100 )); then robots=100; fi   # as many as the router config covers
-    (cd "$ROOT" && "$PYTHON" -m orchestrator.deployment.acl secrets --robots "$robots" --out "$SUBCDM_SECRETS")
+    (cd "$ROOT" && "$PYTHON" -m subcdm.orchestrator.deployment.acl secrets --robots "$robots" --out "$SUBCDM_SECRETS")
   fi
 }
 
@@ -298,11 +298,11 @@ cmd_up() {
     cmd_build
   fi
   secrets
-  # the committed router config covers robots 0..99; for more, one from orchestrator.deployment.acl
+  # the committed router config covers robots 0..99; for more, one from subcdm.orchestrator.deployment.acl
   local robots="${SUBCDM_ROBOTS:-100}"
   if (( robots > 100 )) && [[ -z "${SUBCDM_ROUTER_CONFIG:-}" ]]; then
     export SUBCDM_ROUTER_CONFIG="$SUBCDM_SECRETS/router-$robots.json5"
-    (cd "$ROOT" && "$PYTHON" -m orchestrator.deployment.acl router-config --robots "$robots") > "$SUBCDM_ROUTER_CONFIG"
+    (cd "$ROOT" && "$PYTHON" -m subcdm.orchestrator.deployment.acl router-config --robots "$robots") > "$SUBCDM_ROUTER_CONFIG"
   fi
   mkdir -p "$SUBCDM_RESULTS"
   compose up -d "$@"

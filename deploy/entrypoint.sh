@@ -2,14 +2,14 @@
 # The container's role is its first argument; the rest goes to the program.
 #
 #   orchestrator ARGS  subcdm run --connect $SUBCDM_CONNECT --run-id $SUBCDM_RUN ARGS
-#   world ARGS         python -m world --run $SUBCDM_RUN ARGS
-#   gate ARGS          python -m world.gate_node --run $SUBCDM_RUN ARGS
-#   agent ARGS         python -m agent ARGS        (id: $SUBCDM_ROBOT_ID or --id)
-#   agents ARGS        python -m agent.launcher ARGS  (--ids 0-49 | --claim K)
-#   router ARGS        python -m orchestrator.deployment.router ARGS  (a router without zenohd;
+#   world ARGS         python -m subcdm.world --run $SUBCDM_RUN ARGS
+#   gate ARGS          python -m subcdm.world.gate_node --run $SUBCDM_RUN ARGS
+#   agent ARGS         python -m subcdm.agent ARGS        (id: $SUBCDM_ROBOT_ID or --id)
+#   agents ARGS        python -m subcdm.agent.launcher ARGS  (--ids 0-49 | --claim K)
+#   router ARGS        python -m subcdm.orchestrator.deployment.router ARGS  (a router without zenohd;
 #                      as root, like the eclipse/zenoh image, to read its dictionary)
 #   -c CONFIG ...      the same router, given zenohd's arguments (a router image)
-#   acl ARGS           python -m orchestrator.deployment.acl ARGS     (router config, credentials)
+#   acl ARGS           python -m subcdm.orchestrator.deployment.acl ARGS     (router config, credentials)
 #   anything else      run as a command
 # Every role reads SUBCDM_CONNECT (router endpoint) and SUBCDM_CREDENTIALS /
 # SUBCDM_PASSWORD; see deploy/README.md.
@@ -67,10 +67,10 @@ case "$role" in
     exec subcdm run --connect "${SUBCDM_CONNECT%%,*}" --run-id "$SUBCDM_RUN" "$@" ;;
   world)
     need_run; need_connect
-    exec python -m world --run "$SUBCDM_RUN" "$@" ;;
+    exec python -m subcdm.world --run "$SUBCDM_RUN" "$@" ;;
   gate)
     need_run; need_connect
-    exec python -m world.gate_node --run "$SUBCDM_RUN" "$@" ;;
+    exec python -m subcdm.world.gate_node --run "$SUBCDM_RUN" "$@" ;;
   agent)
     need_run; need_connect
     # one robot per container: the container is the claimant, so a restarted
@@ -80,21 +80,21 @@ case "$role" in
     # claim credential could guess that and take this robot's id and password.
     SUBCDM_CLAIM_NONCE_FILE="${SUBCDM_CLAIM_NONCE_FILE:-${TMPDIR:-/tmp}/subcdm-claim-nonce}"
     export SUBCDM_CLAIM_NONCE_FILE
-    exec python -m agent "$@" ;;
+    exec python -m subcdm.agent "$@" ;;
   agents)
     need_run; need_connect
-    exec python -m agent.launcher "$@" ;;
+    exec python -m subcdm.agent.launcher "$@" ;;
   router)
-    exec python -m orchestrator.deployment.router "$@" ;;
+    exec python -m subcdm.orchestrator.deployment.router "$@" ;;
   acl)
-    exec python -m orchestrator.deployment.acl "$@" ;;
+    exec python -m subcdm.orchestrator.deployment.acl "$@" ;;
   help|-h|--help)
     sed -n '2,15p' "$0"
     exit 0 ;;
   -*)
     # zenohd's arguments (-c CONFIG ...), as compose.yaml gives the router image:
     # this image stands in for a router image with the Python router
-    exec python -m orchestrator.deployment.router "$role" "$@" ;;
+    exec python -m subcdm.orchestrator.deployment.router "$role" "$@" ;;
   *)
     exec "$role" "$@" ;;
 esac

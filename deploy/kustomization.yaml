@@ -1,4 +1,4 @@
-# kubectl apply -k deploy/   (after: python -m orchestrator.deployment.acl secrets --out deploy/secrets
+# kubectl apply -k deploy/   (after: python -m subcdm.orchestrator.deployment.acl secrets --out deploy/secrets
 #                              and pushing the image built from deploy/Dockerfile)
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization

@@ -1,5 +1,5 @@
 import sys
 
-from orchestrator.entry import main   # first: its signal handlers before the CLI's imports
+from subcdm.orchestrator.entry import main   # first: its signal handlers before the CLI's imports
 
 sys.exit(main())

@@ -39,7 +39,7 @@ def main() -> int:
     global _in_main
     try:
         _in_main = True
-        from orchestrator.cli import main as cli_main
+        from subcdm.orchestrator.cli import main as cli_main
         return cli_main()
     except KeyboardInterrupt:       # in the imports or the parsing: nothing started
         _interrupted()

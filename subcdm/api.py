@@ -16,7 +16,7 @@ from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
-from core.config import Config, ConfigError, build, check, from_dict, load as load_config
+from subcdm.core.config import Config, ConfigError, build, check, from_dict, load as load_config
 
 # the per-second series of a result, as numpy arrays (None -> NaN)
 SERIES = ("dm_robots_per_s", "white_share_dm_per_s", "white_share_all_per_s",
@@ -146,7 +146,7 @@ def config(strategy: Optional[str] = None, black: Optional[float] = None,
     value, or a broken strategy plugin, is a ``ConfigError`` naming it."""
     cfg = load_config(config, {"profile": profile} if profile else None, partial=True)
     if scenario:
-        from orchestrator.experiments.scenarios import apply_scenario
+        from subcdm.orchestrator.experiments.scenarios import apply_scenario
         cfg = apply_scenario(cfg, scenario, partial=True)
     data: dict = {}
     for key, value in settings.items():
@@ -170,7 +170,7 @@ def config(strategy: Optional[str] = None, black: Optional[float] = None,
 
 def _check_name(name: Optional[str]) -> None:
     if name is not None:
-        from orchestrator.observing.results import check_name
+        from subcdm.orchestrator.observing.results import check_name
         check_name(name, "name")
 
 
@@ -190,7 +190,7 @@ def _check_out(out: Optional[str]) -> None:
 def _finish(result: dict, out: Optional[str], name: Optional[str]) -> Result:
     path = None
     if out:
-        from orchestrator.observing.results import RunClaim, check_name, run_name, write_json
+        from subcdm.orchestrator.observing.results import RunClaim, check_name, run_name, write_json
         os.makedirs(out, exist_ok=True)
         # the CLI's rule: a name taken in ``out`` gets -2, -3, ... (``Result.path``)
         claim = RunClaim(out, check_name(name, "name") if name
@@ -211,7 +211,7 @@ def simulate(strategy: str = "distributed", black: float = 0.44, seed: int = 7, 
     scenario="noise-20"``). ``out``: also write ``<out>/<run>.json``;
     ``trace``: a per-tick trace JSONL path; ``observers``: callables
     (tick, poses, telemetry, monitor) after every tick."""
-    from orchestrator.running.inprocess import InProcessEngine
+    from subcdm.orchestrator.running.inprocess import InProcessEngine
     _check_name(name)
     _check_out(out)
     cfg = config(strategy, black, seed, **settings)
@@ -228,8 +228,8 @@ def run(strategy: str = "distributed", black: float = 0.44, seed: int = 7, *,
     ``emulator={"clock": "realtime"}``. ``connect``: an external router;
     ``secure``: authentication and access control on the embedded router.
     A run that fails has ``status == "failed"`` and ``raw["error"]``."""
-    from orchestrator.running.emulator import Emulator
-    from orchestrator.running.processes import check_room_for_robots
+    from subcdm.orchestrator.running.emulator import Emulator
+    from subcdm.orchestrator.running.processes import check_room_for_robots
     _check_name(name)
     _check_out(out)
     cfg = config(strategy, black, seed, **settings)
@@ -247,8 +247,8 @@ def sweep(spec_or_path: Union[str, dict, None] = None, *, out: str,
     the file's), e.g. ``sweep(strategy=["leader", "distributed"], black=0.44,
     reps=5, out="results/s.jsonl")``. Finished runs are appended to ``out``
     at once; calling it again resumes. Returns the store's rows."""
-    from orchestrator.experiments.sweep_runner import run_sweep
-    from orchestrator.experiments.sweep_spec import load_spec
+    from subcdm.orchestrator.experiments.sweep_runner import run_sweep
+    from subcdm.orchestrator.experiments.sweep_spec import load_spec
     overrides = {}
     if isinstance(spec_or_path, dict):
         overrides.update(spec_or_path)
@@ -276,7 +276,7 @@ def load(path: str) -> Union[Result, Sweep]:
     path = os.fspath(path)
     if path.endswith((".jsonl", ".jsonl.gz")):
         import warnings as _warnings
-        from orchestrator.experiments.sweep_store import read_rows
+        from subcdm.orchestrator.experiments.sweep_store import read_rows
         if not os.path.lexists(path):
             raise LoadError(f"sweep store not found: {path}")
         skipped = []
@@ -289,7 +289,7 @@ def load(path: str) -> Union[Result, Sweep]:
         return Sweep([r for r in rows if r.get("status") == "complete"], path,
                      warnings=skipped)
     import json
-    from orchestrator.observing.results import REQUIRED_KEYS
+    from subcdm.orchestrator.observing.results import REQUIRED_KEYS
     try:
         with open(path, encoding="utf-8") as fh:
             data = json.load(fh)

@@ -10,14 +10,14 @@ random numbers only from ``setup.rng`` (the robot's own seeded stream).
 """
 from __future__ import annotations
 
-from agent.controllers.base import disseminated
-from agent.controllers.dmvd import DISSEMINATE, EXPLORE, Dmvd, ground_colour
-from agent.controllers.walk import RandomWalk
-from core.messages import NOTHING_NEAR, Output, Received, RobotSetup, Sense, Telemetry
-from core.params import (DM_ROLES, ROLE_DM, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY,
+from subcdm.agent.controllers.base import disseminated
+from subcdm.agent.controllers.dmvd import DISSEMINATE, EXPLORE, Dmvd, ground_colour
+from subcdm.agent.controllers.walk import RandomWalk
+from subcdm.core.messages import NOTHING_NEAR, Output, Received, RobotSetup, Sense, Telemetry
+from subcdm.core.params import (DM_ROLES, ROLE_DM, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY,
                          ControllerParams)
-from core.protocol import BROADCAST_FIELDS, broadcast_problems
-from core.strategies import GROUP, StrategyError, check, names, resolve
+from subcdm.core.protocol import BROADCAST_FIELDS, broadcast_problems
+from subcdm.core.strategies import GROUP, StrategyError, check, names, resolve
 
 __all__ = ["BROADCAST_FIELDS", "ControllerParams", "DISSEMINATE", "DM_ROLES", "Dmvd",
            "EXPLORE", "GROUP", "NOTHING_NEAR", "Output", "ROLE_DM", "ROLE_IDLE",

@@ -19,8 +19,8 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from orchestrator.reports.fidelity import fidelity_markdown  # noqa: E402
-from orchestrator.reports.rows import load_rows, ratio_rows  # noqa: E402
+from subcdm.orchestrator.reports.fidelity import fidelity_markdown  # noqa: E402
+from subcdm.orchestrator.reports.rows import load_rows, ratio_rows  # noqa: E402
 
 SWEEP = os.path.join(ROOT, "docs", "sweep")
 STORES = ("ratio", "fixed-s", "robustness", "moran")

@@ -11,8 +11,8 @@ everything.
 """
 from __future__ import annotations
 
-from core.config import build
-from core.messages import Sense
+from subcdm.core.config import build
+from subcdm.core.messages import Sense
 
 
 def cfg_for(strategy="distributed", seed=5, robots=20, max_time=60.0, **extra):

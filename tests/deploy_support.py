@@ -76,7 +76,7 @@ def router_argv(kind: str, endpoint: str, dictionary: str, zenohd_bin=None) -> l
     if kind == "zenohd":
         return [zenohd_bin, "-c", ROUTER_CONFIG, "-l", endpoint,
                 "--cfg", f'transport/auth/usrpwd/dictionary_file:"{dictionary}"']
-    return [sys.executable, "-m", "orchestrator.deployment.router", "-c", ROUTER_CONFIG, "-l", endpoint,
+    return [sys.executable, "-m", "subcdm.orchestrator.deployment.router", "-c", ROUTER_CONFIG, "-l", endpoint,
             "--dictionary", dictionary]
 
 
@@ -112,7 +112,7 @@ def stop(proc, grace_s=3.0):
 
 def credentials(tmp_path, robots=100) -> dict:
     """Fresh credentials for the deploy config's users; name -> file path."""
-    from orchestrator.deployment.acl import write_secrets
+    from subcdm.orchestrator.deployment.acl import write_secrets
     d = tmp_path / "secrets"
     write_secrets(str(d), robots)
     return {p.stem: str(p) for p in d.iterdir()}
@@ -128,7 +128,7 @@ def subset(src: str, dst, users) -> str:
 
 def run_flags() -> list:
     """``subcdm run`` flags that keep a test run lean (no Rerun recording)."""
-    from orchestrator.cli import build_parser
+    from subcdm.orchestrator.cli import build_parser
     p = build_parser()
     run = p._subparsers._group_actions[0].choices["run"]
     return ["--no-rrd"] if "--no-rrd" in run._option_string_actions else []
@@ -138,7 +138,7 @@ def refused(endpoint, user=None, password=None) -> bool:
     """Whether a Zenoh client with these credentials (none: anonymous) is
     refused at connect by the router at ``endpoint``."""
     import zenoh
-    from core.zenoh_session import make_config
+    from subcdm.core.zenoh_session import make_config
     conf = make_config(mode="client", connect=[endpoint], user=user, password=password)
     conf.insert_json5("connect/timeout_ms", "1500")
     try:

@@ -63,7 +63,7 @@ def descendants_of(ppid: int) -> dict:
 def role_of(argv) -> str:
     """'world', 'gate', 'agent' from ``python -m <module> ...``."""
     module = argv[argv.index("-m") + 1] if "-m" in argv else ""
-    return {"world": "world", "world.gate_node": "gate", "agent": "agent"}.get(module, module)
+    return {"subcdm.world": "world", "subcdm.world.gate_node": "gate", "subcdm.agent": "agent"}.get(module, module)
 
 
 def run_id_of(argv):

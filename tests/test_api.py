@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import subcdm
-from core.config import ConfigError
+from subcdm.core.config import ConfigError
 from test_reference_traces import REFERENCE
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -109,7 +109,7 @@ def test_sweep_frame_means_are_the_reports_and_failed_is_the_failed_rows(tmp_pat
     20 robots, black 0.30, capped at 10 s (never decides) and 300 s (decides),
     and a plugin that raises at robot 3 from tick 50."""
     pd = pytest.importorskip("pandas")
-    from orchestrator.reports.rows import accuracy
+    from subcdm.orchestrator.reports.rows import accuracy
     monkeypatch.syspath_prepend(os.path.join(ROOT, "tests", "plugins"))
     faulty = "faulty_strategy:Faulty"
     s = subcdm.sweep(strategy=["swarm", faulty], black=0.3, robots=20, max_time=[10, 300],

@@ -15,7 +15,7 @@ import pytest
 
 import subcdm
 import subcdm.strategy as plugin_api
-from core.config import ConfigError
+from subcdm.core.config import ConfigError
 
 DOC = os.path.join(os.path.dirname(__file__), "..", "docs", "api.md")
 

@@ -34,15 +34,31 @@ def modules_of(package: str):
                 yield os.path.join(dirpath, f)
 
 
+OLD_NAMES = ("core", "agent", "world", "orchestrator")   # installed only as subcdm.<name>
+
+
+def package_of(module: str) -> str:
+    """The project package an absolute import names: 'subcdm.agent.node' ->
+    'agent', 'subcdm.strategy' -> 'subcdm'; a bare old name ('agent.node')
+    -> 'bare agent' (a violation: nothing is installed under it); a third
+    party's top-level name as it is."""
+    parts = module.split(".")
+    if parts[0] == "subcdm":
+        return parts[1] if len(parts) > 1 and parts[1] in OLD_NAMES else "subcdm"
+    if parts[0] in OLD_NAMES:
+        return f"bare {parts[0]}"
+    return parts[0]
+
+
 def imports_of(path: str) -> list:
-    """(line, top-level name) of every import in the file."""
+    """(line, package) of every import in the file (package_of)."""
     tree = ast.parse(open(path, encoding="utf-8").read(), path)
     out = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            out += [(node.lineno, a.name.split(".")[0]) for a in node.names]
+            out += [(node.lineno, package_of(a.name)) for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.append((node.lineno, node.module.split(".")[0]))
+            out.append((node.lineno, package_of(node.module)))
     return out
 
 
@@ -51,7 +67,8 @@ def test_imports_follow_the_direction(package):
     bad = []
     for path in modules_of(package):
         for line, name in imports_of(path):
-            if name in PACKAGES and name != package and name not in ALLOWED[package]:
+            if name.startswith("bare ") or (
+                    name in PACKAGES and name != package and name not in ALLOWED[package]):
                 bad.append(f"{os.path.relpath(path, ROOT)}:{line} imports {name}")
     assert not bad, "imports against the direction:\n" + "\n".join(bad)
 
@@ -60,7 +77,8 @@ def test_controllers_are_pure():
     bad = []
     for path in modules_of(os.path.join("agent", "controllers")):
         for line, name in imports_of(path):
-            if name in THIRD_PARTY_BANNED_IN_CONTROLLERS or name in ("world", "orchestrator"):
+            if name in THIRD_PARTY_BANNED_IN_CONTROLLERS or name in ("world", "orchestrator") \
+                    or name.startswith("bare "):
                 bad.append(f"{os.path.relpath(path, ROOT)}:{line} imports {name}")
     assert not bad, "\n".join(bad)
 
@@ -68,10 +86,19 @@ def test_controllers_are_pure():
 def test_the_check_sees_a_violation(tmp_path, monkeypatch):
     """The scan itself works: a file importing against the direction is caught."""
     (tmp_path / "core").mkdir()
-    (tmp_path / "core" / "x.py").write_text("def f():\n    from orchestrator.cli import main\n")
+    (tmp_path / "core" / "x.py").write_text("def f():\n    from subcdm.orchestrator.cli import main\n")
     monkeypatch.setattr(__import__(__name__), "ROOT", str(tmp_path))
     with pytest.raises(AssertionError, match="core/x.py:2 imports orchestrator"):
         test_imports_follow_the_direction("core")
+
+
+def test_the_check_sees_an_old_bare_name(tmp_path, monkeypatch):
+    """``import agent`` would load a second copy (or someone else's agent)."""
+    (tmp_path / "world").mkdir()
+    (tmp_path / "world" / "x.py").write_text("from core.protocol import encode\n")
+    monkeypatch.setattr(__import__(__name__), "ROOT", str(tmp_path))
+    with pytest.raises(AssertionError, match="world/x.py:1 imports bare core"):
+        test_imports_follow_the_direction("world")
 
 
 def calls_in(path: str) -> list:
@@ -117,8 +144,8 @@ def test_the_processes_share_node_code_through_core():
         rel = os.path.relpath(path, ROOT)
         tree = ast.parse(open(path, encoding="utf-8").read(), path)
         for node in ast.walk(tree):
-            if (isinstance(node, ast.ImportFrom) and node.module in ("world.node", "agent.node",
-                                                                     "world.gate_node")
+            if (isinstance(node, ast.ImportFrom) and node.module in ("subcdm.world.node", "subcdm.agent.node",
+                                                                     "subcdm.world.gate_node")
                     and rel.startswith(("core", "agent", "world"))
                     and os.path.basename(rel) != "__main__.py"):     # a process's entry
                 bad.append(f"{rel}:{node.lineno} imports {node.module}")

@@ -12,10 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from orchestrator.cli import main as cli_main
-from core.config import ConfigError, build
-from orchestrator.running.processes import RUN_BASE_MB, ROBOT_PROCESS_MB, available_memory_mb
-from world.world import place_robots, placement_capacity
+from subcdm.orchestrator.cli import main as cli_main
+from subcdm.core.config import ConfigError, build
+from subcdm.orchestrator.running.processes import RUN_BASE_MB, ROBOT_PROCESS_MB, available_memory_mb
+from subcdm.world.world import place_robots, placement_capacity
 
 SUBCDM = os.path.join(os.path.dirname(sys.executable), "subcdm")
 

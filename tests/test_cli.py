@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.observing.results import REQUIRED_KEYS
+from subcdm.orchestrator.observing.results import REQUIRED_KEYS
 
 SCRIPT = Path(sys.executable).with_name("subcdm")
 
 
 def subcdm(*args, cwd=None, timeout=120):
-    cmd = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "orchestrator"]
+    cmd = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "subcdm.orchestrator"]
     return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=cwd,
                           timeout=timeout)
 
@@ -59,7 +59,7 @@ def test_simulate_same_seed_same_hash_and_trace_file(tmp_path):
 
 
 def test_python_dash_m_orchestrator_works(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "orchestrator", "simulate", "--robots", "10",
+    p = subprocess.run([sys.executable, "-m", "subcdm.orchestrator", "simulate", "--robots", "10",
                         "--max-time", "2", "--quiet", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr

@@ -25,14 +25,14 @@ import time
 import pytest
 
 import netns
-from orchestrator.experiments.sweep_runner import run_sweep
-from orchestrator.experiments.sweep_spec import load_spec
-from orchestrator.experiments.sweep_store import read_rows
+from subcdm.orchestrator.experiments.sweep_runner import run_sweep
+from subcdm.orchestrator.experiments.sweep_spec import load_spec
+from subcdm.orchestrator.experiments.sweep_store import read_rows
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEPLOY = os.path.join(ROOT, "deploy")
 PORT = 8786
-SUBCDM = [sys.executable, "-m", "orchestrator"]
+SUBCDM = [sys.executable, "-m", "subcdm.orchestrator"]
 DASK = [sys.executable, "-m", "dask"]
 LOOPBACK = "127.0.0.1"
 
@@ -363,9 +363,9 @@ def test_a_worker_without_the_clients_plugin_code_is_refused(tmp_path, monkeypat
     import importlib
     import logging
     import uuid
-    from core import strategies
-    from orchestrator.experiments import sweep_cluster
-    from orchestrator.experiments.sweep_cluster import ClusterError
+    from subcdm.core import strategies
+    from subcdm.orchestrator.experiments import sweep_cluster
+    from subcdm.orchestrator.experiments.sweep_cluster import ClusterError
     module = f"walker_{uuid.uuid4().hex[:8]}"
     old, new, none = tmp_path / "v1", tmp_path / "v2", tmp_path / "none"
     for d, v in ((old, 1), (new, 2)):
@@ -549,9 +549,9 @@ def test_scheduler_gone_is_a_clear_error_and_a_new_scheduler_resumes(hosts, tmp_
 
 def test_without_dask_the_error_names_the_extra(tmp_path):
     code = ("import sys; sys.modules['distributed'] = None\n"
-            "import orchestrator.cli.sweep\n"
+            "import subcdm.orchestrator.cli.sweep\n"
             "assert not [m for m in sys.modules if m.startswith('dask')], 'dask imported eagerly'\n"
-            "from orchestrator.cli import main\n"
+            "from subcdm.orchestrator.cli import main\n"
             f"sys.exit(main(['sweep', '--robots', '6', '--max-time', '2', '--cluster', 'local:1', "
             f"'--out', {str(tmp_path / 's.jsonl')!r}]))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
@@ -561,8 +561,8 @@ def test_without_dask_the_error_names_the_extra(tmp_path):
 
 
 def test_cluster_flag_values_and_the_environment_variable(tmp_path):
-    from core.config import ConfigError
-    from orchestrator.experiments.sweep_cluster import parse_target, resolve_target
+    from subcdm.core.config import ConfigError
+    from subcdm.orchestrator.experiments.sweep_cluster import parse_target, resolve_target
     assert parse_target("local") == ("local", None)
     assert parse_target("local:3") == ("local", 3)
     assert parse_target("tcp://10.0.0.1:8786") == ("address", "tcp://10.0.0.1:8786")
@@ -638,8 +638,8 @@ def test_a_failing_run_is_a_failed_row_once_not_retried(tmp_path):
     itself gets to see: validation is skipped) comes back as a failed row with
     its error, run once; the other runs are unaffected. On a local cluster
     (local:1, a real scheduler and worker process started by the runner)."""
-    from orchestrator.experiments.sweep_cluster import ClusterRunner
-    from orchestrator.experiments.sweep_spec import expand
+    from subcdm.orchestrator.experiments.sweep_cluster import ClusterRunner
+    from subcdm.orchestrator.experiments.sweep_spec import expand
     tasks = expand(load_spec(None, {"robots": "6", "max_time": "2"}, {"reps": 2}))
     tasks[1] = dict(tasks[1], point=dict(tasks[1]["point"], robots=-3))
     rows = []

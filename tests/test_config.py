@@ -6,8 +6,8 @@ import dataclasses
 
 import pytest
 
-from orchestrator.cli import build_parser, config_from_args
-from core.config import Config, ConfigError, build, from_dict, load, to_dict
+from subcdm.orchestrator.cli import build_parser, config_from_args
+from subcdm.core.config import Config, ConfigError, build, from_dict, load, to_dict
 
 
 def write(tmp_path, text, name="run.toml"):

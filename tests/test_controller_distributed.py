@@ -8,9 +8,9 @@ import random
 
 import pytest
 
-from agent.controllers.distributed import Confidence, DistributedController, RelayTable
-from agent.controllers.dmvd import EXPLORE
-from core.params import ROLE_DM, ROLE_RELAY, ControllerParams, DistributedParams
+from subcdm.agent.controllers.distributed import Confidence, DistributedController, RelayTable
+from subcdm.agent.controllers.dmvd import EXPLORE
+from subcdm.core.params import ROLE_DM, ROLE_RELAY, ControllerParams, DistributedParams
 
 from conftest import BLACK, TR, into_dissemination, sense, within
 

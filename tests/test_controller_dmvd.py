@@ -8,12 +8,12 @@ import random
 
 import pytest
 
-from agent.controllers.base import disseminated
-from agent.controllers.dmvd import DISSEMINATE, EXPLORE, Dmvd, ground_colour
-from agent.controllers.swarm import SwarmController
-from agent.controllers.walk import exp_ticks
-from core.messages import Received
-from core.params import ROLE_DM, ControllerParams, DmvdParams
+from subcdm.agent.controllers.base import disseminated
+from subcdm.agent.controllers.dmvd import DISSEMINATE, EXPLORE, Dmvd, ground_colour
+from subcdm.agent.controllers.swarm import SwarmController
+from subcdm.agent.controllers.walk import exp_ticks
+from subcdm.core.messages import Received
+from subcdm.core.params import ROLE_DM, ControllerParams, DmvdParams
 
 from conftest import BLACK, TR, WHITE, into_dissemination, sense, within
 

@@ -8,9 +8,9 @@ import random
 
 import pytest
 
-from agent.controllers.dmvd import DISSEMINATE, EXPLORE
-from agent.controllers.leader import LeaderController, LeaderEvaluation
-from core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER, ControllerParams, LeaderParams
+from subcdm.agent.controllers.dmvd import DISSEMINATE, EXPLORE
+from subcdm.agent.controllers.leader import LeaderController, LeaderEvaluation
+from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER, ControllerParams, LeaderParams
 
 from conftest import TR, sense, within
 

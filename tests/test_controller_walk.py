@@ -7,8 +7,8 @@ import random
 
 import pytest
 
-from agent.controllers.walk import RandomWalk
-from core.params import PROXIMITY_ANGLES, BodyParams, WalkParams
+from subcdm.agent.controllers.walk import RandomWalk
+from subcdm.core.params import PROXIMITY_ANGLES, BodyParams, WalkParams
 
 from conftest import NO_OBSTACLE, TR, within
 

@@ -16,16 +16,16 @@ import sys
 
 import pytest
 
-from agent.controllers import STRATEGIES, make_controller
-from core.params import ControllerParams
-from core.initial import initial_leader, initial_opinions
+from subcdm.agent.controllers import STRATEGIES, make_controller
+from subcdm.core.params import ControllerParams
+from subcdm.core.initial import initial_leader, initial_opinions
 
 
 # --------------------------------------------------------------------------- purity
 
 
 def test_controllers_import_no_heavy_dependencies():
-    code = ("import agent.controllers, core.messages, core.params, core.initial, sys; "
+    code = ("import subcdm.agent.controllers, subcdm.core.messages, subcdm.core.params, subcdm.core.initial, sys; "
             "print(sorted(m for m in sys.modules "
             "if m.split('.')[0] in {'zenoh', 'pymunk', 'rerun', 'numpy'}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

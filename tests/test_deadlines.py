@@ -2,7 +2,7 @@
 strategy's run-time error ends the run at once (High 3 and 4).
 
 Real processes throughout: ``subcdm run`` in its own session (under
-``timeout 30``), a real Zenoh router (``orchestrator.deployment.router``, with
+``timeout 30``), a real Zenoh router (``subcdm.orchestrator.deployment.router``, with
 a usrpwd dictionary where it must authenticate), and a plugin
 (tests/plugins/faulty_strategy.py) that goes wrong at robot 3 from tick 200.
 """
@@ -20,9 +20,9 @@ import time
 import pytest
 
 from conftest import measured
-from core.config import build
-from orchestrator.running.emulator import Emulator
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.core.config import build
+from subcdm.orchestrator.running.emulator import Emulator
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 from proctable import descendants_of, processes_with, wait_gone, wait_until
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -38,11 +38,11 @@ def free_port() -> int:
 
 
 class Router:
-    """``python -m orchestrator.deployment.router`` on a free loopback port."""
+    """``python -m subcdm.orchestrator.deployment.router`` on a free loopback port."""
 
     def __init__(self, tmp_path, dictionary=None):
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        args = [sys.executable, "-m", "orchestrator.deployment.router", "--listen", self.endpoint]
+        args = [sys.executable, "-m", "subcdm.orchestrator.deployment.router", "--listen", self.endpoint]
         if dictionary:
             path = tmp_path / "router-dict.txt"
             path.write_text("".join(f"{u}:{p}\n" for u, p in dictionary.items()))
@@ -165,7 +165,7 @@ def test_wrong_credentials_against_an_authenticating_router(cli, router, tmp_pat
     measured("wrong credentials, --start-timeout 5: exit 2 after, s", round(elapsed, 2))
     assert elapsed < 5 + 10
     # the negative control: the right password gets a session from the same router
-    from core.zenoh_session import open_session
+    from subcdm.core.zenoh_session import open_session
     s = open_session(mode="client", connect=[r.endpoint], user="orchestrator",
                      password="the-right-one", connect_timeout=5)
     s.close()
@@ -184,7 +184,7 @@ def phase_starting_robots(cli, router, tmp_path):
     pid = run.subcdm_pid()
     # the first robot forked: the others are still being started
     assert wait_until(lambda: sum(1 for a in descendants_of(pid).values()
-                                  if "agent.zygote" in a) >= 2, 20), run.err()
+                                  if "subcdm.agent.zygote" in a) >= 2, 20), run.err()
     return run, pid, "starting"
 
 
@@ -194,7 +194,7 @@ def phase_waiting_for_the_world(cli, router, tmp_path):
               "--connect", r.endpoint, "--external-world", "--run-id", "phase-wait")
     pid = run.subcdm_pid()
     assert wait_until(lambda: sum(1 for a in descendants_of(pid).values()
-                                  if "agent.zygote" in a) >= 11, 20), run.err()
+                                  if "subcdm.agent.zygote" in a) >= 11, 20), run.err()
     time.sleep(1.0)               # the robots up, the world never comes
     return run, pid, None
 
@@ -257,7 +257,7 @@ def assert_names_it(result, error):
     assert result["error"].startswith(f"strategy {FAULTY!r} failed at robot 3, tick 200: ")
     assert error in result["error"] and "\n" not in result["error"]
     assert {"tick": 200, "text": result["error"]} in result["events"]
-    from orchestrator.observing.results import REQUIRED_KEYS
+    from subcdm.orchestrator.observing.results import REQUIRED_KEYS
     assert not [k for k in REQUIRED_KEYS if k not in result]
 
 
@@ -266,7 +266,7 @@ IN_PROCESS_CASES = {
     "telemetry": "tel must be [opinion 0/1",
     "wheels": "w must be two finite numbers",
     "broadcast": "'zz' is not in BROADCAST_FIELDS",
-    "type": "step returned tuple, not core.messages.Output",
+    "type": "step returned tuple, not subcdm.core.messages.Output",
 }
 
 

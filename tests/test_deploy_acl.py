@@ -1,6 +1,6 @@
 """Access control of the deploy/ router config (issue 6): against a router
 running deploy/zenoh/router.json5 (zenohd, and the embedded Python router
-as orchestrator.deployment.router), a client holding robot 3's credentials tries to
+as subcdm.orchestrator.deployment.router), a client holding robot 3's credentials tries to
 publish on robot 4's keys, on the control key and on the world's keys, to
 declare others' liveliness tokens, to serve the run's config and to eavesdrop
 on robot 4. The router refuses all of it: a witness allowed to see everything
@@ -21,15 +21,15 @@ import time
 
 import pytest
 
-from core import protocol as P
-from core.zenoh_session import open_session
+from subcdm.core import protocol as P
+from subcdm.core.zenoh_session import open_session
 from deploy_support import (credentials, free_port, measured, refused, router_argv, stop,
                             wait_listening)
 from deploy_support import zenohd  # noqa: F401  (fixture)
-from core.config import build
-from orchestrator.running.emulator import Emulator
-from orchestrator.running.inprocess import InProcessEngine
-from orchestrator.deployment.external import ExternalEmulator
+from subcdm.core.config import build
+from subcdm.orchestrator.running.emulator import Emulator
+from subcdm.orchestrator.running.inprocess import InProcessEngine
+from subcdm.orchestrator.deployment.external import ExternalEmulator
 
 MARK = b'"x":"attack"'
 
@@ -171,8 +171,8 @@ def start_external(endpoint, run_id, creds, robots, tmp_path) -> dict:
     own, each with only its own credential, and robots that hold only the
     ``claim`` credential (they get their id and password from the orchestrator)."""
     procs = {}
-    for name, argv in (("world", ["-m", "world"]), ("gate", ["-m", "world.gate_node"]),
-                       ("robots", ["-m", "agent.launcher", "--claim", str(robots)])):
+    for name, argv in (("world", ["-m", "subcdm.world"]), ("gate", ["-m", "subcdm.world.gate_node"]),
+                       ("robots", ["-m", "subcdm.agent.launcher", "--claim", str(robots)])):
         env = dict(os.environ, SUBCDM_CREDENTIALS=creds["claim" if name == "robots" else name])
         env.pop("SUBCDM_USER", None)
         procs[name] = subprocess.Popen(
@@ -262,10 +262,10 @@ def test_robot_credentials_cannot_publish_on_other_keys(kind, topology, tmp_path
 
 
 def test_the_python_router_takes_the_deploy_config_with_its_endpoint_and_dictionary(tmp_path):
-    """orchestrator.deployment.router's config: deploy/zenoh/router.json5 with
+    """subcdm.orchestrator.deployment.router's config: deploy/zenoh/router.json5 with
     the given listen endpoint, dictionary file and lease on top, as a router."""
     from deploy_support import ROUTER_CONFIG
-    from orchestrator.deployment.router import router_config
+    from subcdm.orchestrator.deployment.router import router_config
     conf = router_config(ROUTER_CONFIG, ["tcp/127.0.0.1:17447"], str(tmp_path / "d.txt"), 2500)
 
     def get(path):

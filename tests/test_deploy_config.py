@@ -15,9 +15,9 @@ import pytest
 import yaml
 import zenoh
 
-from agent.identity import hostname_ordinal, parse_id_spec
-from orchestrator.deployment import acl
-from orchestrator.cli import build_parser
+from subcdm.agent.identity import hostname_ordinal, parse_id_spec
+from subcdm.orchestrator.deployment import acl
+from subcdm.orchestrator.cli import build_parser
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEPLOY = os.path.join(ROOT, "deploy")
@@ -69,7 +69,7 @@ def check_role_args(argv: list, where: str):
     if role == "orchestrator":
         # the entrypoint adds --connect and --run-id; the parser must take it all
         scripts = tomllib.loads(read("pyproject.toml"))["project"]["scripts"]
-        assert program.startswith("subcdm run") and scripts["subcdm"] == "orchestrator.entry:main"   # which runs orchestrator.cli.main
+        assert program.startswith("subcdm run") and scripts["subcdm"] == "subcdm.orchestrator.entry:main"   # which runs subcdm.orchestrator.cli.main
         args = build_parser().parse_args(["run", "--connect", f"tcp/router:{ZENOH_PORT}",
                                           "--run-id", "r1", *rest])
         assert args.func.__name__ == "cmd_run"
@@ -150,7 +150,7 @@ def test_compose_commands_roles_and_environment(compose):
             assert mounts["/results"] == "./results" and args.out == "/results"
             # the run config file: committed, and a valid config
             assert mounts[args.config] == "./run.toml"
-            from core.config import load
+            from subcdm.core.config import load
             load(os.path.join(DEPLOY, "run.toml"))
     assert services["agent"]["secrets"] == ["claim"], "compose agents claim their ids"
 
@@ -280,9 +280,11 @@ def test_manifests_roles_environment_and_robot_ids(manifests, kustomization):
 # -- image, entrypoint, router config, docs ------------------------------------------
 def test_dockerfile_installs_the_packages_and_the_entrypoint():
     text = read("deploy", "Dockerfile")
-    pkgs = tomllib.loads(read("pyproject.toml"))["tool"]["setuptools"]["packages"]["find"]["include"]
-    for pkg in pkgs:
-        assert re.search(rf"^COPY {pkg.rstrip('*')} ", text, re.M), pkg
+    # every folder the one installed package is built from (package-dir)
+    dirs = tomllib.loads(read("pyproject.toml"))["tool"]["setuptools"]["package-dir"].values()
+    assert set(dirs) == {"subcdm", "core", "agent", "world", "orchestrator"}
+    for d in dirs:
+        assert re.search(rf"^COPY {d} ", text, re.M), d
     # the dependencies in a layer of their own, then the project without them
     assert re.search(r"^ && pip install -r requirements.txt$", text, re.M)
     assert re.search(r"^RUN pip install --no-deps --no-build-isolation \.$", text, re.M)
@@ -301,7 +303,7 @@ def test_dockerfile_installs_the_packages_and_the_entrypoint():
 def test_router_config_is_generated_and_parses():
     text = read("deploy", "zenoh", "router.json5")
     assert text == acl.render(acl.router_config(100)), \
-        "deploy/zenoh/router.json5 is stale: python -m orchestrator.deployment.acl router-config > it"
+        "deploy/zenoh/router.json5 is stale: python -m subcdm.orchestrator.deployment.acl router-config > it"
     zenoh.Config.from_file(os.path.join(DEPLOY, "zenoh", "router.json5"))
     conf = acl.router_config(100)
     assert conf["listen"]["endpoints"] == [f"tcp/[::]:{ZENOH_PORT}"]

@@ -2,7 +2,7 @@
 the images on this machine from Debian packages and cached wheels (no
 registry), and podman-compose starts deploy/compose.yaml itself: a zenohd
 router with access control, the orchestrator, the world, the range gate and
-robot containers of several robot processes each (agent.launcher --claim),
+robot containers of several robot processes each (subcdm.agent.launcher --claim),
 every credential a compose secret.
 
 1. Three robot containers of four robots: the lock-step run is complete and
@@ -28,11 +28,11 @@ import time
 
 import pytest
 
-from core import protocol as P
-from core.zenoh_session import open_session
+from subcdm.core import protocol as P
+from subcdm.core.zenoh_session import open_session
 from deploy_support import DEPLOY, free_port, measured, zenohd_path
-from core.config import build
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.core.config import build
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 
 SCRIPT = os.path.join(DEPLOY, "containers.sh")
 CONF = os.path.join(DEPLOY, "podman", "containers.conf")
@@ -186,7 +186,7 @@ def reachable(container, host, port) -> bool:
 
 
 def result_of(results_dir, cfg) -> dict:
-    from orchestrator.observing.results import run_name
+    from subcdm.orchestrator.observing.results import run_name
     path = os.path.join(results_dir, f"{run_name(cfg)}.json")
     assert os.path.exists(path), f"no result {path}: {os.listdir(results_dir)}"
     with open(path) as fh:

@@ -11,9 +11,9 @@ import time
 
 import pytest
 
-from agent.identity import hostname_ordinal, parse_id_spec, parse_ids
-from core.zenoh_session import make_config, password_for
-from orchestrator.deployment.claims import IdClaims, read_passwords
+from subcdm.agent.identity import hostname_ordinal, parse_id_spec, parse_ids
+from subcdm.core.zenoh_session import make_config, password_for
+from subcdm.orchestrator.deployment.claims import IdClaims, read_passwords
 
 
 def test_id_specs(monkeypatch):
@@ -72,13 +72,13 @@ def test_claims_grant_only_unclaimed_ids_and_one_per_claimant():
 @pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_a_restarted_claiming_robot_gets_its_own_id_back(tmp_path):
-    """Real claims over the embedded router: ``agent.launcher --claim 4
+    """Real claims over the embedded router: ``subcdm.agent.launcher --claim 4
     --restart`` joins a run; one robot is killed mid-run and restarted by the
     launcher as the same claimant (its slot's nonce): it gets its own id back
     and rejoins, and no fifth id is handed out."""
     import threading
-    from core.config import build
-    from orchestrator.deployment.external import ExternalEmulator
+    from subcdm.core.config import build
+    from subcdm.orchestrator.deployment.external import ExternalEmulator
     from proctable import children_of, wait_until
     # long enough for the restart (~1-2 s wall) and no decision ending it first
     cfg = build({"strategy": "swarm", "robots": 4, "seed": 3, "max_time": 400.0,
@@ -93,7 +93,7 @@ def test_a_restarted_claiming_robot_gets_its_own_id_back(tmp_path):
         env = dict(os.environ)
         env.pop("SUBCDM_CREDENTIALS", None)          # the embedded router has no auth
         launcher["proc"] = subprocess.Popen(
-            [sys.executable, "-m", "agent.launcher", "--connect", ep, "--run", em.run_id,
+            [sys.executable, "-m", "subcdm.agent.launcher", "--connect", ep, "--run", em.run_id,
              "--claim", "4", "--restart", "--log-dir", str(tmp_path / "logs")],
             env=env, stderr=subprocess.DEVNULL, start_new_session=True)
     killed = {}
@@ -160,7 +160,7 @@ def test_launcher_runs_one_process_per_robot_and_stops_them(tmp_path, how):
     seen once on a loaded machine, where the robots got that far first)."""
     env = dict(os.environ, SUBCDM_CONNECT="tcp/127.0.0.1:9", PYTHONUNBUFFERED="1")
     env.pop("SUBCDM_CREDENTIALS", None)
-    p = subprocess.Popen([sys.executable, "-m", "agent.launcher", "--run", "lt1", "--ids", "0-2,5"],
+    p = subprocess.Popen([sys.executable, "-m", "subcdm.agent.launcher", "--run", "lt1", "--ids", "0-2,5"],
                          env=env, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         from proctable import children_of, wait_until
@@ -194,7 +194,7 @@ def test_launcher_runs_one_process_per_robot_and_stops_them(tmp_path, how):
 def test_a_claimant_nonce_is_random_unless_given_and_kept_in_its_file(tmp_path, monkeypatch):
     import re
     import socket
-    from agent.identity import claimant_nonce
+    from subcdm.agent.identity import claimant_nonce
     monkeypatch.delenv("SUBCDM_CLAIM_NONCE", raising=False)
     monkeypatch.delenv("SUBCDM_CLAIM_NONCE_FILE", raising=False)
     a, b = claimant_nonce(), claimant_nonce()
@@ -220,7 +220,7 @@ def test_the_image_and_the_launcher_make_no_guessable_nonce():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     entry = open(os.path.join(root, "deploy", "entrypoint.sh")).read()
     assert "claimant-${HOSTNAME" not in entry and "SUBCDM_CLAIM_NONCE_FILE" in entry
-    from agent.launcher import Launcher
+    from subcdm.agent.launcher import Launcher
 
     class Args:
         log_dir = None

@@ -3,7 +3,7 @@ pairs and a bridge (198.18.0.0/15), created and removed by the test. Host
 "core" runs a real zenohd with the deploy/ config (access control and
 user/password authentication), the orchestrator, the world and the range
 gate; hosts "ha" and "hb" run ten robot processes each
-(``python -m agent.launcher --ids``), connected over TCP.
+(``python -m subcdm.agent.launcher --ids``), connected over TCP.
 
 - In lock-step the run's trace equals the in-process engine's for the seed.
 - hb's link is cut mid-run: its robots are reported lost within about the
@@ -26,7 +26,7 @@ import netns
 from deploy_support import credentials, exit_codes, measured, router_argv, run_flags, subset
 from deploy_support import zenohd  # noqa: F401  (fixture)
 from conftest import cfg_for
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 from proctable import processes_with
 
 REASON = netns.available()
@@ -44,7 +44,7 @@ class Orchestrator:
 
     def __init__(self, net, endpoint, run_id, out, flags, env):
         self.out = out
-        argv = [sys.executable, "-m", "orchestrator", "run", "--connect", endpoint,
+        argv = [sys.executable, "-m", "subcdm.orchestrator", "run", "--connect", endpoint,
                 "--run-id", run_id, "--external-agents", "--robots", str(ROBOTS),
                 "--out", str(out), "--name", run_id, "--start-timeout", "90",
                 "--log-dir", str(out / "logs"), *run_flags(), *flags]
@@ -105,7 +105,7 @@ def launch_robots(net, endpoint, run_id, creds, tmp_path):
     for host, ids in HOSTS.items():
         env = dict(os.environ, SUBCDM_CREDENTIALS=subset(
             creds["router"], tmp_path / f"{host}-{run_id}.txt", [f"robot-{i}" for i in ids]))
-        procs[host] = net.popen(host, [sys.executable, "-m", "agent.launcher", "--connect",
+        procs[host] = net.popen(host, [sys.executable, "-m", "subcdm.agent.launcher", "--connect",
                                        endpoint, "--run", run_id, "--ids",
                                        f"{ids.start}-{ids.stop - 1}"],
                                 env=env, stdout=subprocess.DEVNULL,

@@ -3,7 +3,7 @@ namespaces joined only by their veth link (198.18.0.0/15, created and removed
 by the test). Host "core" runs a real zenohd with the deploy/ config (access
 control, user/password), the orchestrator, the world and the range gate;
 host "hb" runs two robot containers (podman, ``--network ns:`` hb's namespace,
-the image of deploy/containers.sh, ``agents`` role: agent.launcher) of ten
+the image of deploy/containers.sh, ``agents`` role: subcdm.agent.launcher) of ten
 robot processes each, reaching the router only over the link.
 
 - In lock-step the trace equals the in-process engine's, also with hb's
@@ -25,7 +25,7 @@ import pytest
 import netns
 from deploy_support import credentials, exit_codes, measured, router_argv, subset
 from deploy_support import zenohd  # noqa: F401  (fixture)
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 from proctable import processes_with
 from test_deploy_containers import images  # noqa: F401  (fixture: containers.sh build)
 from test_deploy_multihost import ROBOTS, Orchestrator, cfg_flags, cfg_of

@@ -9,9 +9,9 @@ import random
 import numpy as np
 import pytest
 
-from agent.controllers import STRATEGIES
-from core.seeding import derive_seed, stream
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.agent.controllers import STRATEGIES
+from subcdm.core.seeding import derive_seed, stream
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 
 from conftest import cfg_for
 

@@ -14,8 +14,8 @@ import warnings
 import pytest
 
 import subcdm
-from orchestrator.cli import main as cli_main
-from orchestrator.experiments.sweep_store import StoreError, lock_store, read_rows
+from subcdm.orchestrator.cli import main as cli_main
+from subcdm.orchestrator.experiments.sweep_store import StoreError, lock_store, read_rows
 
 BIN = os.path.dirname(sys.executable)
 SUBCDM = os.path.join(BIN, "subcdm")

@@ -13,13 +13,13 @@ import time
 import pytest
 import zenoh
 
-from core import protocol as P
-from agent.controllers import STRATEGIES
-from core.params import ROLE_DOWN
-from core.zenoh_session import open_session
-from core.config import build
-from orchestrator.running.emulator import Emulator
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.core import protocol as P
+from subcdm.agent.controllers import STRATEGIES
+from subcdm.core.params import ROLE_DOWN
+from subcdm.core.zenoh_session import open_session
+from subcdm.core.config import build
+from subcdm.orchestrator.running.emulator import Emulator
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 from conftest import cfg_for, measured
 from proctable import processes_with, role_of, wait_gone
 
@@ -54,7 +54,7 @@ def assert_no_process_left(em, census):
     n = em.cfg.robots
     roles = sorted(role_of(argv) for argv in census.seen.values())
     # robots are forked from one pre-loaded zygote and carry its command line
-    assert roles == ["agent.zygote"] * (n + 1) + ["gate", "world"], \
+    assert roles == ["gate"] + ["subcdm.agent.zygote"] * (n + 1) + ["world"], \
         "the run's processes while it ran"
     zygote = census.zygote_pid
     assert set(census.seen) == {p.pid for p in em.procs.procs.values()} | {zygote}
@@ -100,7 +100,7 @@ def run_of_100(tmp_path_factory):
     """One 100-robot run, 300 ticks, under the faulty-robots scenario (robots
     frozen and resumed by real signals all along), shared by the tests below."""
     log_dir = tmp_path_factory.mktemp("run100")
-    from orchestrator.experiments.scenarios import apply_scenario
+    from subcdm.orchestrator.experiments.scenarios import apply_scenario
     cfg = apply_scenario(cfg_for("distributed", robots=100, max_time=30.0,
                                  decision={"hold_s": 1000.0}), "faulty-robots")
     em = Emulator(cfg, log_dir=str(log_dir))

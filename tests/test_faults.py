@@ -10,12 +10,12 @@ import time
 
 import pytest
 
-from core.config import build, load
-from core.faults import fault_schedule
-from core.run_plan import RunPlan
-from orchestrator.running.emulator import Emulator
-from orchestrator.running.fault_injection import RESUME_EARLY_TICKS, FaultInjector
-from orchestrator.running.processes import ProcessGroup
+from subcdm.core.config import build, load
+from subcdm.core.faults import fault_schedule
+from subcdm.core.run_plan import RunPlan
+from subcdm.orchestrator.running.emulator import Emulator
+from subcdm.orchestrator.running.fault_injection import RESUME_EARLY_TICKS, FaultInjector
+from subcdm.orchestrator.running.processes import ProcessGroup
 
 from conftest import state_of
 
@@ -180,7 +180,7 @@ def _crash_cfg(seed=5, crash_at_s=10.0, max_time=20.0):
     """The ``crash`` scenario (5 robots SIGKILLed, respawned 5 s later) on
     the tests' usual 20 robots, crashing at ``crash_at_s`` to keep it short."""
     from conftest import cfg_for
-    from orchestrator.experiments.scenarios import apply_scenario
+    from subcdm.orchestrator.experiments.scenarios import apply_scenario
     cfg = apply_scenario(cfg_for(robots=20, seed=seed, max_time=max_time), "crash")
     return build({"faults": {"crash_at_s": crash_at_s}}, base=cfg)
 
@@ -257,7 +257,7 @@ def test_an_orchestrator_trailing_the_gate_still_kills_and_respawns_in_time():
     process(es) leave"). Now the gate starts a return tick only once the
     orchestrator says (ctl faults) it has delivered the faults before it:
     the in-process engine's trace, every robot back, none lost."""
-    from orchestrator.running.inprocess import InProcessEngine
+    from subcdm.orchestrator.running.inprocess import InProcessEngine
     cfg = _crash_cfg()
     reference = InProcessEngine(cfg).run()
     em = Emulator(cfg)
@@ -283,7 +283,7 @@ def test_a_respawn_is_not_back_until_its_crashed_process_is_seen_leave():
 
     import zenoh
 
-    from world.gate_node import Membership
+    from subcdm.world.gate_node import Membership
     Kind = zenoh.SampleKind
 
     class Sample:                    # what on_alive reads of a liveliness sample
@@ -323,7 +323,7 @@ def test_2000_idle_connections_during_a_crash_run_give_the_same_trace():
     after the return tick, and the run failed (the gate never saw them
     leave). Now the same trace as the in-process engine every time."""
     from conftest import measured
-    from orchestrator.running.inprocess import InProcessEngine
+    from subcdm.orchestrator.running.inprocess import InProcessEngine
     cfg = _crash_cfg()
     reference = InProcessEngine(cfg).run()
     em = Emulator(cfg)

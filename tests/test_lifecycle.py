@@ -18,7 +18,7 @@ import time
 import pytest
 
 from conftest import measured, state_of
-from orchestrator.observing.results import REQUIRED_KEYS
+from subcdm.orchestrator.observing.results import REQUIRED_KEYS
 from proctable import descendants_of, processes_with, role_of, run_id_of, wait_gone, wait_until
 
 SUBCDM = os.path.join(os.path.dirname(sys.executable), "subcdm")
@@ -180,7 +180,7 @@ def test_at_100_robots_a_killed_robot_is_lost_and_ctrl_c_stops_everything(cli):
     run = cli("life100", robots=100)
     run.wait_running(timeout=120)
     # the robots: the zygote's children (they carry its command line)
-    [zygote] = [p for p, argv in run.pids.items() if role_of(argv) == "agent.zygote"
+    [zygote] = [p for p, argv in run.pids.items() if role_of(argv) == "subcdm.agent.zygote"
                 and _ppid(p) == run.proc.pid]
     robots = sorted(p for p in run.pids if _ppid(p) == zygote)
     assert len(robots) == 100
@@ -243,8 +243,8 @@ def test_a_killed_orchestrator_takes_its_processes_with_it(cli):
 
 @pytest.mark.timeout(60)
 def test_a_robot_dying_during_start_up_fails_the_run_at_once():
-    from core.config import build
-    from orchestrator.running.emulator import Emulator
+    from subcdm.core.config import build
+    from subcdm.orchestrator.running.emulator import Emulator
     cfg = build({"strategy": "distributed", "robots": ROBOTS, "seed": 5, "max_time": 60.0})
     assert cfg.emulator.start_timeout_s >= 60
     em = Emulator(cfg)

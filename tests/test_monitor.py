@@ -3,11 +3,11 @@ scripted telemetry: the paper's rule (>= 80 % holding one opinion for >= 30 s)
 over the whole swarm, over the current S_DM, and the leader's final decision."""
 from __future__ import annotations
 
-from core.messages import Telemetry
-from core.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
-from core.config import build
-from orchestrator.observing.detectors import HoldDetector, RunMonitor
-from orchestrator.observing.results import REQUIRED_KEYS, build_result
+from subcdm.core.messages import Telemetry
+from subcdm.core.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
+from subcdm.core.config import build
+from subcdm.orchestrator.observing.detectors import HoldDetector, RunMonitor
+from subcdm.orchestrator.observing.results import REQUIRED_KEYS, build_result
 
 
 def test_hold_detector_needs_threshold_for_hold_ticks():

@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from orchestrator.observing.moran import expected_i, moran_i, moran_test
+from subcdm.orchestrator.observing.moran import expected_i, moran_i, moran_test
 
 
 def brute_force(grid, queen=False, row_standardise=True):

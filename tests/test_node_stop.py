@@ -11,9 +11,9 @@ import signal
 import threading
 import time
 
-from core import protocol as P
-from core.node_main import NodeConf, serve
-from core.zenoh_session import open_session
+from subcdm.core import protocol as P
+from subcdm.core.node_main import NodeConf, serve
+from subcdm.core.zenoh_session import open_session
 
 RUN = "nodestop"
 

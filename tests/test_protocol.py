@@ -10,7 +10,7 @@ import struct
 
 import pytest
 
-from core import protocol as P
+from subcdm.core import protocol as P
 
 RUN = "distributed-s5-0123abcd"
 

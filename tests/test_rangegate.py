@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from core.params import CommParams
-from world.rangegate import route
-from world.spatial import pairs_within
+from subcdm.core.params import CommParams
+from subcdm.world.rangegate import route
+from subcdm.world.spatial import pairs_within
 
 COMM = CommParams()
 

@@ -12,15 +12,15 @@ import sys
 import numpy as np
 import pytest
 
-from core.messages import Telemetry
-from core.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
-from orchestrator.cli import main as cli_main
-from orchestrator.running.emulator import Emulator
-from orchestrator.running.inprocess import InProcessEngine
-from orchestrator.observing.detectors import RunMonitor
-from orchestrator.observing.rerun_draw import floor_of, recording_id
-from orchestrator.observing.rerun_sinks import RerunStream
-from world.world import World
+from subcdm.core.messages import Telemetry
+from subcdm.core.params import ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
+from subcdm.orchestrator.cli import main as cli_main
+from subcdm.orchestrator.running.emulator import Emulator
+from subcdm.orchestrator.running.inprocess import InProcessEngine
+from subcdm.orchestrator.observing.detectors import RunMonitor
+from subcdm.orchestrator.observing.rerun_draw import floor_of, recording_id
+from subcdm.orchestrator.observing.rerun_sinks import RerunStream
+from subcdm.world.world import World
 
 from conftest import cfg_for
 
@@ -358,7 +358,7 @@ def test_serve_web_listens_on_loopback_unless_told_otherwise(bind):
 
 
 def test_web_bind_flag_defaults_to_loopback():
-    from orchestrator.cli import build_parser
+    from subcdm.orchestrator.cli import build_parser
     for command in ("simulate", "run"):
         assert build_parser().parse_args([command]).web_bind == "127.0.0.1"
         assert build_parser().parse_args([command, "--web-bind", "0.0.0.0"]).web_bind == "0.0.0.0"
@@ -366,7 +366,7 @@ def test_web_bind_flag_defaults_to_loopback():
 
 def test_serve_web_on_a_taken_port_is_bad_input(tmp_path):
     import socket
-    from core.config import ConfigError
+    from subcdm.core.config import ConfigError
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()

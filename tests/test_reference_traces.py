@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import pytest
 
-from core.config import build
-from orchestrator.running.inprocess import InProcessEngine
-from orchestrator.experiments.scenarios import apply_scenario
+from subcdm.core.config import build
+from subcdm.orchestrator.running.inprocess import InProcessEngine
+from subcdm.orchestrator.experiments.scenarios import apply_scenario
 
 REFERENCE = {
     "swarm/baseline": (1200, "0c5d324046e2fa8f8afc9ddd7960afe1496a3f9d3f50c3de59bd8798ac3b526b"),

@@ -21,7 +21,7 @@ def subcdm(tmp_path, *flags):
     out = tmp_path / "out"
     out.mkdir(exist_ok=True)
     (out / "taken.json").write_text("{}")         # an earlier run's result: the name is taken
-    argv = [sys.executable, "-m", "orchestrator", "run", "--robots", "3", "--max-time", "1",
+    argv = [sys.executable, "-m", "subcdm.orchestrator", "run", "--robots", "3", "--max-time", "1",
             "--quiet", "--no-rrd", "--out", str(out), "--name", "taken", *flags]
     return subprocess.run(argv, stdin=subprocess.DEVNULL, capture_output=True, text=True,
                           timeout=60)

@@ -5,12 +5,12 @@ import os
 import numpy as np
 import pytest
 
-from orchestrator.cli import main
-from orchestrator.reports.report import write_report
-from orchestrator.reports.rows import accuracy, load_rows
-from orchestrator.reports.stats import wilson
-from orchestrator.experiments.sweep_runner import run_sweep
-from orchestrator.experiments.sweep_spec import load_spec
+from subcdm.orchestrator.cli import main
+from subcdm.orchestrator.reports.report import write_report
+from subcdm.orchestrator.reports.rows import accuracy, load_rows
+from subcdm.orchestrator.reports.stats import wilson
+from subcdm.orchestrator.experiments.sweep_runner import run_sweep
+from subcdm.orchestrator.experiments.sweep_spec import load_spec
 
 PNG = b"\x89PNG\r\n\x1a\n"
 RATIO_FIGS = ("accuracy_vs_ratio.png", "dm_robots_vs_ratio.png", "convergence_time_vs_ratio.png")
@@ -155,8 +155,8 @@ def test_fidelity_gives_every_verdict_under_the_other_steady_state_reading(tmp_p
     """Rows whose leader-based DM count at the decision differs from the
     steady state (leader-final): fidelity.md gives each verdict again with
     that count, from the same rows; rows where the two agree give no such section."""
-    from orchestrator.reports.fidelity import at_decision, fidelity_markdown
-    from orchestrator.reports.rows import ratio_rows
+    from subcdm.orchestrator.reports.fidelity import at_decision, fidelity_markdown
+    from subcdm.orchestrator.reports.rows import ratio_rows
     rows = fake_results(tmp_path / "r.jsonl")
     for r in rows:
         r["dm_robots_at_decision"] = r["dm_robots_steady"]     # the readings agree
@@ -239,14 +239,14 @@ def paper_like_rows(reps=20, grows=True, swarm_faster=True):
 
 def fidelity_of(rows):
     """(claim key -> Verdict, fidelity.md) of these rows."""
-    from orchestrator.reports.fidelity import evaluate, fidelity_markdown
-    from orchestrator.reports.rows import ratio_rows
+    from subcdm.orchestrator.reports.fidelity import evaluate, fidelity_markdown
+    from subcdm.orchestrator.reports.rows import ratio_rows
     md = fidelity_markdown(ratio_rows(rows), rows, ["x.jsonl"])
     return {v.key: v for v in evaluate(ratio_rows(rows), rows)}, md
 
 
 def test_fidelity_verdicts_follow_the_rows():
-    from orchestrator.reports.verdict import FAILS, HOLDS, NOT_SHOWN
+    from subcdm.orchestrator.reports.verdict import FAILS, HOLDS, NOT_SHOWN
     verdicts, md = fidelity_of(paper_like_rows())
     for key in ("accuracy", "dm_grows", "leader_fixed_s", "distributed_fixed_s", "convergence"):
         assert verdicts[key].status == HOLDS, (key, verdicts[key].text)
@@ -275,7 +275,7 @@ def test_fidelity_verdicts_follow_the_rows():
 
 
 def test_fidelity_says_what_it_could_not_measure():
-    from orchestrator.reports.verdict import NOT_MEASURED
+    from subcdm.orchestrator.reports.verdict import NOT_MEASURED
     rows = [claim_row(i, "swarm", 0.34, i, 100) for i in range(3)]
     verdicts, md = fidelity_of(rows)
     assert len(verdicts) == 11
@@ -284,7 +284,7 @@ def test_fidelity_says_what_it_could_not_measure():
 
 
 def test_report_readme_flag_replaces_only_the_table(tmp_path):
-    from orchestrator.reports.fidelity import README_BEGIN, README_END, readme_table
+    from subcdm.orchestrator.reports.fidelity import README_BEGIN, README_END, readme_table
     rows = paper_like_rows()
     path = tmp_path / "rows.jsonl"
     path.write_text("".join(json.dumps(r, default=int) + "\n" for r in rows))
@@ -319,7 +319,7 @@ PAPER_SWEEPS = [os.path.join(ROOT, "docs", "sweep", f) for f in (
 def committed():
     """report.md and fidelity.md recomputed from the committed stores, as
     `subcdm report` writes them (with the committed figure list)."""
-    from orchestrator.reports.report import fidelity_text, report_markdown, select
+    from subcdm.orchestrator.reports.report import fidelity_text, report_markdown, select
     sources = [os.path.relpath(p, ROOT) for p in PAPER_SWEEPS]
     sel = select(PAPER_SWEEPS)
     with open(os.path.join(ROOT, "docs", "sweep", "paper", "report.json")) as fh:
@@ -339,9 +339,9 @@ def test_docs_sweep_paper_is_the_committed_sweeps(committed):
 def test_readme_fidelity_table_is_the_committed_sweeps(committed):
     """The README's fidelity table is what `subcdm report` computes from the sweeps
     checked in under docs/sweep/ (issue 9): regenerated here, compared line by line."""
-    from orchestrator.reports.fidelity import claims_table, evaluate, readme_table
-    from orchestrator.reports.rows import profile_of, ratio_rows
-    from orchestrator.reports.verdict import NOT_MEASURED
+    from subcdm.orchestrator.reports.fidelity import claims_table, evaluate, readme_table
+    from subcdm.orchestrator.reports.rows import profile_of, ratio_rows
+    from subcdm.orchestrator.reports.verdict import NOT_MEASURED
     table = claims_table(committed["fidelity"])
     with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
         assert readme_table(fh.read()) == table
@@ -357,7 +357,7 @@ def test_report_keeps_a_plugins_parameter_points_apart(tmp_path, monkeypatch):
     """Two parameter points of a plugin are two rows of every table (`quorum k=2`,
     `quorum k=10`, in numeric order), beside the built-in strategy, never one
     pooled row (issue 28): real in-process runs of tests/plugins/quorum_strategy.py."""
-    from orchestrator.reports.rows import arm_of
+    from subcdm.orchestrator.reports.rows import arm_of
     monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)),
                                              "plugins"))
     q = "quorum_strategy:Quorum"

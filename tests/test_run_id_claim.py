@@ -13,19 +13,19 @@ import time
 
 import pytest
 
-from core import protocol as P
-from core.config import build
-from core.zenoh_session import open_session
+from subcdm.core import protocol as P
+from subcdm.core.config import build
+from subcdm.core.zenoh_session import open_session
 from deploy_support import credentials, free_port, router_argv, run_flags, stop, wait_listening
 from deploy_support import zenohd  # noqa: F401  (fixture)
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 
 RUN_ID = "claimed-run"
 
 
 def subcdm_run(tmp_path, endpoint, creds, seed, max_time, *extra):
     env = dict(os.environ, SUBCDM_USER="orchestrator", SUBCDM_CREDENTIALS=creds["router"])
-    argv = [sys.executable, "-m", "orchestrator", "run", "--robots", "10", "--seed", str(seed),
+    argv = [sys.executable, "-m", "subcdm.orchestrator", "run", "--robots", "10", "--seed", str(seed),
             "--max-time", str(max_time), "--run-id", RUN_ID, "--connect", endpoint, "--quiet",
             "--out", str(tmp_path / f"out{seed}"), *extra, *run_flags()]
     return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import orjson
 
-from core import protocol as P
-from core.faults import fault_schedule
-from core.run_plan import RunPlan, leader_of, respawns_of
-from orchestrator.experiments.scenarios import apply_scenario
+from subcdm.core import protocol as P
+from subcdm.core.faults import fault_schedule
+from subcdm.core.run_plan import RunPlan, leader_of, respawns_of
+from subcdm.orchestrator.experiments.scenarios import apply_scenario
 
 from conftest import cfg_for
 

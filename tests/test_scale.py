@@ -18,8 +18,8 @@ import textwrap
 import pytest
 
 from conftest import cfg_for, measured
-from core.config import ConfigError
-from core.zenoh_session import ROBOT_SHM, make_config, raise_open_files
+from subcdm.core.config import ConfigError
+from subcdm.core.zenoh_session import ROBOT_SHM, make_config, raise_open_files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -34,7 +34,7 @@ def test_robot_sessions_have_no_shared_memory_and_routers_room_for_4096():
 
 
 def test_the_deploy_router_config_has_the_same_session_limits():
-    from orchestrator.deployment import acl
+    from subcdm.orchestrator.deployment import acl
     unicast = acl.router_config(100)["transport"]["unicast"]
     assert unicast == {"max_sessions": 4096, "accept_pending": 8192,
                        "accept_timeout": 5000}
@@ -44,7 +44,7 @@ def test_a_router_raises_its_open_file_limit_or_names_it():
     code = textwrap.dedent(f"""
         import resource, sys
         sys.path.insert(0, {ROOT!r})
-        from core.zenoh_session import make_config, raise_open_files
+        from subcdm.core.zenoh_session import make_config, raise_open_files
         soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
         resource.setrlimit(resource.RLIMIT_NOFILE, (256, hard))
         make_config("router", listen=["tcp/127.0.0.1:0"])   # a router: to the hard limit
@@ -63,7 +63,7 @@ def test_a_router_raises_its_open_file_limit_or_names_it():
 
 
 def test_a_run_above_the_router_session_limit_is_refused_with_the_setting_named(monkeypatch):
-    from orchestrator.running.processes import check_room_for_robots
+    from subcdm.orchestrator.running.processes import check_room_for_robots
     monkeypatch.setenv("SUBCDM_ROUTER_MAX_SESSIONS", "50")
     with pytest.raises(ConfigError, match="SUBCDM_ROUTER_MAX_SESSIONS=104"):
         check_room_for_robots(100)
@@ -78,7 +78,7 @@ SESSIONS = textwrap.dedent("""
     import sys
     sys.path.insert(0, ROOT)
     import zenoh
-    from core.zenoh_session import ROBOT_SHM, make_config, open_router
+    from subcdm.core.zenoh_session import ROBOT_SHM, make_config, open_router
     router = open_router([EP])
     sessions = []
     for i in range(N):
@@ -94,7 +94,7 @@ SESSIONS = textwrap.dedent("""
 def test_one_router_admits_1100_robot_sessions(tmp_path):
     """Above both old caps: 351 (shared memory) and 1000 (max_sessions).
     A count, not a time: the clients run in a child stopped by its PID."""
-    from orchestrator.running.emulator import free_port
+    from subcdm.orchestrator.running.emulator import free_port
     n = 1100
     code = f"ROOT, EP, N = {ROOT!r}, 'tcp/127.0.0.1:{free_port()}', {n}\n" + SESSIONS
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
@@ -114,9 +114,9 @@ def test_400_robot_processes_in_lock_step(tmp_path):
     """A run above the old ceiling: 400 robot processes (arena scaled to the
     paper's density, 8 m for 100), a few ticks, every robot alive and
     answering, the in-process engine's trace."""
-    from orchestrator.running.emulator import Emulator
-    from orchestrator.running.inprocess import InProcessEngine
-    from orchestrator.running.processes import check_room_for_robots
+    from subcdm.orchestrator.running.emulator import Emulator
+    from subcdm.orchestrator.running.inprocess import InProcessEngine
+    from subcdm.orchestrator.running.processes import check_room_for_robots
     cfg = cfg_for("distributed", robots=400, max_time=0.5, arena={"size": 16.0},
                   decision={"hold_s": 1000.0})
     check_room_for_robots(cfg.robots)

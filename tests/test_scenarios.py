@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.params import ROLE_DOWN, ROLE_LEADER
-from core.config import build, load, to_dict
-from orchestrator.running.emulator import Emulator
-from orchestrator.running.inprocess import InProcessEngine
-from orchestrator.experiments.scenarios import apply_scenario, builtin
-from orchestrator.experiments.sweep_spec import flatten as flat
-from core.faults import down_fraction, fault_schedule
-from orchestrator.running.fault_injection import RESUME_EARLY_TICKS
+from subcdm.core.params import ROLE_DOWN, ROLE_LEADER
+from subcdm.core.config import build, load, to_dict
+from subcdm.orchestrator.running.emulator import Emulator
+from subcdm.orchestrator.running.inprocess import InProcessEngine
+from subcdm.orchestrator.experiments.scenarios import apply_scenario, builtin
+from subcdm.orchestrator.experiments.sweep_spec import flatten as flat
+from subcdm.core.faults import down_fraction, fault_schedule
+from subcdm.orchestrator.running.fault_injection import RESUME_EARLY_TICKS
 
 
 ELECTION = "controller.leader.election"   # every robustness scenario elects a lost leader

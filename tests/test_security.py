@@ -22,11 +22,11 @@ import time
 
 import pytest
 
-from core import protocol as P
-from core.config import build
-from core.zenoh_session import open_session
-from orchestrator.running.emulator import Emulator
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.core import protocol as P
+from subcdm.core.config import build
+from subcdm.core.zenoh_session import open_session
+from subcdm.orchestrator.running.emulator import Emulator
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 
 from deploy_support import refused
 

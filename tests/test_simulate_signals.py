@@ -20,7 +20,7 @@ NAME = "sig"
 
 def start(tmp_path):
     # long enough that the signal always comes mid-run (about 100 s of wall time)
-    argv = [sys.executable, "-m", "orchestrator", "simulate", "--robots", "20",
+    argv = [sys.executable, "-m", "subcdm.orchestrator", "simulate", "--robots", "20",
             "--max-time", "20000", "--trace", "--quiet", "--out", str(tmp_path),
             "--name", NAME]
     proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
@@ -86,7 +86,7 @@ def test_a_killed_runs_reserved_result_file_is_cleared_by_the_next_claim(tmp_pat
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate()
     assert os.path.exists(tmp_path / tmp)               # what kill -9 leaves
-    p = subprocess.run([sys.executable, "-m", "orchestrator", "simulate", "--robots", "10",
+    p = subprocess.run([sys.executable, "-m", "subcdm.orchestrator", "simulate", "--robots", "10",
                         "--max-time", "5", "--quiet", "--out", str(tmp_path), "--name", NAME],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr

@@ -39,7 +39,7 @@ def argv_of(entry, command, out):
     tail = COMMANDS[command] + ["--out", str(out / ("s.jsonl" if command == "sweep" else "r"))]
     if entry == "script":
         return [str(SCRIPT)] + tail
-    return [sys.executable, "-m", "orchestrator"] + tail
+    return [sys.executable, "-m", "subcdm.orchestrator"] + tail
 
 
 @pytest.mark.timeout(120)

@@ -32,8 +32,8 @@ from statistics import mean, median
 
 import pytest
 
-from core.config import build
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.core.config import build
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 
 ROBOTS = 100
 BLACK = 0.34

@@ -12,10 +12,10 @@ import tomllib
 
 import pytest
 
-from core import strategies
-from core.config import ConfigError, build, load
-from orchestrator.running.emulator import Emulator
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.core import strategies
+from subcdm.core.config import ConfigError, build, load
+from subcdm.orchestrator.running.emulator import Emulator
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLE = os.path.join(ROOT, "examples", "subcdm-random-subset")
@@ -171,7 +171,7 @@ def test_a_broken_plugin_is_refused_naming_it_before_any_process(case, tmp_path,
         started.append(a[0] if a else k.get("args"))
         real(self, *a, **k)
     monkeypatch.setattr(subprocess.Popen, "__init__", spy)
-    from orchestrator.cli import main
+    from subcdm.orchestrator.cli import main
     code = main(["run", "--strategy", name, "--robots", "10", "--out", str(tmp_path / "r"),
                  "--no-rrd", "--quiet"])
     err_text = capsys.readouterr().err

@@ -11,16 +11,16 @@ import time
 import numpy as np
 import pytest
 
-from core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
-from core.messages import Telemetry
-from core.config import Config, ConfigError
-from orchestrator.observing.coverage import CoverageAccumulator
-from orchestrator.experiments.sweep_runner import run_sweep
-from orchestrator.experiments.sweep_spec import (config_for, expand, fixed_s_of, frange, load_spec,
+from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
+from subcdm.core.messages import Telemetry
+from subcdm.core.config import Config, ConfigError
+from subcdm.orchestrator.observing.coverage import CoverageAccumulator
+from subcdm.orchestrator.experiments.sweep_runner import run_sweep
+from subcdm.orchestrator.experiments.sweep_spec import (config_for, expand, fixed_s_of, frange, load_spec,
                                                  parse_values, rep_seed, run_key)
-from orchestrator.experiments.sweep_store import JsonlWriter, read_rows
+from subcdm.orchestrator.experiments.sweep_store import JsonlWriter, read_rows
 
-SUBCDM = [sys.executable, "-m", "orchestrator"]
+SUBCDM = [sys.executable, "-m", "subcdm.orchestrator"]
 
 
 # ------------------------------------------------------------------ expansion
@@ -106,7 +106,7 @@ def test_run_key_is_stable_and_covers_settings_seed_engine_coverage():
 
 
 def test_fixed_s_axis_sets_both_strategies_keys():
-    from core.config import SECTIONS
+    from subcdm.core.config import SECTIONS
     import dataclasses
     fields = {f.name for f in dataclasses.fields(SECTIONS["leader"][1])}
     spec = load_spec(None, {"fixed_s": "1:3", "strategy": "leader,distributed"})

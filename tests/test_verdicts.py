@@ -9,13 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.reports import robustness
-from orchestrator.reports.fidelity import (ACCURACY_MARGIN, claim_accuracy, claim_accuracy_falls,
+from subcdm.orchestrator.reports import robustness
+from subcdm.orchestrator.reports.fidelity import (ACCURACY_MARGIN, claim_accuracy, claim_accuracy_falls,
                                            claim_dm_grows, claim_fixed_s, claim_time_grows,
                                            evaluate, fidelity_markdown, with_reruns)
-from orchestrator.reports.rows import load_rows, ratio_rows
-from orchestrator.reports.stats import Paired, newcombe
-from orchestrator.reports.verdict import (FAILS, HOLDS, NOT_MEASURED, NOT_SHOWN, MixedRows,
+from subcdm.orchestrator.reports.rows import load_rows, ratio_rows
+from subcdm.orchestrator.reports.stats import Paired, newcombe
+from subcdm.orchestrator.reports.verdict import (FAILS, HOLDS, NOT_MEASURED, NOT_SHOWN, MixedRows,
                                           split_reruns)
 
 SEEDS = range(20)

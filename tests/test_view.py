@@ -20,9 +20,9 @@ import urllib.request
 import numpy as np
 import pytest
 
-from orchestrator.observing.rerun_draw import FLOOR_GREY, OPINION_COLOURS
-from orchestrator.observing.rerun_sinks import RerunStream
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.orchestrator.observing.rerun_draw import FLOOR_GREY, OPINION_COLOURS
+from subcdm.orchestrator.observing.rerun_sinks import RerunStream
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 
 import browser
 from conftest import cfg_for, measured

@@ -13,8 +13,8 @@ import tokenize
 import orjson
 import pytest
 
-from core import protocol as P
-from orchestrator.running.inprocess import InProcessEngine
+from subcdm.core import protocol as P
+from subcdm.orchestrator.running.inprocess import InProcessEngine
 
 from conftest import cfg_for
 

@@ -8,14 +8,14 @@ import random
 import numpy as np
 import pytest
 
-from core.params import GROUND_OFFSETS, PROXIMITY_ANGLES
-from core.config import build
-from orchestrator.running.inprocess import InProcessEngine
-from world import sensors
-from world.world import World, place_robots
-from world.floor import Floor
-from world.physics import Physics
-from world.spatial import pairs_within
+from subcdm.core.params import GROUND_OFFSETS, PROXIMITY_ANGLES
+from subcdm.core.config import build
+from subcdm.orchestrator.running.inprocess import InProcessEngine
+from subcdm.world import sensors
+from subcdm.world.world import World, place_robots
+from subcdm.world.floor import Floor
+from subcdm.world.physics import Physics
+from subcdm.world.spatial import pairs_within
 
 SIZE = 8.0
 R = 0.085          # robot radius

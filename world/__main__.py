@@ -1,5 +1,5 @@
 import sys
 
-from world.node import main
+from subcdm.world.node import main
 
 sys.exit(main())

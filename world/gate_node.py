@@ -27,13 +27,13 @@ import time
 
 import numpy as np
 
-from core import protocol as P
-from core.node_control import Control, Counters
-from core.node_main import node_parser, parse_conf, serve, undeclare_all
-from core.run_plan import RunPlan
-from core.faults import is_down
-from core.zenoh_session import blocking_publisher
-from world.rangegate import RangeGate
+from subcdm.core import protocol as P
+from subcdm.core.node_control import Control, Counters
+from subcdm.core.node_main import node_parser, parse_conf, serve, undeclare_all
+from subcdm.core.run_plan import RunPlan
+from subcdm.core.faults import is_down
+from subcdm.core.zenoh_session import blocking_publisher
+from subcdm.world.rangegate import RangeGate
 
 
 class Membership:
@@ -342,7 +342,7 @@ class GateNode:
 
 
 def main(argv=None) -> int:
-    conf = parse_conf(node_parser("python -m world.gate_node", __doc__), argv)
+    conf = parse_conf(node_parser("python -m subcdm.world.gate_node", __doc__), argv)
     return serve(conf, "gate", lambda s, c, msg: GateNode(s, c.run, msg,
                                                           hosts_router=c.mode == "router"))
 

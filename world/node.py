@@ -14,13 +14,13 @@ import sys
 import threading
 import time
 
-from core import protocol as P
-from core.messages import Telemetry
-from core.node_control import Control, Counters
-from core.node_main import node_parser, parse_conf, serve, undeclare_all
-from core.run_plan import RunPlan
-from core.zenoh_session import blocking_publisher
-from world.stepper import WorldStepper
+from subcdm.core import protocol as P
+from subcdm.core.messages import Telemetry
+from subcdm.core.node_control import Control, Counters
+from subcdm.core.node_main import node_parser, parse_conf, serve, undeclare_all
+from subcdm.core.run_plan import RunPlan
+from subcdm.core.zenoh_session import blocking_publisher
+from subcdm.world.stepper import WorldStepper
 
 
 class WorldNode:

@@ -14,8 +14,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from core.params import CommParams
-from world.spatial import pairs_within
+from subcdm.core.params import CommParams
+from subcdm.world.spatial import pairs_within
 
 _TWO_PI = 2.0 * math.pi
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.params import GROUND_OFFSETS, PROXIMITY_ANGLES
-from world.spatial import pairs_within
+from subcdm.core.params import GROUND_OFFSETS, PROXIMITY_ANGLES
+from subcdm.world.spatial import pairs_within
 
 _GROUND = np.array(GROUND_OFFSETS)          # (4, 2) body frame
 _GROUND_OX = _GROUND[:, 0:1].copy()                            # (4, 1): ox_k for x and y

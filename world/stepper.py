@@ -14,16 +14,16 @@ from __future__ import annotations
 
 from operator import itemgetter
 
-from core.messages import Telemetry
-from core.params import ROLE_DOWN
-from world.world import World
+from subcdm.core.messages import Telemetry
+from subcdm.core.params import ROLE_DOWN
+from subcdm.world.world import World
 
 _opinion = itemgetter(0)    # of a Telemetry
 
 
 class WorldStepper:
     def __init__(self, world: World, down_schedule: dict, opinions: list):
-        """``down_schedule``: robot id -> [(from_tick, to_tick)] (core.faults);
+        """``down_schedule``: robot id -> [(from_tick, to_tick)] (subcdm.core.faults);
         ``opinions``: every robot's initial opinion (its telemetry until it reports)."""
         self.world = world
         self.down_schedule = down_schedule

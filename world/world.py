@@ -11,14 +11,14 @@ from itertools import repeat
 
 import numpy as np
 
-from core.geometry import PLACEMENT_GAP, placement_capacity  # noqa: F401  (re-exported)
-from core.messages import NOTHING_NEAR, Sense
-from core.params import ArenaParams, BodyParams, NoiseParams
-from core.seeding import derive_seed
-from world import sensors
-from world.floor import Floor
-from world.physics import Physics
-from world.spatial import NeighbourList
+from subcdm.core.geometry import PLACEMENT_GAP, placement_capacity  # noqa: F401  (re-exported)
+from subcdm.core.messages import NOTHING_NEAR, Sense
+from subcdm.core.params import ArenaParams, BodyParams, NoiseParams
+from subcdm.core.seeding import derive_seed
+from subcdm.world import sensors
+from subcdm.world.floor import Floor
+from subcdm.world.physics import Physics
+from subcdm.world.spatial import NeighbourList
 
 # Verlet skin of the World's neighbour list (m): robots move <= 3.2 cm per tick
 NEIGHBOUR_SKIN = 0.4
@@ -83,7 +83,7 @@ class World:
 
     @classmethod
     def of_run(cls, cfg, root_seed=None) -> "World":
-        """The World of a run's config (core.config.Config); its seed by default."""
+        """The World of a run's config (subcdm.core.config.Config); its seed by default."""
         return cls(cfg.arena, cfg.body, cfg.noise, cfg.robots, cfg.black, cfg.tick_rate,
                    cfg.comm.range, cfg.seed if root_seed is None else root_seed)
 
@@ -99,7 +99,7 @@ class World:
 
     def neighbours(self):
         """(a, b, d): pairs of robot indices within ``neighbour_range`` at the
-        current poses, with distances: exactly ``world.spatial.pairs_within``'s
+        current poses, with distances: exactly ``subcdm.world.spatial.pairs_within``'s
         pairs, unsorted (neither user needs an order). Computed once per tick
         (with a Verlet list, so the grid search itself runs only every few
         ticks): the proximity sensors use the near ones and the in-process

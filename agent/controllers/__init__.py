@@ -5,10 +5,10 @@ group ``subcdm.strategies``, where pyproject.toml registers these three, or
 ``module:Class``), so a plugin is built here exactly as a built-in is."""
 from __future__ import annotations
 
-from core import strategies
-from core.messages import RobotSetup
-from core.params import STRATEGIES  # noqa: F401  (the built-in names make_controller takes)
-from core.seeding import stream
+from subcdm.core import strategies
+from subcdm.core.messages import RobotSetup
+from subcdm.core.params import STRATEGIES  # noqa: F401  (the built-in names make_controller takes)
+from subcdm.core.seeding import stream
 
 
 def make_controller(strategy: str, robot_id: int, params, root_seed: int,

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from functools import partial
 
-from agent.controllers.dmvd import Dmvd
-from agent.controllers.walk import RandomWalk
-from core.messages import Output, Telemetry
-from core.params import ControllerParams
+from subcdm.agent.controllers.dmvd import Dmvd
+from subcdm.agent.controllers.walk import RandomWalk
+from subcdm.core.messages import Output, Telemetry
+from subcdm.core.params import ControllerParams
 
 # Output and Telemetry built straight from a tuple of all their fields. A
 # NamedTuple's generated __new__ is a Python-level call; every robot makes two
@@ -34,7 +34,7 @@ class Controller:
 
     @classmethod
     def from_setup(cls, setup):
-        """Built by core/strategies.py from a core.messages.RobotSetup."""
+        """Built by core/strategies.py from a subcdm.core.messages.RobotSetup."""
         return cls(setup.robot_id, setup.params, setup.rng, setup.opinion)
 
     @property
@@ -47,5 +47,5 @@ class Controller:
 
 def disseminated(inbox):
     """(id, opinion) of every disseminating robot heard directly. Inbox items
-    are (sender, range, bearing, payload) tuples (``core.messages.Received``)."""
+    are (sender, range, bearing, payload) tuples (``subcdm.core.messages.Received``)."""
     return [(m[0], m[3]["o"]) for m in inbox if "d" in m[3]]

@@ -11,11 +11,11 @@ ticks of one bout are one observation.
 """
 from __future__ import annotations
 
-from agent.controllers.base import Controller, make_output, make_telemetry
-from agent.controllers.dmvd import DISSEMINATE, ground_colour
-from agent.controllers.walk import exp_ticks
-from core.messages import Output
-from core.params import ROLE_DM, ROLE_RELAY
+from subcdm.agent.controllers.base import Controller, make_output, make_telemetry
+from subcdm.agent.controllers.dmvd import DISSEMINATE, ground_colour
+from subcdm.agent.controllers.walk import exp_ticks
+from subcdm.core.messages import Output
+from subcdm.core.params import ROLE_DM, ROLE_RELAY
 
 
 class Confidence:

@@ -7,8 +7,8 @@ owns it. Opinion 0 is black, 1 is white.
 """
 from __future__ import annotations
 
-from agent.controllers.walk import exp_ticks
-from core.params import DmvdParams
+from subcdm.agent.controllers.walk import exp_ticks
+from subcdm.core.params import DmvdParams
 
 EXPLORE, DISSEMINATE = 0, 1
 

@@ -9,11 +9,11 @@ replaced by an election (``LeaderController``).
 """
 from __future__ import annotations
 
-from agent.controllers.base import Controller, disseminated, make_output, make_telemetry
-from agent.controllers.dmvd import DISSEMINATE, ground_colour
-from agent.controllers.walk import exp_ticks
-from core.messages import Output
-from core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
+from subcdm.agent.controllers.base import Controller, disseminated, make_output, make_telemetry
+from subcdm.agent.controllers.dmvd import DISSEMINATE, ground_colour
+from subcdm.agent.controllers.walk import exp_ticks
+from subcdm.core.messages import Output
+from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
 
 
 class LeaderEvaluation:

@@ -1,10 +1,10 @@
 """Whole-swarm DMVD baseline: every robot decides, all the time."""
 from __future__ import annotations
 
-from agent.controllers.base import Controller, disseminated, make_output, make_telemetry
-from agent.controllers.dmvd import DISSEMINATE, ground_colour
-from core.messages import Output
-from core.params import ROLE_DM
+from subcdm.agent.controllers.base import Controller, disseminated, make_output, make_telemetry
+from subcdm.agent.controllers.dmvd import DISSEMINATE, ground_colour
+from subcdm.core.messages import Output
+from subcdm.core.params import ROLE_DM
 
 
 class SwarmController(Controller):

@@ -4,8 +4,8 @@ from __future__ import annotations
 import math
 from itertools import compress
 
-from core.messages import NOTHING_NEAR
-from core.params import PROXIMITY_ANGLES, WalkParams
+from subcdm.core.messages import NOTHING_NEAR
+from subcdm.core.params import PROXIMITY_ANGLES, WalkParams
 
 _COS = tuple(math.cos(a) for a in PROXIMITY_ANGLES)
 _SIN = tuple(math.sin(a) for a in PROXIMITY_ANGLES)

@@ -7,14 +7,14 @@ import os
 import signal
 import sys
 
-from core.config import ConfigError
+from subcdm.core.config import ConfigError
 # the names scripts and tests import from here
-from orchestrator.cli.run_flags import (add_run_flags, config_from_args,  # noqa: F401
+from subcdm.orchestrator.cli.run_flags import (add_run_flags, config_from_args,  # noqa: F401
                                         make_out_dir, print_summary, progress_line)
 
 
 def cmd_scenarios(args) -> int:
-    from orchestrator.experiments.scenarios import builtin
+    from subcdm.orchestrator.experiments.scenarios import builtin
     for name, (path, text) in builtin().items():
         print(f"{name:16s} {text}")
     return 0
@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="subcdm", description=DESCRIPTION, epilog=EXAMPLES,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
-    from orchestrator.cli import report, run, simulate, sweep, view
+    from subcdm.orchestrator.cli import report, run, simulate, sweep, view
     simulate.register(sub)
     sc = sub.add_parser("scenarios", help="list the built-in robustness scenarios",
                         description="The built-in robustness scenarios (use one with "
@@ -90,7 +90,7 @@ def _dispatch(args) -> int:
     try:
         return args.func(args)
     except ConfigError as exc:
-        from orchestrator.observing.results import OutputError
+        from subcdm.orchestrator.observing.results import OutputError
         kind = "" if isinstance(exc, OutputError) else "config error: "
         print(f"subcdm: {kind}{exc}", file=sys.stderr)
         return 2

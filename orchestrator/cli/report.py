@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from orchestrator.reports.report import FIGURES, write_report
+from subcdm.orchestrator.reports.report import FIGURES, write_report
 
 
 def cmd_report(args) -> int:
@@ -19,7 +19,7 @@ def cmd_report(args) -> int:
         print(f"subcdm report: {exc.filename or args.out}: {exc.strerror}", file=sys.stderr)
         return 2
     if args.readme:
-        from orchestrator.reports.fidelity import embed_in_readme
+        from subcdm.orchestrator.reports.fidelity import embed_in_readme
         try:
             with open(summary["fidelity"], encoding="utf-8") as fh:
                 embed_in_readme(args.readme, fh.read())

@@ -9,12 +9,12 @@ import sys
 import threading
 import time
 
-from core.processes import set_on_signal
-from core import protocol as P
-from core.config import ConfigError, build
-from orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
+from subcdm.core.processes import set_on_signal
+from subcdm.core import protocol as P
+from subcdm.core.config import ConfigError, build
+from subcdm.orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
                                         progress_line, recording_options, save_result)
-from orchestrator.observing import rerun_log as recorder
+from subcdm.orchestrator.observing import rerun_log as recorder
 
 INSECURE_WARNING = (
     "subcdm run: --insecure: the run's router accepts anyone who can reach it and lets "
@@ -90,12 +90,12 @@ def emulator_config(args):
 
 
 def cmd_run(args) -> int:
-    from orchestrator.deployment.external import make_emulator
-    from orchestrator.running.emulator import RunIdInUse
+    from subcdm.orchestrator.deployment.external import make_emulator
+    from subcdm.orchestrator.running.emulator import RunIdInUse
     check_flags(args)
     cfg = emulator_config(args)
     if not args.external_agents:
-        from orchestrator.running.processes import check_room_for_robots
+        from subcdm.orchestrator.running.processes import check_room_for_robots
         check_room_for_robots(cfg.robots, embedded_router=not args.connect)
     outputs = Outputs(args, cfg, "run")      # the name claimed, the result's room reserved
     name, trace = outputs.name, outputs.trace
@@ -202,7 +202,7 @@ def register(sub):
                                     "default: a new one)")
     p.add_argument("--external-agents", action="store_true",
                    help="start no robot processes: wait for them to join (python -m agent "
-                        "or agent.launcher on any host, same router and run id)")
+                        "or subcdm.agent.launcher on any host, same router and run id)")
     p.add_argument("--external-world", action="store_true",
                    help="start no world or range-gate process: wait for them to join")
     p.add_argument("--start-timeout", type=float,

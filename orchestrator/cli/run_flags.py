@@ -7,9 +7,9 @@ import os
 import sys
 from typing import Optional
 
-from core.config import PROFILES, STRATEGIES, ConfigError, build, check, load
-from orchestrator.observing import rerun_log
-from orchestrator.observing.rerun_log import RecordingOptions
+from subcdm.core.config import PROFILES, STRATEGIES, ConfigError, build, check, load
+from subcdm.orchestrator.observing import rerun_log
+from subcdm.orchestrator.observing.rerun_log import RecordingOptions
 
 RUN_FLAGS = (  # flag -> config key
     ("strategy", "strategy"), ("black", "black"), ("robots", "robots"), ("seed", "seed"),
@@ -46,7 +46,7 @@ def config_from_args(args):
                partial=True)
     sources = [args.config] if args.config else []
     if getattr(args, "scenario", None):
-        from orchestrator.experiments.scenarios import apply_scenario, path_of
+        from subcdm.orchestrator.experiments.scenarios import apply_scenario, path_of
         cfg = apply_scenario(cfg, args.scenario, partial=True)
         sources.append(path_of(args.scenario))
     rest = {k: v for k, v in overrides.items() if k != "profile"}
@@ -98,8 +98,8 @@ class Outputs:
     room reserved, an explicit ``--rrd`` checked."""
 
     def __init__(self, args, cfg, command: str):
-        from orchestrator.observing.results import ResultFile, RunClaim, check_name, reserve_size
-        from orchestrator.observing.results import run_name
+        from subcdm.orchestrator.observing.results import ResultFile, RunClaim, check_name, reserve_size
+        from subcdm.orchestrator.observing.results import run_name
         name = check_name(args.name) if args.name else run_name(cfg)
         check_rerun_connect(args.rerun_connect)
         if args.rrd and not args.no_rrd:
@@ -108,7 +108,7 @@ class Outputs:
         self.out = args.out
         self.rrd_lock = None
         if args.rrd and not args.no_rrd:     # two runs on one --rrd would mix in it
-            from orchestrator.observing.locks import FileLock, LockHeld
+            from subcdm.orchestrator.observing.locks import FileLock, LockHeld
             d, base = os.path.split(os.path.abspath(args.rrd))
             try:
                 self.rrd_lock = FileLock(os.path.join(d, f".{base}.lock")).acquire()

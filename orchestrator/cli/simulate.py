@@ -8,14 +8,14 @@ import sys
 import threading
 import time
 
-from core.processes import set_on_signal
-from orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
+from subcdm.core.processes import set_on_signal
+from subcdm.orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
                                         progress_line, recording_options, save_result)
-from orchestrator.observing import rerun_log as recorder
+from subcdm.orchestrator.observing import rerun_log as recorder
 
 
 def cmd_simulate(args) -> int:
-    from orchestrator.running.inprocess import InProcessEngine
+    from subcdm.orchestrator.running.inprocess import InProcessEngine
     cfg = config_from_args(args)
     outputs = Outputs(args, cfg, "simulate")   # the name claimed, the result's room reserved
     name, trace = outputs.name, outputs.trace

@@ -5,10 +5,10 @@ import argparse
 import os
 import sys
 
-from core.config import ConfigError
-from orchestrator.experiments.sweep_cluster import ClusterError, resolve_target
-from orchestrator.experiments.sweep_runner import default_jobs, run_sweep
-from orchestrator.experiments.sweep_spec import ENGINES, SweepSpec, expand, load_spec, validate
+from subcdm.core.config import ConfigError
+from subcdm.orchestrator.experiments.sweep_cluster import ClusterError, resolve_target
+from subcdm.orchestrator.experiments.sweep_runner import default_jobs, run_sweep
+from subcdm.orchestrator.experiments.sweep_spec import ENGINES, SweepSpec, expand, load_spec, validate
 
 FLAG_SETTINGS = (("strategy", "strategy"), ("black", "black"), ("robots", "robots"),
                  ("max_time", "max_time"), ("profile", "profile"), ("scenario", "scenario"),

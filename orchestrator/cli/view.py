@@ -17,7 +17,7 @@ import subprocess
 import sys
 import time
 
-from core.processes import set_on_signal
+from subcdm.core.processes import set_on_signal
 
 RRD_MAGIC = b"RRF2"        # the first bytes of every .rrd that rerun-sdk 0.41 writes
 WEB_PORT = 9090            # the web viewer's page (HTTP)
@@ -47,7 +47,7 @@ def check_recording(path: str) -> str:
 
 
 def rerun_binary() -> str:
-    from orchestrator.observing.rerun_sinks import _rerun_binary
+    from subcdm.orchestrator.observing.rerun_sinks import _rerun_binary
     return _rerun_binary()
 
 
@@ -88,7 +88,7 @@ def web_urls(bind: str, web_port: int, grpc_port: int) -> tuple[str, str]:
 
 
 def _start(argv: list[str]) -> subprocess.Popen:
-    from core.processes import die_with_parent
+    from subcdm.core.processes import die_with_parent
     return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, env=dict(os.environ, RUST_LOG="warn"),
                             start_new_session=True, preexec_fn=die_with_parent)
@@ -96,7 +96,7 @@ def _start(argv: list[str]) -> subprocess.Popen:
 
 def _stop(proc: subprocess.Popen) -> None:
     """SIGTERM the viewer's process group, SIGKILL after 3 s; reap it."""
-    from core.processes import stop_group
+    from subcdm.core.processes import stop_group
     stop_group(proc, 3.0)
 
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import threading
 
-from core import protocol as P
+from subcdm.core import protocol as P
 
 NONCE_MIN, NONCE_MAX = 8, 128
 

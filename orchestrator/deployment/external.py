@@ -4,8 +4,8 @@
 [--external-world]`` starts no robot processes (and, with
 ``--external-world``, no world or range gate): it serves the run's config and
 a claim queryable for robot ids (orchestrator/deployment/claims.py) and waits for the
-processes started elsewhere to join (``python -m agent`` / ``agent.launcher``
-/ ``world`` / ``world.gate_node`` with the same router and run id).
+processes started elsewhere to join (``python -m agent`` / ``subcdm.agent.launcher``
+/ ``world`` / ``subcdm.world.gate_node`` with the same router and run id).
 
 On top of the emulator's result it says what became of every robot lost
 mid-run (a cut link, a dead host): ``lost_robot_outcomes`` maps each lost id
@@ -18,9 +18,9 @@ from __future__ import annotations
 import os
 import time
 
-from core import protocol as P
-from orchestrator.deployment.claims import IdClaims, read_passwords
-from orchestrator.running.emulator import Emulator
+from subcdm.core import protocol as P
+from subcdm.orchestrator.deployment.claims import IdClaims, read_passwords
+from subcdm.orchestrator.running.emulator import Emulator
 
 
 class ExternalEmulator(Emulator):

@@ -1,7 +1,7 @@
 """A Zenoh router in a Python process, for hosts without zenohd.
 
-    python -m orchestrator.deployment.router --listen tcp/0.0.0.0:7447
-    python -m orchestrator.deployment.router --config deploy/zenoh/router.json5 \\
+    python -m subcdm.orchestrator.deployment.router --listen tcp/0.0.0.0:7447
+    python -m subcdm.orchestrator.deployment.router --config deploy/zenoh/router.json5 \\
         --dictionary deploy/secrets/router.txt
 
 The same router the orchestrator embeds by default (zenoh-python's, which
@@ -21,8 +21,8 @@ import threading
 
 import zenoh
 
-from core.processes import set_on_signal
-from core.zenoh_session import make_config
+from subcdm.core.processes import set_on_signal
+from subcdm.core.zenoh_session import make_config
 
 
 def router_config(config_file=None, listen=(), dictionary=None, lease_ms=None) -> zenoh.Config:
@@ -36,7 +36,7 @@ def router_config(config_file=None, listen=(), dictionary=None, lease_ms=None) -
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orchestrator.deployment.router", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m subcdm.orchestrator.deployment.router", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-c", "--config", help="Zenoh JSON5 config (e.g. deploy/zenoh/router.json5)")
     ap.add_argument("-l", "--listen", action="append", default=[],

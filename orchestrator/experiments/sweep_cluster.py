@@ -56,7 +56,7 @@ def _distributed():
 def parse_target(text: str):
     """``local`` / ``local:N`` -> ("local", N or None); a scheduler address
     (``tcp://HOST:8786``, ``tls://...``, or ``HOST:PORT``, taken as tcp) -> ("address", it)."""
-    from core.config import ConfigError
+    from subcdm.core.config import ConfigError
     t = (text or "").strip()
     if t == "local" or t.startswith("local:"):
         n = t.partition(":")[2]
@@ -77,7 +77,7 @@ def parse_target(text: str):
 # ------------------------------------------------------------- on the worker
 
 _FINGERPRINT = None
-PACKAGES = ("core", "agent", "world", "orchestrator")
+PACKAGES = ("subcdm", "subcdm.core", "subcdm.agent", "subcdm.world", "subcdm.orchestrator")
 
 
 def code_fingerprint() -> str:
@@ -88,13 +88,18 @@ def code_fingerprint() -> str:
     if _FINGERPRINT is None:
         h = hashlib.sha256()
         for pkg in PACKAGES:
+            # subcdm's own files only (its sub-packages are walked apart): an
+            # editable install maps them to the repository's folders, a wheel
+            # nests them, and both hash the same
             root = os.path.dirname(importlib.import_module(pkg).__file__)
             for dirpath, dirs, files in os.walk(root):
-                dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+                dirs[:] = ([] if pkg == "subcdm"
+                           else sorted(d for d in dirs if d != "__pycache__"))
                 for f in sorted(files):
                     if f.endswith((".py", ".toml")):
                         path = os.path.join(dirpath, f)
-                        h.update(os.path.relpath(path, os.path.dirname(root)).encode() + b"\0")
+                        rel = os.path.join(pkg.replace(".", "/"), os.path.relpath(path, root))
+                        h.update(rel.encode() + b"\0")
                         with open(path, "rb") as fh:
                             h.update(fh.read() + b"\0")
         _FINGERPRINT = h.hexdigest()[:16]
@@ -102,10 +107,10 @@ def code_fingerprint() -> str:
 
 
 def plugin_codes(names: list, fresh: bool = True) -> dict:
-    """On a worker: each plugin strategy's code hash (core.strategies.plugin_code),
+    """On a worker: each plugin strategy's code hash (subcdm.core.strategies.plugin_code),
     or why it cannot be loaded there. ``fresh``: import it anew first (a
     version sent since may have reloaded only its top module)."""
-    from core.strategies import StrategyError, forget, plugin_code
+    from subcdm.core.strategies import StrategyError, forget, plugin_code
     out = {}
     for name in names:
         try:
@@ -124,7 +129,7 @@ def cluster_task(task: dict, fingerprint: str, plugins: Optional[dict] = None) -
     (the project's, and each plugin's: a worker that joined after the check
     at connect time is checked here)."""
     import socket
-    from orchestrator.experiments.sweep_runner import failed_row, run_task
+    from subcdm.orchestrator.experiments.sweep_runner import failed_row, run_task
     mine = code_fingerprint()
     if mine != fingerprint:
         return failed_row(task, f"worker on {socket.gethostname()} has other SubCDM code "
@@ -185,7 +190,7 @@ class ClusterRunner:
     def _connect(self):
         dist = self.dist
         if self.kind == "local":
-            from orchestrator.experiments.sweep_runner import default_jobs
+            from subcdm.orchestrator.experiments.sweep_runner import default_jobs
             # one single-threaded process per core: a run is pure Python, so
             # threads of one process would share one GIL. The emulator takes a
             # whole host per run, so `local` alone means one worker for it.
@@ -253,7 +258,7 @@ class ClusterRunner:
         (zipped, ``Client.upload_file``: the workers of now and later put it on
         their sys.path); an installed one must be installed on the workers too."""
         import tempfile
-        from core.strategies import plugin_archive, plugin_code
+        from subcdm.core.strategies import plugin_archive, plugin_code
         mine = {n: plugin_code(n) for n in self.strategies}
         mine = {n: c for n, c in mine.items() if c is not None}
         self.plugins = mine
@@ -339,7 +344,7 @@ class ClusterRunner:
                             f"command to resume")
 
     def _row(self, f, task: dict) -> dict:
-        from orchestrator.experiments.sweep_runner import failed_row
+        from subcdm.orchestrator.experiments.sweep_runner import failed_row
         if f.status == "finished":
             try:
                 row = f.result()

@@ -11,10 +11,10 @@ import time
 import traceback
 from typing import Optional
 
-from orchestrator.experiments.sweep_cluster import ClusterError  # no Dask import until used
-from orchestrator.experiments.sweep_spec import SweepSpec, config_for, expand, fixed_s_of, validate
-from orchestrator.experiments.sweep_stale import check_store
-from orchestrator.experiments.sweep_store import (JsonlWriter, StoreError, check_writable,
+from subcdm.orchestrator.experiments.sweep_cluster import ClusterError  # no Dask import until used
+from subcdm.orchestrator.experiments.sweep_spec import SweepSpec, config_for, expand, fixed_s_of, validate
+from subcdm.orchestrator.experiments.sweep_stale import check_store
+from subcdm.orchestrator.experiments.sweep_store import (JsonlWriter, StoreError, check_writable,
                                                   lock_store, read_rows, write_csv)
 
 
@@ -43,21 +43,21 @@ def run_task(task: dict) -> dict:
             # on the host that runs it (a cluster worker may not be the host that
             # validated the sweep); it also raises this process's open-file limit
             # to what the embedded router needs
-            from orchestrator.running.processes import check_room_for_robots
+            from subcdm.orchestrator.running.processes import check_room_for_robots
             check_room_for_robots(cfg.robots)
         observers = []
         acc = None
         if task.get("coverage"):
-            from orchestrator.observing.coverage import CoverageAccumulator
+            from subcdm.orchestrator.observing.coverage import CoverageAccumulator
             acc = CoverageAccumulator(cfg, cells=task["coverage"]["cells"],
                                       window_s=task["coverage"]["window_s"])
             observers.append(acc)
         cpu0 = time.process_time()
         if task["engine"] == "emulator":
-            from orchestrator.running.emulator import Emulator
+            from subcdm.orchestrator.running.emulator import Emulator
             result = Emulator(cfg, observers=observers).run()
         else:
-            from orchestrator.running.inprocess import InProcessEngine
+            from subcdm.orchestrator.running.inprocess import InProcessEngine
             result = InProcessEngine(cfg, observers=observers).run()
         row = dict(head)
         row.update(result)
@@ -180,7 +180,7 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
     ``store_error``, why the store stopped taking rows (a full disk).
     The store is locked for the sweep: a second sweep on it is a StoreError
     naming the holder, and so is a store or CSV path that cannot be written."""
-    from core.config import ConfigError
+    from subcdm.core.config import ConfigError
     for j, what in ((jobs, "--jobs"), (spec.jobs, "sweep.jobs")):
         if j is not None and (isinstance(j, bool) or not isinstance(j, int) or j < 1):
             raise ConfigError(f"{what} must be a whole number >= 1, got {j!r}")
@@ -210,7 +210,7 @@ def _run_locked(spec, out, csv_path, jobs, quiet, stream, cluster) -> dict:
     if cluster is not None and pending:
         # connect (or start the local cluster) before anything is written: no
         # scheduler, no worker or no emulator worker is a ClusterError here
-        from orchestrator.experiments.sweep_cluster import ClusterRunner
+        from subcdm.orchestrator.experiments.sweep_cluster import ClusterRunner
         runner = ClusterRunner(cluster, spec.engine, stream, quiet,
                                strategies=strategies).__enter__()
         try:

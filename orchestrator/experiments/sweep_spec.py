@@ -41,7 +41,7 @@ import math
 import re
 from typing import Optional
 
-from core.config import SECTIONS, TOP_LEVEL, Config, ConfigError, build, read_toml
+from subcdm.core.config import SECTIONS, TOP_LEVEL, Config, ConfigError, build, read_toml
 
 SPECIAL = ("scenario", "fixed_s")
 SWEEP_OPTIONS = {"reps": 1, "seed0": 1, "seeds": None, "coverage": False,
@@ -209,7 +209,7 @@ class SweepSpec:
 
 
 def rep_seed(root: int, rep: int) -> int:
-    from core.seeding import derive_seed
+    from subcdm.core.seeding import derive_seed
     return derive_seed(root, f"sweep/rep/{rep}") % (2 ** 31)
 
 
@@ -349,7 +349,7 @@ def config_for(task: dict):
     profile = point.pop("profile", None)
     cfg = build({"profile": profile}, "sweep") if profile else Config()
     if scenario:
-        from orchestrator.experiments.scenarios import apply_scenario
+        from subcdm.orchestrator.experiments.scenarios import apply_scenario
         cfg = apply_scenario(cfg, scenario)
     data = unflatten(point)
     data["seed"] = int(task["seed"])
@@ -370,7 +370,7 @@ def validate(tasks: list, this_host: bool = True):
             cfg = config_for(t)
             strategies.add(cfg.strategy)
             if t["engine"] == "emulator" and this_host:     # one robot process each
-                from orchestrator.running.processes import check_room_for_robots
+                from subcdm.orchestrator.running.processes import check_room_for_robots
                 check_room_for_robots(cfg.robots)
     return sorted(strategies)
 

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import json
 
-from core.config import ConfigError, to_dict
-from orchestrator.experiments.sweep_spec import canonical, config_for, flatten
+from subcdm.core.config import ConfigError, to_dict
+from subcdm.orchestrator.experiments.sweep_spec import canonical, config_for, flatten
 
 # built-in strategy -> controller sections it does not read
 UNREAD = {

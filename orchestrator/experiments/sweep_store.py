@@ -9,8 +9,8 @@ import os
 import sys
 from typing import Optional
 
-from orchestrator.experiments.sweep_spec import fixed_s_of
-from orchestrator.observing.results import OutputError, replace_atomically
+from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
+from subcdm.orchestrator.observing.results import OutputError, replace_atomically
 
 CSV_FIELDS = ("key", "rep", "seed", "root_seed", "scenario", "strategy", "black",
               "black_white_ratio", "robots", "fixed_s", "decision", "correct",
@@ -137,7 +137,7 @@ def _read_only(path: str) -> bool:
 def lock_store(path: str):
     """The store's advisory lock (``<store>.lock``, held for the sweep): a
     second sweep on the same store is refused, naming the holder."""
-    from orchestrator.observing.locks import FileLock, LockHeld
+    from subcdm.orchestrator.observing.locks import FileLock, LockHeld
     try:
         return FileLock(f"{path}.lock").acquire()
     except LockHeld as exc:

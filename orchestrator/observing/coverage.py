@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.params import DM_ROLES
-from orchestrator.observing.moran import moran_i
+from subcdm.core.params import DM_ROLES
+from subcdm.orchestrator.observing.moran import moran_i
 
 MORAN_WEIGHTS = "rook contiguity (4 edge neighbours, no wrap-around), row-standardised"
 

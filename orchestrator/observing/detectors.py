@@ -15,8 +15,8 @@ from collections import Counter
 from itertools import compress
 from statistics import median
 
-from core.params import DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_LEADER
-from core.run_plan import leader_of
+from subcdm.core.params import DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_LEADER
+from subcdm.core.run_plan import leader_of
 
 _IS_DM = frozenset(DM_ROLES).__contains__
 

@@ -57,10 +57,10 @@ import time
 
 import numpy as np
 
-from core.params import (DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_NAMES,
+from subcdm.core.params import (DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_NAMES,
                           ROLE_RELAY)
-from core.seeding import derive_seed
-from world.floor import Floor
+from subcdm.core.seeding import derive_seed
+from subcdm.world.floor import Floor
 
 APP_ID = "subcdm"
 
@@ -84,14 +84,14 @@ FLOOR_GREY = (35, 215)          # black / white tiles: dimmed a little for the d
 def recording_id(cfg, engine: str) -> str:
     """A stable id from the whole config and the engine: the same run gives
     the same recording id (and so recordings that compare equal)."""
-    from core.config import to_dict
+    from subcdm.core.config import to_dict
     text = json.dumps({"config": to_dict(cfg), "engine": engine}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
 def floor_of(cfg) -> Floor:
     """The run's floor, derived from the config as the world derives it
-    (``world.world.World``: the "tiles" stream of the root seed)."""
+    (``subcdm.world.world.World``: the "tiles" stream of the root seed)."""
     a = cfg.arena
     return Floor(a.size, a.tile, cfg.black, np.random.default_rng(derive_seed(cfg.seed, "tiles")))
 
@@ -285,7 +285,7 @@ class RerunLogger:
             self.a_alpha[i] = cols[3]         # None (no alpha) -> nan
         self.k = i + 1
         if self.links:
-            from world.spatial import pairs_within
+            from subcdm.world.spatial import pairs_within
             a, b, _ = pairs_within(poses[:, :2], self.cfg.comm.range)
             self.b_links.append((a, b))
         events = monitor.events

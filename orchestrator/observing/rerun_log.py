@@ -10,7 +10,7 @@ import time
 from dataclasses import dataclass
 from typing import Optional
 
-from orchestrator.observing.rerun_sinks import WEB_BIND, RerunStream
+from subcdm.orchestrator.observing.rerun_sinks import WEB_BIND, RerunStream
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import os
 import sys
 import time
 
-from orchestrator.observing.rerun_draw import APP_ID, RerunLogger, blueprint, recording_id
+from subcdm.orchestrator.observing.rerun_draw import APP_ID, RerunLogger, blueprint, recording_id
 
 WEB_BIND = "127.0.0.1"     # --serve-web listens here unless --web-bind says otherwise
 
@@ -76,7 +76,7 @@ class RerunStream:
             os.makedirs(os.path.dirname(os.path.abspath(rrd_path)), exist_ok=True)
             self.guard = SpaceGuard(rrd_path, links)
             if self.guard.free_bytes() < 2 * FOOTER_ROOM:
-                from core.config import ConfigError
+                from subcdm.core.config import ConfigError
                 raise ConfigError(f"--rrd {rrd_path}: {self.guard.free_bytes() // 1024} KB "
                                   f"free on its disk, too little for a recording")
             sinks.append(rr.FileSink(rrd_path))
@@ -135,7 +135,7 @@ class RerunStream:
         self.rec.disconnect()
         proc, self.web_proc = self.web_proc, None
         if proc is not None:
-            from core.processes import stop_group
+            from subcdm.core.processes import stop_group
             stop_group(proc, 3.0)
 
 
@@ -149,7 +149,7 @@ def _url_host(bind: str) -> str:
 
 def _check_free(bind: str, port: int):
     import socket
-    from core.config import ConfigError
+    from subcdm.core.config import ConfigError
     with socket.socket(socket.AF_INET6 if ":" in bind else socket.AF_INET) as sock:
         try:
             sock.bind((bind, port))
@@ -173,7 +173,7 @@ def _serve_web_viewer(bind: str, port: int, grpc_uri: str):
     Given the gRPC URL it serves only the page; it dies with this process."""
     import socket
     import subprocess
-    from core.processes import die_with_parent
+    from subcdm.core.processes import die_with_parent
     proc = subprocess.Popen([_rerun_binary(), "--serve-web",
                              "--bind", bind, "--web-viewer-port", str(port), grpc_uri],
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,

@@ -7,8 +7,8 @@ import os
 import platform
 import socket
 
-from core.config import ConfigError, to_dict
-from core.strategies import safe_name
+from subcdm.core.config import ConfigError, to_dict
+from subcdm.core.strategies import safe_name
 
 REQUIRED_KEYS = ("strategy", "black", "robots", "seed", "decision", "correct",
                  "decision_time_s", "dm_robots_steady", "sim_time_s", "wall_time_s",
@@ -98,7 +98,7 @@ class RunClaim:
     later, gets ``<name>-2`` (then -3, ...) and ``renamed`` says so."""
 
     def __init__(self, out_dir: str, name: str, limit: int = 1000):
-        from orchestrator.observing.locks import FileLock, LockHeld
+        from subcdm.orchestrator.observing.locks import FileLock, LockHeld
         self.out_dir = out_dir
         self.asked = name
         for i in range(1, limit + 1):

@@ -8,9 +8,9 @@ directly; the emulator calls it with what arrives from the world over Zenoh.
 """
 from __future__ import annotations
 
-from orchestrator.observing.detectors import RunMonitor
-from orchestrator.observing.results import build_result
-from orchestrator.observing.trace import TraceLog
+from subcdm.orchestrator.observing.detectors import RunMonitor
+from subcdm.orchestrator.observing.results import build_result
+from subcdm.orchestrator.observing.trace import TraceLog
 
 
 class RunObserver:

@@ -18,12 +18,12 @@ from collections import defaultdict
 
 import numpy as np
 
-from orchestrator.experiments.sweep_spec import fixed_s_of
-from orchestrator.experiments.sweep_store import black_white_ratio
-from orchestrator.reports.rows import STRATEGY_LABEL as LABEL, decision_time
-from orchestrator.reports.stats import (ALPHA, PERMUTATIONS, Paired, linear_fit, newcombe,  # noqa: F401
+from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
+from subcdm.orchestrator.experiments.sweep_store import black_white_ratio
+from subcdm.orchestrator.reports.rows import STRATEGY_LABEL as LABEL, decision_time
+from subcdm.orchestrator.reports.stats import (ALPHA, PERMUTATIONS, Paired, linear_fit, newcombe,  # noqa: F401
                                         p_text, slope, spearman_trend, spread, wilson)
-from orchestrator.reports.verdict import (FAILS, HOLDS, NOT_MEASURED, NOT_SHOWN, Parts,  # noqa: F401
+from subcdm.orchestrator.reports.verdict import (FAILS, HOLDS, NOT_MEASURED, NOT_SHOWN, Parts,  # noqa: F401
                                           STATUSES, Verdict, cap_of, check_judgeable,
                                           not_measured, split_reruns)
 
@@ -502,7 +502,7 @@ def evaluate(ratio_rows, all_rows) -> list:
     """The ``Verdict`` of every claim, baseline and robustness, on these rows.
     They must be one profile's and one decision method's, each cell and seed
     under one time cap (verdict.check_judgeable: else MixedRows, a ValueError)."""
-    from orchestrator.reports.robustness import CLAIMS as R_CLAIMS, NAMES as R_NAMES, ROBUSTNESS
+    from subcdm.orchestrator.reports.robustness import CLAIMS as R_CLAIMS, NAMES as R_NAMES, ROBUSTNESS
     ratio_rows, all_rows = list(ratio_rows), list(all_rows)
     check_judgeable(ratio_rows + all_rows)
     results = [
@@ -547,14 +547,14 @@ def summary_sentence(per_profile: dict) -> str:
 
 
 def profile_order(rows) -> list:
-    from orchestrator.reports.rows import profile_of
+    from subcdm.orchestrator.reports.rows import profile_of
     present = {profile_of(r) for r in rows}
     return [p for p in ("paper", "reference-code") if p in present] + sorted(
         present - {"paper", "reference-code"})
 
 
 def _by_profile(rows, p):
-    from orchestrator.reports.rows import profile_of
+    from subcdm.orchestrator.reports.rows import profile_of
     return [r for r in rows if profile_of(r) == p]
 
 
@@ -612,8 +612,8 @@ def fidelity_markdown(ratio_rows, all_rows, sources, reruns=()) -> str:
 
 
 def _identity(row):
-    from orchestrator.reports.rows import profile_of
-    from orchestrator.reports.verdict import _cell
+    from subcdm.orchestrator.reports.rows import profile_of
+    from subcdm.orchestrator.reports.verdict import _cell
     return profile_of(row), _cell(row)
 
 

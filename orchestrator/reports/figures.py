@@ -30,13 +30,13 @@ from typing import Optional
 
 import numpy as np
 
-from orchestrator.observing.coverage import MORAN_WEIGHTS
-from orchestrator.observing.moran import moran_i
-from orchestrator.experiments.sweep_spec import fixed_s_of
-from orchestrator.experiments.sweep_store import black_white_ratio
-from orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, by, common_blacks,
+from subcdm.orchestrator.observing.coverage import MORAN_WEIGHTS
+from subcdm.orchestrator.observing.moran import moran_i
+from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
+from subcdm.orchestrator.experiments.sweep_store import black_white_ratio
+from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, by, common_blacks,
                                        decision_time, pct, scenario_of, strategies_in)
-from orchestrator.reports.stats import wilson
+from subcdm.orchestrator.reports.stats import wilson
 
 COLOURS = {"leader": "tab:blue", "distributed": "tab:orange", "swarm": "tab:green"}
 

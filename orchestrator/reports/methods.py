@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import json
 
-from orchestrator.reports.rows import (STRATEGY_LABEL, decision_time, method_of, profile_of,
+from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL, decision_time, method_of, profile_of,
                                        scenario_of, strategies_in)
-from orchestrator.reports.stats import Paired, newcombe
+from subcdm.orchestrator.reports.stats import Paired, newcombe
 
 
 def _key(row):

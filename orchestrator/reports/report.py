@@ -8,16 +8,16 @@ import json
 import math
 import os
 
-from orchestrator.experiments.sweep_spec import fixed_s_of
-from orchestrator.experiments.sweep_store import black_white_ratio
-from orchestrator.observing.coverage import MORAN_WEIGHTS
-from orchestrator.reports.figures import (fig_accuracy, fig_bands, fig_coverage, fig_disturbance,
+from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
+from subcdm.orchestrator.experiments.sweep_store import black_white_ratio
+from subcdm.orchestrator.observing.coverage import MORAN_WEIGHTS
+from subcdm.orchestrator.reports.figures import (fig_accuracy, fig_bands, fig_coverage, fig_disturbance,
                                           fig_dm_over_time, fig_moran, fig_robustness,
                                           interior_moran, occupancy)
-from orchestrator.reports.fidelity import profile_order
-from orchestrator.reports.methods import methods_markdown
-from orchestrator.reports.verdict import split_reruns
-from orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, arm_of, arm_order, by,
+from subcdm.orchestrator.reports.fidelity import profile_order
+from subcdm.orchestrator.reports.methods import methods_markdown
+from subcdm.orchestrator.reports.verdict import split_reruns
+from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, arm_of, arm_order, by,
                                        common_blacks, load_rows, method_of, pct, profile_of,
                                        ratio_rows, scenario_of)
 
@@ -158,7 +158,7 @@ def report_markdown(sel: dict, figures, sources) -> str:
 
 def fidelity_text(sel: dict, sources) -> str:
     """fidelity.md of a selection."""
-    from orchestrator.reports.fidelity import fidelity_markdown   # (it imports no figure code)
+    from subcdm.orchestrator.reports.fidelity import fidelity_markdown   # (it imports no figure code)
     vr = sel["verdict_rows"]
     return fidelity_markdown(ratio_rows(vr), vr, sources, sel["reruns"]) + "\n"
 

@@ -36,12 +36,12 @@ import math
 
 import numpy as np
 
-from orchestrator.experiments.sweep_spec import fixed_s_of
-from orchestrator.observing.moran import moran_i
-from orchestrator.reports.rows import (STRATEGY_LABEL as LABEL, accuracy, decision_time,
+from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
+from subcdm.orchestrator.observing.moran import moran_i
+from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL as LABEL, accuracy, decision_time,
                                        ends_at_decision, scenario_of)
-from orchestrator.reports.stats import ALPHA, BOOTSTRAP, Paired, newcombe, p_text, spearman_trend
-from orchestrator.reports.verdict import (FAILS, HOLDS, NOT_SHOWN, Parts, check_judgeable,
+from subcdm.orchestrator.reports.stats import ALPHA, BOOTSTRAP, Paired, newcombe, p_text, spearman_trend
+from subcdm.orchestrator.reports.verdict import (FAILS, HOLDS, NOT_SHOWN, Parts, check_judgeable,
                                           not_measured)
 
 ROBUSTNESS_REPS = 20             # pairs per (strategy, scenario, black) for a verdict

@@ -9,8 +9,8 @@ from collections import defaultdict
 
 import numpy as np
 
-from orchestrator.experiments.sweep_spec import fixed_s_of, owner_of
-from orchestrator.experiments.sweep_store import read_rows
+from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of, owner_of
+from subcdm.orchestrator.experiments.sweep_store import read_rows
 
 STRATEGY_ORDER = ("leader", "distributed", "swarm")
 STRATEGY_LABEL = {"leader": "leader-based", "distributed": "distributed", "swarm": "whole swarm"}

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-from orchestrator.reports.rows import method_of, profile_of, scenario_of
+from subcdm.orchestrator.reports.rows import method_of, profile_of, scenario_of
 
 HOLDS, NOT_SHOWN, FAILS, NOT_MEASURED = "holds", "not shown", "does not hold", "not measured"
 STATUSES = (HOLDS, NOT_SHOWN, FAILS, NOT_MEASURED)

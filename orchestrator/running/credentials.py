@@ -21,7 +21,7 @@ import secrets
 import shutil
 import tempfile
 
-from orchestrator.deployment import acl
+from subcdm.orchestrator.deployment import acl
 
 
 class RunCredentials:

@@ -6,7 +6,7 @@ Router: hosted by the range-gate process by default (``router = "gate"``),
 which then sends each robot its input and takes its output without a hop
 through another process, or embedded in this process (``router =
 "orchestrator"``);
-with ``connect`` an external router (zenohd, or orchestrator.deployment.router).
+with ``connect`` an external router (zenohd, or subcdm.orchestrator.deployment.router).
 """
 from __future__ import annotations
 
@@ -20,19 +20,19 @@ import uuid
 
 import numpy as np
 
-from core.processes import set_on_signal
-from core import protocol as P
-from core.config import ConfigError
-from core.messages import Telemetry
-from core.zenoh_session import (AGENT_ZENOH_RUNTIME, RouterUnreachable, blocking_publisher,
+from subcdm.core.processes import set_on_signal
+from subcdm.core import protocol as P
+from subcdm.core.config import ConfigError
+from subcdm.core.messages import Telemetry
+from subcdm.core.zenoh_session import (AGENT_ZENOH_RUNTIME, RouterUnreachable, blocking_publisher,
                                 open_router, open_session)
-from core.faults import is_down
-from core.run_plan import RunPlan
-from core.strategies import failure_message, import_root, safe_name
-from orchestrator.running.credentials import RunCredentials, child_env
-from orchestrator.running.fault_injection import FaultInjector
-from orchestrator.observing.run_observer import RunObserver
-from orchestrator.running.processes import ProcessGroup
+from subcdm.core.faults import is_down
+from subcdm.core.run_plan import RunPlan
+from subcdm.core.strategies import failure_message, import_root, safe_name
+from subcdm.orchestrator.running.credentials import RunCredentials, child_env
+from subcdm.orchestrator.running.fault_injection import FaultInjector
+from subcdm.orchestrator.observing.run_observer import RunObserver
+from subcdm.orchestrator.running.processes import ProcessGroup
 
 
 class EmulatorError(RuntimeError):
@@ -337,16 +337,16 @@ class Emulator:
             args += ["--config", self.credentials.router_config_file(self.endpoint, lease)]
         else:
             args += ["--listen", self.endpoint]
-        self.procs.spawn("gate", "world.gate_node", args, env=self.child_env("gate"))
+        self.procs.spawn("gate", "subcdm.world.gate_node", args, env=self.child_env("gate"))
 
     def _spawn(self):
         if self.router != "gate":
             self._t_spawn = time.perf_counter()
         common = ["--connect", self.endpoint, "--run", self.run_id,
                   "--lease-ms", str(self.plan.lease_ms)]
-        self.procs.spawn("world", "world", common, env=self.child_env("world"))
+        self.procs.spawn("world", "subcdm.world", common, env=self.child_env("world"))
         if self.router != "gate":
-            self.procs.spawn("gate", "world.gate_node", common, env=self.child_env("gate"))
+            self.procs.spawn("gate", "subcdm.world.gate_node", common, env=self.child_env("gate"))
         if self.spawn_agents:
             for rid in range(self.cfg.robots):
                 self._check_stop()

@@ -2,7 +2,7 @@
 (core/faults.py) - signals, crashes and respawns, timed by observed ticks."""
 from __future__ import annotations
 
-from core.run_plan import respawns_of
+from subcdm.core.run_plan import respawns_of
 
 RESUME_EARLY_TICKS = 10
 

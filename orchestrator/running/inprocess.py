@@ -28,14 +28,14 @@ import time
 from contextlib import contextmanager
 from itertools import chain
 
-from agent.controllers import controller_of
-from core import protocol as P
-from core import strategies
-from core.messages import Output, Telemetry
-from core.run_plan import RunPlan
-from orchestrator.observing.run_observer import RunObserver
-from world.rangegate import RangeGate
-from world.stepper import WorldStepper
+from subcdm.agent.controllers import controller_of
+from subcdm.core import protocol as P
+from subcdm.core import strategies
+from subcdm.core.messages import Output, Telemetry
+from subcdm.core.run_plan import RunPlan
+from subcdm.orchestrator.observing.run_observer import RunObserver
+from subcdm.world.rangegate import RangeGate
+from subcdm.world.stepper import WorldStepper
 
 
 def gc_threshold(robots: int) -> int:

@@ -10,7 +10,7 @@ import sys
 import threading
 import time
 
-from core.processes import die_with_parent, stop_all
+from subcdm.core.processes import die_with_parent, stop_all
 
 # Memory a run needs on this host (measured: benchmarks/bench_emulator.py,
 # README "Speed and memory"): each robot process ~5.5 MB PSS (forked from the
@@ -45,7 +45,7 @@ def available_memory_mb():
 def check_room_for_robots(robots: int, embedded_router: bool = True):
     """Before anything is forked: can this host hold ``robots`` robot processes?
     A ConfigError naming the key, instead of a swapping or half-started run."""
-    from core.config import ConfigError
+    from subcdm.core.config import ConfigError
     need = RUN_BASE_MB + robots * ROBOT_PROCESS_MB
     avail = available_memory_mb()
     if avail is not None and need > avail:
@@ -59,7 +59,7 @@ def check_room_for_robots(robots: int, embedded_router: bool = True):
         # the embedded router holds one socket per robot in its process (the
         # gate's or this one: a child inherits the raised limit) and admits at
         # most router_max_sessions() sessions (core/zenoh_session.py)
-        from core.zenoh_session import raise_open_files, router_max_sessions
+        from subcdm.core.zenoh_session import raise_open_files, router_max_sessions
         sessions = robots + 4          # the robots, world, gate, orchestrator, recorder
         try:
             cap = router_max_sessions()
@@ -111,7 +111,7 @@ class Zygote:
     def __init__(self, env=None, tag=()):
         # ``tag`` (e.g. --run RUN) only labels the command line, which forked
         # robots inherit, so they can be found in the process table
-        self.proc = subprocess.Popen([sys.executable, "-m", "agent.zygote", *tag],
+        self.proc = subprocess.Popen([sys.executable, "-m", "subcdm.agent.zygote", *tag],
                                      stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, start_new_session=True,
                                      preexec_fn=die_with_parent, env=env, close_fds=True)

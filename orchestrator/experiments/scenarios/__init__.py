@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from core.config import ConfigError, build, read_toml
+from subcdm.core.config import ConfigError, build, read_toml
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
