@@ -9,4 +9,4 @@ COPY . /tmp
 RUN pip install --no-index --no-build-isolation --find-links /tmp/plugins --find-links /wheels \
       $(cat /tmp/plugins.txt) \
  && rm -rf /tmp/plugins /tmp/src /tmp/plugins.txt /tmp/requirements.txt \
- && python -c 'from core import strategies; [strategies.resolve(n) for n in strategies.names()]; print("strategies:", ", ".join(strategies.names()))'
+ && python -c 'from subcdm.core import strategies; [strategies.resolve(n) for n in strategies.names()]; print("strategies:", ", ".join(strategies.names()))'

@@ -303,7 +303,7 @@ def test_compose_run_in_containers(images, tmp_path):
         # inside a robot container: the robots run as uid 10001, and read their
         # credential from a private 0600 copy that the entrypoint made as root
         inside = json.loads(podman("exec", a.container("agent"), "python3", "-c", PROCS))
-        robots_inside = [p for p in inside["procs"] if "agent" in p["argv"][2:3]]
+        robots_inside = [p for p in inside["procs"] if p["argv"][2:3] == ["subcdm.agent"]]
         assert len(robots_inside) == PER_CONTAINER, inside
         assert {p["uid"] for p in inside["procs"] if p["argv"][1:2] == ["-m"]} == {10001}, inside
         assert inside["credentials"] and all(
