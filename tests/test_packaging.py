@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -59,8 +60,18 @@ def wheel_venv(tmp_path_factory):
     """``pip wheel .``, installed (with its dependencies, from the package
     index or pip's cache) into a venv made outside the repository."""
     base = tmp_path_factory.mktemp("wheel")
+    # built from a copy of what the wheel is made of: setuptools writes build/
+    # into the tree it builds
+    src = base / "src"
+    for name in ["pyproject.toml", "README.md", *SETUPTOOLS["package-dir"].values()]:
+        from_ = os.path.join(ROOT, name)
+        if os.path.isdir(from_):
+            shutil.copytree(from_, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            os.makedirs(src, exist_ok=True)
+            shutil.copy(from_, src / name)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(base),
-                    ROOT], check=True, capture_output=True, timeout=600)
+                    str(src)], check=True, capture_output=True, timeout=600)
     [wheel] = [f for f in os.listdir(base) if f.endswith(".whl")]
     venv = base / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
