@@ -187,14 +187,15 @@ def _check_out(out: Optional[str]) -> None:
             raise ConfigError(f"out={out!r}: cannot write in it")
 
 
-def _finish(result: dict, out: Optional[str], name: Optional[str]) -> Result:
+def _finish(result: dict, out: Optional[str], name: Optional[str],
+            scenario: Optional[str] = None) -> Result:
     path = None
     if out:
         from subcdm.orchestrator.observing.results import RunClaim, check_name, run_name, write_json
         os.makedirs(out, exist_ok=True)
         # the CLI's rule: a name taken in ``out`` gets -2, -3, ... (``Result.path``)
         claim = RunClaim(out, check_name(name, "name") if name
-                         else run_name(from_dict(result["config"])))
+                         else run_name(from_dict(result["config"]), result["engine"], scenario))
         try:
             result["run"] = claim.name
             path = write_json(os.path.join(out, f"{claim.name}.json"), result)
@@ -216,7 +217,7 @@ def simulate(strategy: str = "distributed", black: float = 0.44, seed: int = 7, 
     _check_out(out)
     cfg = config(strategy, black, seed, **settings)
     result = InProcessEngine(cfg, trace_path=trace, observers=observers).run()
-    return _finish(result, out, name)
+    return _finish(result, out, name, settings.get("scenario"))
 
 
 def run(strategy: str = "distributed", black: float = 0.44, seed: int = 7, *,
@@ -236,7 +237,7 @@ def run(strategy: str = "distributed", black: float = 0.44, seed: int = 7, *,
     check_room_for_robots(cfg.robots, embedded_router=not connect)
     em = Emulator(cfg, connect=connect, trace_path=trace, observers=observers,
                   log_dir=log_dir, secure=secure)
-    return _finish(em.run(), out, name)
+    return _finish(em.run(), out, name, settings.get("scenario"))
 
 
 def sweep(spec_or_path: Union[str, dict, None] = None, *, out: str,

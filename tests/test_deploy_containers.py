@@ -187,7 +187,7 @@ def reachable(container, host, port) -> bool:
 
 def result_of(results_dir, cfg) -> dict:
     from subcdm.orchestrator.observing.results import run_name
-    path = os.path.join(results_dir, f"{run_name(cfg)}.json")
+    path = os.path.join(results_dir, f"{run_name(cfg, 'emulator')}.json")
     assert os.path.exists(path), f"no result {path}: {os.listdir(results_dir)}"
     with open(path) as fh:
         return json.load(fh)

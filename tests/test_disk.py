@@ -64,7 +64,7 @@ def test_a_recording_that_fills_the_disk_stops_whole_and_the_result_is_written(
     assert "Traceback" not in p.stderr
     err = [l for l in p.stderr.splitlines() if l.startswith("subcdm")]
     assert len(err) == 1 and "disk full" in err[0] and "stops before tick" in err[0], p.stderr
-    name = "distributed-b0.44-n50-s7"
+    name = "distributed-b0.44-n50-s7-in-process"
     assert p.stdout.strip().splitlines()[-1] == str(small_disk / f"{name}.json")
     result = json.loads((small_disk / f"{name}.json").read_text())
     assert result["status"] == "complete" and result["ticks"] == 3000
@@ -86,7 +86,7 @@ def test_a_trace_that_fills_the_disk_is_cut_at_a_line_and_the_result_has_its_roo
                 cwd=tmp_path)
     assert p.returncode == 2, p.stderr
     assert "Traceback" not in p.stderr and "the trace file" in p.stderr
-    name = "swarm-b0.44-n100-s3"
+    name = "swarm-b0.44-n100-s3-in-process"
     result = json.loads((small_disk / f"{name}.json").read_text())   # in the reserved room
     lines = (small_disk / f"{name}.trace.jsonl").read_bytes().split(b"\n")
     assert lines[-1] == b""                                          # ends at a line

@@ -32,10 +32,11 @@ Each run writes results/<run>.json and a Rerun recording results/<run>.rrd."""
 EXAMPLES = """\
 examples:
   subcdm run --strategy distributed --black 0.44          # 100 robot processes
-  subcdm view results/distributed-b0.44-n100-s7.rrd        # watch the recording
-  subcdm view results/distributed-b0.44-n100-s7.rrd --web  # ... in a browser
+  subcdm view results/distributed-b0.44-n100-s7-emulator.rrd        # watch the recording
+  subcdm view results/distributed-b0.44-n100-s7-emulator.rrd --web  # ... in a browser
   subcdm run --strategy leader --scenario faulty-robots    # a robustness scenario
   subcdm simulate --strategy swarm --black 0.46 --seed 3   # in-process, fast
+  # default names: strategy-bBLACK-nROBOTS-sSEED[-SCENARIO]-ENGINE
   subcdm sweep sweeps/paper-ratio.toml --reps 20 --out results/ratio.jsonl
   subcdm report results/ratio.jsonl --out report/
 each subcommand: subcdm COMMAND --help"""

@@ -30,7 +30,8 @@ def add_run_flags(p: argparse.ArgumentParser):
     p.add_argument("--scenario", help="built-in scenario name (see `subcdm scenarios`) or a TOML file")
     p.add_argument("--leader-id", dest="leader_id", type=int)
     p.add_argument("--out", default="results", help="directory for <run>.json")
-    p.add_argument("--name", help="run name (default: strategy-bBLACK-nROBOTS-sSEED)")
+    p.add_argument("--name", help="run name (default: strategy-bBLACK-nROBOTS-sSEED[-SCENARIO]-ENGINE, "
+                        "ENGINE in-process or emulator)")
     p.add_argument("--trace", action="store_true", help="also write <run>.trace.jsonl")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     add_recording_flags(p)   # --spawn, --rerun-connect, --serve-web, --rrd, --no-rrd
@@ -100,7 +101,9 @@ class Outputs:
     def __init__(self, args, cfg, command: str):
         from subcdm.orchestrator.observing.results import ResultFile, RunClaim, check_name, reserve_size
         from subcdm.orchestrator.observing.results import run_name
-        name = check_name(args.name) if args.name else run_name(cfg)
+        engine = "emulator" if command == "run" else "in-process"
+        name = (check_name(args.name) if args.name
+                else run_name(cfg, engine, getattr(args, "scenario", None)))
         check_rerun_connect(args.rerun_connect)
         if args.rrd and not args.no_rrd:
             check_rrd_path(args.rrd)

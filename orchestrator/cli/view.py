@@ -198,8 +198,8 @@ def register(sub):
         description="Open a saved recording in Rerun's native viewer, or with --web serve it "
                     "with Rerun's web viewer on a local port for a browser (a headless server, "
                     "or a cluster node behind an SSH tunnel). Serves until Ctrl-C.",
-        epilog="examples:\n  subcdm view results/leader-b0.44-n100-s7.rrd\n"
-               "  subcdm view results/leader-b0.44-n100-s7.rrd --web --port 9090\n"
+        epilog="examples:\n  subcdm view results/leader-b0.44-n100-s7-emulator.rrd\n"
+               "  subcdm view results/leader-b0.44-n100-s7-emulator.rrd --web --port 9090\n"
                "  # from a laptop: ssh -L 9090:127.0.0.1:9090 -L 9876:127.0.0.1:9876 server,\n"
                "  # then open the URL it prints",
         formatter_class=argparse.RawDescriptionHelpFormatter)

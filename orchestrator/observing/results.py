@@ -15,8 +15,22 @@ REQUIRED_KEYS = ("strategy", "black", "robots", "seed", "decision", "correct",
                  "trace_sha256")
 
 
-def run_name(cfg) -> str:
-    return f"{safe_name(cfg.strategy)}-b{cfg.black:.2f}-n{cfg.robots}-s{cfg.seed}"
+ENGINE_TAGS = ("in-process", "emulator")      # the result's "engine"
+
+
+def run_name(cfg, engine: str, scenario=None) -> str:
+    """A run's default name: strategy-bBLACK-nROBOTS-sSEED[-SCENARIO]-ENGINE.
+    The scenario and the engine are in it so that the tour's steps (the same
+    seed in both engines, then a scenario) never meet in one --out; a name
+    taken anyway gets -2, -3, ... (RunClaim)."""
+    if engine not in ENGINE_TAGS:
+        raise ValueError(f"engine {engine!r}: not one of {ENGINE_TAGS}")
+    name = f"{safe_name(cfg.strategy)}-b{cfg.black:.2f}-n{cfg.robots}-s{cfg.seed}"
+    if scenario:
+        tag = os.path.splitext(os.path.basename(str(scenario)))[0]
+        if tag != "baseline":
+            name += f"-{safe_name(tag)}"
+    return f"{name}-{engine}"
 
 
 def build_result(cfg, monitor, *, engine: str, ticks: int, wall_time_s: float,
