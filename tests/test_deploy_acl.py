@@ -29,7 +29,7 @@ from deploy_support import zenohd  # noqa: F401  (fixture)
 from subcdm.core.config import build
 from subcdm.orchestrator.running.emulator import Emulator
 from subcdm.orchestrator.running.inprocess import InProcessEngine
-from subcdm.orchestrator.deployment.external import ExternalEmulator
+from subcdm.orchestrator.running.external import ExternalEmulator
 
 MARK = b'"x":"attack"'
 

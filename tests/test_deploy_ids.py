@@ -78,7 +78,7 @@ def test_a_restarted_claiming_robot_gets_its_own_id_back(tmp_path):
     and rejoins, and no fifth id is handed out."""
     import threading
     from subcdm.core.config import build
-    from subcdm.orchestrator.deployment.external import ExternalEmulator
+    from subcdm.orchestrator.running.external import ExternalEmulator
     from proctable import children_of, wait_until
     # long enough for the restart (~1-2 s wall) and no decision ending it first
     cfg = build({"strategy": "swarm", "robots": 4, "seed": 3, "max_time": 400.0,

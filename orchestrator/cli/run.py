@@ -90,7 +90,7 @@ def emulator_config(args):
 
 
 def cmd_run(args) -> int:
-    from subcdm.orchestrator.deployment.external import make_emulator
+    from subcdm.orchestrator.running.external import make_emulator
     from subcdm.orchestrator.running.emulator import RunIdInUse
     check_flags(args)
     cfg = emulator_config(args)

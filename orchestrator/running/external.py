@@ -1,11 +1,12 @@
-"""The orchestrator of a run spread over several machines.
+"""The emulator of a run spread over several machines: an engine, so it
+lives with the engines (deployment gives it the id claims it serves).
 
 ``subcdm run --connect tcp/ROUTER:7447 --run-id RUN --external-agents
 [--external-world]`` starts no robot processes (and, with
 ``--external-world``, no world or range gate): it serves the run's config and
 a claim queryable for robot ids (orchestrator/deployment/claims.py) and waits for the
-processes started elsewhere to join (``python -m agent`` / ``subcdm.agent.launcher``
-/ ``world`` / ``subcdm.world.gate_node`` with the same router and run id).
+processes started elsewhere to join (``python -m subcdm.agent`` / ``subcdm.agent.launcher``
+/ ``subcdm.world`` / ``subcdm.world.gate_node`` with the same router and run id).
 
 On top of the emulator's result it says what became of every robot lost
 mid-run (a cut link, a dead host): ``lost_robot_outcomes`` maps each lost id
