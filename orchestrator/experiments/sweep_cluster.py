@@ -1,6 +1,7 @@
-"""A sweep's runs on a Dask cluster (``subcdm sweep --cluster``; the extra ``subcdm[cluster]``).
+"""A sweep's runs on a Dask cluster (``subcdm sweep --cluster``; the extra ``subcdm[cluster]``):
+the ``ClusterRunner`` executor (the interface: orchestrator/experiments/executors.py).
 
-Every run is one Dask task that calls ``run_task`` on a worker; its row comes
+Every run is one Dask task that calls ``run_task`` (sweep_task.py) on a worker; its row comes
 back to this process, which appends it to the sweep's JSONL store as it
 arrives (the caller's ``handle``, as for the local pool), so the store, the
 resume and the progress bar are those of a local sweep. What Dask gives:
@@ -30,6 +31,9 @@ import os
 import uuid
 from typing import Callable, Optional
 
+from subcdm.orchestrator.experiments.executors import Executor, ExecutorError, default_jobs
+from subcdm.orchestrator.experiments.sweep_task import failed_row, run_task
+
 EXTRA = "subcdm[cluster]"
 ENV = "SUBCDM_CLUSTER"
 EMULATOR_RESOURCE = "emulator"
@@ -38,7 +42,7 @@ EMULATOR_RESOURCE = "emulator"
 WAIT_FOR_WORKERS_S = float(os.environ.get("SUBCDM_CLUSTER_WAIT", "60"))
 
 
-class ClusterError(RuntimeError):
+class ClusterError(ExecutorError):
     """The cluster cannot run the sweep (no scheduler, no worker, the scheduler lost)."""
 
 
@@ -129,7 +133,6 @@ def cluster_task(task: dict, fingerprint: str, plugins: Optional[dict] = None) -
     (the project's, and each plugin's: a worker that joined after the check
     at connect time is checked here)."""
     import socket
-    from subcdm.orchestrator.experiments.sweep_runner import failed_row, run_task
     mine = code_fingerprint()
     if mine != fingerprint:
         return failed_row(task, f"worker on {socket.gethostname()} has other SubCDM code "
@@ -150,7 +153,7 @@ PLUGIN_HOW = ("install it on every worker host (pip install PATH), or build the 
 
 # ------------------------------------------------------------- on the client
 
-class ClusterRunner:
+class ClusterRunner(Executor):
     """The connection to a scheduler (or a LocalCluster started here) for one sweep."""
 
     def __init__(self, target: str, engine: str, stream=None, quiet: bool = False,
@@ -190,7 +193,6 @@ class ClusterRunner:
     def _connect(self):
         dist = self.dist
         if self.kind == "local":
-            from subcdm.orchestrator.experiments.sweep_runner import default_jobs
             # one single-threaded process per core: a run is pure Python, so
             # threads of one process would share one GIL. The emulator takes a
             # whole host per run, so `local` alone means one worker for it.
@@ -300,6 +302,10 @@ class ClusterRunner:
     def threads(self) -> int:
         return sum(w.get("nthreads", 0) for w in self.workers().values()) or 1
 
+    def jobs(self) -> int:
+        """Runs at once: the workers' threads."""
+        return self.threads()
+
     # -- run -------------------------------------------------------------------
     def run(self, pending: list, handle: Callable[[dict], None]):
         """Submit every pending run, hand each row to ``handle`` as it arrives
@@ -344,7 +350,6 @@ class ClusterRunner:
                             f"command to resume")
 
     def _row(self, f, task: dict) -> dict:
-        from subcdm.orchestrator.experiments.sweep_runner import failed_row
         if f.status == "finished":
             try:
                 row = f.result()

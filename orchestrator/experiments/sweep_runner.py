@@ -8,69 +8,14 @@ import os
 import signal
 import sys
 import time
-import traceback
 from typing import Optional
 
-from subcdm.orchestrator.experiments.sweep_cluster import ClusterError  # no Dask import until used
-from subcdm.orchestrator.experiments.sweep_spec import SweepSpec, config_for, expand, fixed_s_of, validate
+# default_jobs: the local pool's size, also the CLI's --jobs default
+from subcdm.orchestrator.experiments.executors import ExecutorError, LocalPool, default_jobs
+from subcdm.orchestrator.experiments.sweep_spec import SweepSpec, expand, validate
 from subcdm.orchestrator.experiments.sweep_stale import check_store
 from subcdm.orchestrator.experiments.sweep_store import (JsonlWriter, StoreError, check_writable,
                                                   lock_store, read_rows, write_csv)
-
-
-def _head(task: dict) -> dict:
-    head = {k: task[k] for k in ("key", "rep", "root_seed")}
-    head["scenario"] = task["point"].get("scenario")
-    head["axes"] = task["axes"]
-    head["point"] = task["point"]
-    return head
-
-
-def failed_row(task: dict, error: str, tb: str = "") -> dict:
-    """The row of a run that failed (reported, not recorded: a rerun retries it)."""
-    row = _head(task)
-    row.update({"status": "failed", "error": error, "traceback": tb, "seed": task["seed"]})
-    return row
-
-
-def run_task(task: dict) -> dict:
-    """One run (in a worker): the result dict with the sweep's fields, or a
-    row with status "failed" and the error."""
-    head = _head(task)
-    try:
-        cfg = config_for(task)
-        if task["engine"] == "emulator":
-            # on the host that runs it (a cluster worker may not be the host that
-            # validated the sweep); it also raises this process's open-file limit
-            # to what the embedded router needs
-            from subcdm.orchestrator.running.processes import check_room_for_robots
-            check_room_for_robots(cfg.robots)
-        observers = []
-        acc = None
-        if task.get("coverage"):
-            from subcdm.orchestrator.observing.coverage import CoverageAccumulator
-            acc = CoverageAccumulator(cfg, cells=task["coverage"]["cells"],
-                                      window_s=task["coverage"]["window_s"])
-            observers.append(acc)
-        cpu0 = time.process_time()
-        if task["engine"] == "emulator":
-            from subcdm.orchestrator.running.emulator import Emulator
-            result = Emulator(cfg, observers=observers).run()
-        else:
-            from subcdm.orchestrator.running.inprocess import InProcessEngine
-            result = InProcessEngine(cfg, observers=observers).run()
-        row = dict(head)
-        row.update(result)
-        row["cpu_time_s"] = round(time.process_time() - cpu0, 3)   # this process only
-        if acc is not None:
-            row["coverage"] = acc.result()
-            row["moran_i"] = row["coverage"]["moran_i"]
-        row["fixed_s"] = fixed_s_of(row)
-        return row
-    except KeyboardInterrupt:
-        raise
-    except Exception as exc:   # a failed run is reported, not recorded: a rerun retries it
-        return failed_row(task, f"{type(exc).__name__}: {exc}", traceback.format_exc())
 
 
 # --------------------------------------------------------------------- progress
@@ -146,27 +91,8 @@ def describe(row: dict) -> str:
 
 # ------------------------------------------------------------------------ runner
 
-def _init_worker():
-    # Ctrl-C goes to the parent only (it terminates the pool): a worker must not
-    # turn it into an "interrupted" result. A worker dies with its parent.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)   # not the parent's handler: terminate() ends us
-    try:
-        import ctypes
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except Exception:
-        pass
-
-
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
-
-
-def default_jobs() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover
-        return os.cpu_count() or 1
 
 
 def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
@@ -175,7 +101,7 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
     """Run every pending run of the sweep; returns counts (``interrupted`` is
     True after Ctrl-C or SIGTERM: the finished runs are saved, the CSV written).
     ``cluster``: a Dask scheduler address or ``local[:N]`` instead of the local
-    process pool (orchestrator/experiments/sweep_cluster.py); ``cluster_error``
+    process pool (the two executors: orchestrator/experiments/executors.py); ``cluster_error``
     then says why the cluster stopped running it, if it did (the scheduler lost);
     ``store_error``, why the store stopped taking rows (a full disk).
     The store is locked for the sweep: a second sweep on it is a StoreError
@@ -206,25 +132,23 @@ def _run_locked(spec, out, csv_path, jobs, quiet, stream, cluster) -> dict:
     wanted = {t["key"] for t in tasks}
     pending = [t for t in tasks if t["key"] not in done_keys]
     already = len(tasks) - len(pending)
-    runner = None
     if cluster is not None and pending:
         # connect (or start the local cluster) before anything is written: no
         # scheduler, no worker or no emulator worker is a ClusterError here
-        from subcdm.orchestrator.experiments.sweep_cluster import ClusterRunner
+        from subcdm.orchestrator.experiments.sweep_cluster import ClusterRunner  # Dask when used
         runner = ClusterRunner(cluster, spec.engine, stream, quiet,
                                strategies=strategies).__enter__()
-        try:
-            jobs = runner.threads()
-            where = f"on {runner.describe()}"
-        except BaseException:
-            runner.close()
-            raise
     else:
         jobs = jobs or spec.jobs or default_jobs()
         if spec.engine == "emulator":
             jobs = 1
-        jobs = max(1, min(jobs, len(pending) or 1))
-        where = f"on {jobs} {'process' if jobs == 1 else 'processes'}"
+        runner = LocalPool(min(jobs, len(pending) or 1))
+    try:
+        jobs = runner.jobs()
+        where = f"on {runner.describe()}"
+    except BaseException:
+        runner.close()
+        raise
     if not quiet:
         stream.write(f"sweep: {len(tasks)} runs ({len(spec.settings)} settings, axes: "
                      f"{', '.join(spec.axes) or 'none'}; {spec.n_reps} reps), "
@@ -251,34 +175,17 @@ def _run_locked(spec, out, csv_path, jobs, quiet, stream, cluster) -> dict:
                          f"{row.get('error')}\n")
         progress.update(row)
 
-    pool = None
     try:
         progress.show()
-        if runner is not None:
-            runner.run(pending, handle)
-        elif jobs == 1:
-            for task in pending:
-                handle(run_task(task))
-        else:
-            import multiprocessing as mp
-            pool = mp.get_context("fork").Pool(jobs, initializer=_init_worker)
-            for row in pool.imap_unordered(run_task, pending, chunksize=1):
-                handle(row)
-            pool.close()
-            pool.join()
-            pool = None
+        runner.run(pending, handle)
     except KeyboardInterrupt:
         interrupted = True
-    except ClusterError as exc:
+    except ExecutorError as exc:        # the cluster stopped running it (a ClusterError)
         cluster_error = str(exc)
     except StoreError as exc:           # the store takes no more rows (a full disk)
         store_error = str(exc)
     finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
-        if runner is not None:
-            runner.close()
+        runner.close()
         writer.close()
         progress.close()
         signal.signal(signal.SIGTERM, old_term)
