@@ -49,7 +49,9 @@ class Membership:
     stops expecting out of the fault schedule is a record in ``reports``
     (id, tick, reason; ``returning``: it missed a scheduled return, so the
     run no longer follows its plan), which the gate sends the orchestrator
-    (status ``lost``); the orchestrator keeps no rule of its own."""
+    (status ``lost``); a robot reported so whose token comes back is expected
+    again and recorded in ``back`` (id, tick, time: the final status's, which
+    says who rejoined); the orchestrator keeps no rule of its own."""
 
     def __init__(self, n: int, cond: threading.Condition, schedule=None, crashes=()):
         self.n, self.cond = n, cond
@@ -65,7 +67,13 @@ class Membership:
         self.gone = set()
         self.lost = []            # every robot seen leave (liveliness), for the final status
         self.reports = []         # robots no longer expected out of the schedule, to send
+        self.reported = set()     # of those, the ones not seen back since
+        self.back = []            # every return of a reported robot, for the final status
         self.tick = 0
+
+    def _report(self, item: dict):
+        self.reports.append(item)
+        self.reported.add(item["id"])
 
     def _scheduled_down(self, rid: int, ticks) -> bool:
         return any(is_down(self.schedule, rid, t) for t in ticks)
@@ -87,12 +95,14 @@ class Membership:
                 # down by the schedule at this tick or the next (a crash's
                 # SIGKILL may land while this tick is still being prepared): no loss
                 if not self._scheduled_down(rid, (int(self.tick), int(self.tick) + 1)):
-                    self.reports.append({"id": rid, "tick": int(self.tick), "returning": False,
-                                         "reason": "its Zenoh link ended out of the fault "
-                                                   "schedule"})
+                    self._report({"id": rid, "tick": int(self.tick), "returning": False,
+                                  "reason": "its Zenoh link ended out of the fault schedule"})
             else:
                 self.alive.add(rid)
                 self.gone.discard(rid)
+                if rid in self.reported:
+                    self.reported.discard(rid)
+                    self.back.append({"id": rid, "tick": int(self.tick), "time": time.time()})
             self.cond.notify_all()
 
     def expected(self, tick: int, down, deadline_s: float, stop) -> frozenset:
@@ -117,7 +127,7 @@ class Membership:
                            f"from it")
                 else:
                     why = "no liveliness token: its process never reached the router"
-                self.reports.append({
+                self._report({
                     "id": r, "tick": tick, "returning": returning,
                     "reason": (f"not back within {deadline_s:g} s of its scheduled return at "
                                f"tick {tick} ({why})") if returning else
@@ -148,7 +158,7 @@ class Membership:
             if (r not in self.gone and self._scheduled_down(r, (tick - 1,))
                     and not self._scheduled_down(r, (tick,))):
                 self.gone.add(r)
-                self.reports.append({
+                self._report({
                     "id": r, "tick": tick, "returning": True,
                     "reason": f"not back at its scheduled return at tick {tick}: the "
                               f"orchestrator had not delivered the faults due before it "
@@ -289,7 +299,7 @@ class GateNode:
         self._send_reports()
         self.status_pub.put(P.encode("status", self.run, tick, kind="gate", status="finished",
                                      dropped=self.counters.dropped, late=self.counters.late,
-                                     lost=self.members.lost))
+                                     lost=self.members.lost, back=self.members.back))
         if self.hosts_router:
             # the run's router lives in this process: the orchestrator and the
             # robots still talk through it (ctl stop, the robots' reports)

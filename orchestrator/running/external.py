@@ -10,9 +10,11 @@ processes started elsewhere to join (``python -m subcdm.agent`` / ``subcdm.agent
 
 On top of the emulator's result it says what became of every robot lost
 mid-run (a cut link, a dead host): ``lost_robot_outcomes`` maps each lost id
-to ``"rejoined"`` (its liveliness token came back during the run; it carries
-on with the controller state it had) or ``"lost"``; ``rejoined_robots``
-lists each return with its tick and wall time.
+to ``"rejoined"`` (it came back during the run; it carries on with the
+controller state it had) or ``"lost"``; ``rejoined_robots`` lists each return
+with its tick and wall time. Both are the gate's word (world/gate_node.py
+Membership, the one authority on who is lost: its final status's ``back``),
+not a rule of this process's.
 """
 from __future__ import annotations
 
@@ -51,24 +53,10 @@ class ExternalEmulator(Emulator):
                 self._check_stop()
                 self._spawn_agent(rid)
 
-    def _on_alive(self, sample):
-        super()._on_alive(sample)
-        parts = str(sample.key_expr).split("/")
-        if len(parts) < 4 or parts[-2] != "agent" or sample.kind == sample.kind.DELETE:
-            return
-        try:
-            rid = int(parts[-1])
-        except ValueError:
-            return
-        with self.lock:
-            losses = sum(1 for x in self.lost if x["id"] == rid)
-            returns = sum(1 for x in self.rejoined if x["id"] == rid)
-            if not self.stopping and losses > returns:
-                self.rejoined.append({"id": rid, "tick": max(self.tick, 0), "seen_at": time.time()})
-
     def run(self) -> dict:
         result = super().run()
         with self.lock:
+            self.rejoined = self._returns_in_run(self.statuses.get("gate", {}))
             outcomes = {}
             for x in self.lost:
                 rid = x["id"]
@@ -81,6 +69,20 @@ class ExternalEmulator(Emulator):
             result["claims"] = {"granted": len(self.claims.by_nonce),
                                 "refused": self.claims.refused}
         return result
+
+    def _returns_in_run(self, status) -> list:
+        """The returns of lost robots the gate recorded (its final status's
+        ``back``) before the run ended, each {"id", "tick", "seen_at"}; none
+        without its final word (every lost robot stays lost). Call with the lock held."""
+        back = status.get("back")
+        if not isinstance(back, list):
+            return []
+        lost = {x["id"] for x in self.lost}
+        return [{"id": x["id"], "tick": max(x["tick"], 0), "seen_at": x["time"]}
+                for x in back
+                if isinstance(x, dict) and x.get("id") in lost and type(x.get("tick")) is int
+                and isinstance(x.get("time"), (int, float))
+                and (self.stop_time is None or x["time"] < self.stop_time)]
 
 
 def make_emulator(cfg, *, connect=None, run_id=None, external_agents=False,
