@@ -28,6 +28,7 @@ import tomllib
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPOSITORY = ROOT              # ROOT itself is a tmp tree in the negative controls
 PACKAGES = ("core", "agent", "world", "orchestrator", "subcdm")
 DEPARTMENTS = ("running", "observing", "experiments", "reports", "deployment", "cli")
 LOWER = {"core", "agent", "world"}
@@ -499,6 +500,12 @@ def test_modules_loaded_by_name_resolve_and_follow_the_direction():
                 bad.append(f"{where}: {why}")
     assert not bad, "\n".join(bad)
     assert seen, "no by-name load found: the scan is broken"
+    if ROOT == REPOSITORY:      # and the installed package agrees with the source tree
+        import importlib.util
+        missing = [name for rel in source_files()
+                   for _, name, how in loaded_by_name(os.path.join(ROOT, rel))
+                   if importlib.util.find_spec(name.partition(":")[0]) is None]
+        assert not missing, f"not importable here: {missing}"
 
 
 def test_the_by_name_check_sees_violations(tmp_path, monkeypatch):
