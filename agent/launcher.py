@@ -5,7 +5,7 @@
 
 ``--ids`` takes ranges and lists (``0-9,20,30-34``; default $SUBCDM_ROBOT_IDS);
 ``--claim K`` starts K robots that each claim a free id from the orchestrator.
-Each child is ``python -m agent --run RUN --id ID`` with the launcher's Zenoh
+Each child is ``python -m subcdm.agent --run RUN --id ID`` with the launcher's Zenoh
 flags; it dies with the launcher (PR_SET_PDEATHSIG). SIGTERM/SIGINT are passed
 on to every child; a child still running 3 s later is killed. With
 ``--restart`` a robot that exits with an error is started again (a fresh

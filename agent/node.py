@@ -96,7 +96,7 @@ class RobotNode:
             if self.reported:
                 return
             self.reported = self.failed = True
-        print(f"python -m agent: robot {self.id}: "
+        print(f"python -m subcdm.agent: robot {self.id}: "
               f"{strategies.failure_message(self.strategy, self.id, tick, error)}",
               file=sys.stderr, flush=True)
         self.status_pub.put(P.encode("status", self.run, tick, kind="agent", status="failed",
@@ -129,7 +129,7 @@ class RobotNode:
 
 
 def main(argv=None) -> int:
-    ap = node_parser("python -m agent", __doc__)
+    ap = node_parser("python -m subcdm.agent", __doc__)
     ap.add_argument("--id", dest="robot_id", help="robot id: a number, 'hostname' (its "
                     "ordinal) or 'claim' (ask the orchestrator); $SUBCDM_ROBOT_ID")
     ap.add_argument("--life", type=int, default=0,
@@ -139,7 +139,7 @@ def main(argv=None) -> int:
     try:
         session, robot_id = open_robot_session(conf)   # agent/identity.py
     except RouterUnreachable as exc:     # one line in its log, not a traceback
-        print(f"python -m agent: {exc}", file=sys.stderr, flush=True)
+        print(f"python -m subcdm.agent: {exc}", file=sys.stderr, flush=True)
         return 1
     except ValueError as exc:
         ap.error(str(exc))

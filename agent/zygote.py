@@ -1,6 +1,6 @@
 """A pre-loaded robot-process factory: one OS process per robot, by fork.
 
-Starting a robot with ``python -m agent`` costs ~0.1 s of CPU, mostly imports;
+Starting a robot with ``python -m subcdm.agent`` costs ~0.1 s of CPU, mostly imports;
 100 of them need ~10 CPU-seconds, more than the 5 s start-up budget on two
 cores. This process imports the robot's code once and then forks a fresh
 process per robot on request, before any Zenoh session exists (the import

@@ -1,5 +1,5 @@
 """The ``subcdm`` program's entry point (pyproject's ``[project.scripts]`` and
-``python -m orchestrator``). It takes SIGINT and SIGTERM before anything else
+``python -m subcdm``). It takes SIGINT and SIGTERM before anything else
 is imported: the CLI's imports (numpy, zenoh, rerun, ...) take 0.3-2 s, and a
 SIGTERM in them used to kill the program by its default action (exit -15)
 and a Ctrl-C ended it in a KeyboardInterrupt traceback. This module imports

@@ -112,7 +112,7 @@ class WorldNode:
 
 
 def main(argv=None) -> int:
-    conf = parse_conf(node_parser("python -m world", __doc__), argv)
+    conf = parse_conf(node_parser("python -m subcdm.world", __doc__), argv)
     return serve(conf, "world", lambda s, c, msg: WorldNode(s, c.run, msg))
 
 

@@ -201,7 +201,7 @@ def register(sub):
     p.add_argument("--run-id", help="fixed run id (the processes started elsewhere need it; "
                                     "default: a new one)")
     p.add_argument("--external-agents", action="store_true",
-                   help="start no robot processes: wait for them to join (python -m agent "
+                   help="start no robot processes: wait for them to join (python -m subcdm.agent "
                         "or subcdm.agent.launcher on any host, same router and run id)")
     p.add_argument("--external-world", action="store_true",
                    help="start no world or range-gate process: wait for them to join")
