@@ -5,7 +5,7 @@ Controller sections (walk, dmvd, leader, distributed) and world sections
 
 Times are in seconds, as in the paper; controllers convert them to ticks with
 ``tick_rate``. Defaults are the paper's values; ``REFERENCE_CODE`` holds the
-values of the authors' ARGoS controllers (README.md, "Configuration": what the
+values of the authors' ARGoS controllers (docs/configuration.md: what the
 ``reference-code`` profile changes).
 """
 from __future__ import annotations
@@ -100,7 +100,8 @@ class DistributedParams:
     # ~20 identical ticks); "per-observation" (this project's first reading of
     # the text): once per opinion observed, i.e. per neighbour's bout heard.
     # The text is ambiguous; the code made the paper's figures, and the
-    # verdicts over all claims favour it (README, "Model notes").
+    # verdicts over all claims favour it (docs/fidelity.md, "The default
+    # reading of alpha").
     alpha_update: str = "per-tick"
     alpha_hold_s: float = 50.0       # code: s_i rises after 500 ticks below; 0: at once
     s_max: int = 10

@@ -1,4 +1,4 @@
-"""The packages' import direction (README, "Architecture"): every import in
+"""The packages' import direction (docs/architecture.md): every import in
 the source, at module level or inside a function, read with ``ast``.
 
     core/          imports nothing of the project (stdlib, zenoh)

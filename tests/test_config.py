@@ -41,7 +41,8 @@ def test_defaults_are_the_papers_values():
     assert lp.election == "off"          # the paper's baseline: a random, fixed leader
     dp = c.controller.distributed
     assert (dp.role_mean_s, dp.p_step, dp.relay_slots) == (20.0, 0.1, 3)
-    # the authors' code's reading of alpha (README, "Model notes": the verdicts chose it)
+    # the authors' code's reading of alpha (docs/fidelity.md, "The default reading of
+    # alpha": the verdicts chose it)
     assert (dp.gamma, dp.alpha_step, dp.alpha_hold_s) == (0.01, 0.05, 50.0)
     assert dp.alpha_update == "per-tick"
     assert (c.decision.threshold, c.decision.hold_s) == (0.8, 30.0)
@@ -54,7 +55,7 @@ def test_reference_code_profile_changes_the_documented_values(tmp_path):
                 parse("--profile", "reference-code")):
         assert cfg.profile == "reference-code"
         d, lp, dp = cfg.controller.dmvd, cfg.controller.leader, cfg.controller.distributed
-        # core/params.py REFERENCE_CODE (README.md, "Configuration")
+        # core/params.py REFERENCE_CODE (docs/configuration.md)
         assert d.voter_rule == "two-neighbours" and d.quality_floor is True
         assert lp.leader_hop == 1            # the code counts the leader as hop 1
         assert lp.collect_while_disseminating is True

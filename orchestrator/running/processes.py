@@ -13,7 +13,7 @@ import time
 from subcdm.core.processes import die_with_parent, stop_all
 
 # Memory a run needs on this host (measured: benchmarks/bench_emulator.py,
-# README "Speed and memory"): each robot process ~5.5 MB PSS (forked from the
+# docs/speed.md): each robot process ~5.5 MB PSS (forked from the
 # zygote, so most pages are shared); world, gate, zygote and orchestrator
 # (with the recorder) together stay under ~300 MB.
 ROBOT_PROCESS_MB = 5.5
