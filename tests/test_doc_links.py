@@ -331,7 +331,9 @@ def test_every_markdown_link_and_anchor_resolves():
 
 def test_every_prose_pointer_to_a_section_names_one_that_exists():
     files = tracked()
-    todo = [f for f in files if f.endswith(POINTER_SOURCES) and os.path.isfile(os.path.join(ROOT, f))]
+    this = os.path.relpath(__file__, ROOT)      # its controls' pointers are broken on purpose
+    todo = [f for f in files if f.endswith(POINTER_SOURCES) and f != this
+            and os.path.isfile(os.path.join(ROOT, f))]
     cache, problems = {}, []
     for f in todo:
         problems += check_pointers(os.path.join(ROOT, f), ROOT, cache)
