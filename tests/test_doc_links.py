@@ -260,11 +260,19 @@ def check_page(path: str, root: str = ROOT, files=None, cache=None) -> list:
 
 POINTER = re.compile(r"\b((?:[\w.-]+/)*[\w.-]*README(?:\.md)?|(?:[\w.-]+/)*[\w.-]+\.md)[,:]?\s+"
                      r"(?:section\s+)?[\"“]([^\"”]{1,100})[\"”]")
+# in a page, a pointer to its own section: (below, "X"), see "X" above
+HERE = re.compile(r"\b(?:below|above)[,:]?\s+[\"“]([^\"”]{1,100})[\"”]"
+                  r"|\bsee\s+[\"“]([^\"”]{1,100})[\"”]\s+(?:below|above)\b")
 SECTION_OF = re.compile(r"(?:the\s+)?section\s+[\"“]([^\"”]{1,100})[\"”]\s+of\s+\[?([\w./-]+\.md)")
 
 
-def section_pointers(text: str):
-    """(line, page, heading) of every pointer in prose to a page's section."""
+def section_pointers(text: str, here=None):
+    """(line, page, heading) of every pointer in prose to a page's section;
+    ``here``: the page itself, for a markdown page's (below, "X")."""
+    if here is not None:
+        for m in HERE.finditer(text):
+            title = " ".join((m.group(1) or m.group(2)).split())
+            yield text.count("\n", 0, m.start()) + 1, here, title
     for pattern, page_group, title_group in ((POINTER, 1, 2), (SECTION_OF, 2, 1)):
         for m in pattern.finditer(text):
             # a title wrapped onto the next line of a comment loses the comment's mark
@@ -275,6 +283,8 @@ def section_pointers(text: str):
 def resolve_page(page: str, where: str, root: str):
     """The repository path a pointer's page names, or None: relative to the
     pointing file, then to the root; a bare README is the top one."""
+    if page == where:
+        return page                         # the page's own section
     if page in ("README", "README.md"):
         return "README.md"
     page = page if page.endswith(".md") else page + ".md"
@@ -294,7 +304,8 @@ def check_pointers(path: str, root: str = ROOT, cache=None) -> list:
     with open(path, encoding="utf-8", errors="replace") as fh:
         text = fh.read()
     problems = []
-    for line, page, title in section_pointers(text):
+    here = rel if rel.endswith(".md") else None
+    for line, page, title in section_pointers(text, here):
         dest = resolve_page(page, rel, root)
         where = f'{rel}:{line}: {page}, "{title}"'
         if dest is None:
@@ -403,6 +414,11 @@ def test_a_pointer_to_a_missing_section_fails(tmp_path):
         '# see docs/fidelity.md, "The time cap"\n'
         '# and the section "The time cap" of docs/fidelity.md; the section "Gone" of fidelity.md\n'
         '# (nowhere.md, "Anything"); wrapped (README, "Config-\n# uration")\n'))
+    page = _page(tmp_path, "docs/page.md", (
+        '# Page\n\n## Credentials and access control\n\n'
+        'mode 0600 (see "Credentials" below); the image (below, "Your own strategy in the image")\n'))
+    assert [p.split(": ", 1)[1] for p in check_pointers(page, str(tmp_path))] == [
+        'docs/page.md, "Your own strategy in the image": docs/page.md has no such section']
     problems = check_pointers(src, str(tmp_path))
     text = "\n".join(problems)
     assert len(problems) == 4, text
@@ -410,3 +426,34 @@ def test_a_pointer_to_a_missing_section_fails(tmp_path):
     assert 'core/params.py:2: README, "Model notes": README.md has no such section' in text
     assert '"Gone": docs/fidelity.md has no such section' in text
     assert 'nowhere.md, "Anything": no such page' in text
+
+
+# -- the README's two set-up commands are a contract: .ci/run runs the second ------------
+
+def setup_commands(readme: str) -> list:
+    """The one-line commands of the README's set-up section's code blocks."""
+    section = re.split(r"^## ", readme, flags=re.M)
+    setup = next((s for s in section if s.lower().startswith("set-up")), "")
+    return re.findall(r"^```bash\n(.*)\n```$", setup, flags=re.M)
+
+
+def ci_command(ci: str) -> str:
+    """The command .ci/run runs: its last line that is not a comment or shell set-up."""
+    lines = [ln.strip() for ln in ci.split("\n") if ln.strip() and not ln.startswith("#")]
+    return [ln for ln in lines if not ln.startswith(("set ", "cd "))][-1]
+
+
+def test_the_readme_test_command_is_what_ci_runs():
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
+        commands = setup_commands(fh.read())
+    with open(os.path.join(ROOT, ".ci", "run"), encoding="utf-8") as fh:
+        ci = ci_command(fh.read())
+    assert len(commands) == 2, commands
+    main_job, tests = commands
+    assert tests == ci
+    assert main_job.startswith("python3 -m venv .venv && .venv/bin/pip install -e . && "
+                               ".venv/bin/subcdm run ")
+    # negative control: a README whose test command drifted from .ci/run's
+    drifted = "## Set-up: two commands\n\n```bash\n" + main_job + "\n```\n\n```bash\n" + \
+        tests.replace("-m pytest", "-m pytest -x") + "\n```\n"
+    assert setup_commands(drifted)[1] != ci
