@@ -6,7 +6,7 @@ pyproject.toml) or given directly as ``module:Class``. The config check, the
 in-process engine, every robot, world and gate process and the CLI all go
 through ``resolve``, so a name means the same class everywhere.
 
-The contract of a strategy class (README, "Write your own strategy"):
+The contract of a strategy class (docs/api.md, "Strategy plugins"):
   - ``Cls(setup)``: built from a ``subcdm.core.messages.RobotSetup`` (robot id,
     initial opinion, the robot's own seeded ``rng``, the run's controller
     parameters, its own parameters, the initial leader, the swarm size);
