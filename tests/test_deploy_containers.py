@@ -187,7 +187,7 @@ def reachable(container, host, port) -> bool:
 
 def result_of(results_dir, cfg) -> dict:
     from subcdm.orchestrator.observing.results import run_name
-    path = os.path.join(results_dir, f"{run_name(cfg)}.json")
+    path = os.path.join(results_dir, f"{run_name(cfg, 'emulator')}.json")
     assert os.path.exists(path), f"no result {path}: {os.listdir(results_dir)}"
     with open(path) as fh:
         return json.load(fh)
@@ -303,7 +303,7 @@ def test_compose_run_in_containers(images, tmp_path):
         # inside a robot container: the robots run as uid 10001, and read their
         # credential from a private 0600 copy that the entrypoint made as root
         inside = json.loads(podman("exec", a.container("agent"), "python3", "-c", PROCS))
-        robots_inside = [p for p in inside["procs"] if "agent" in p["argv"][2:3]]
+        robots_inside = [p for p in inside["procs"] if p["argv"][2:3] == ["subcdm.agent"]]
         assert len(robots_inside) == PER_CONTAINER, inside
         assert {p["uid"] for p in inside["procs"] if p["argv"][1:2] == ["-m"]} == {10001}, inside
         assert inside["credentials"] and all(
