@@ -29,6 +29,7 @@ INLINE = re.compile(r"!?\[((?:[^\[\]]|\[[^\[\]]*\])*)\]\(\s*(<[^>\n]*>|[^\s()]*(
 REF_DEF = re.compile(r"^ {0,3}\[([^\]]+)\]:\s*(<[^>]*>|\S+)", re.M)
 REF_USE = re.compile(r"(?<![\]\\\w])\[((?:[^\[\]]|\[[^\[\]]*\])+)\]\[([^\]]*)\]")
 AUTOLINK = re.compile(r"<((?:https?|mailto):[^>\s]*)>")
+BARE_URL = re.compile(r"(?<![<(\w+/])https?://[^\s<>)\]|`]+")      # GitHub autolinks these
 HTML_ANCHOR = re.compile(r"<a\s[^>]*\b(?:name|id)=[\"']([^\"']+)[\"']", re.I)
 HTML_LINK = re.compile(r"<(?:a|img)\s[^>]*\b(?:href|src)=[\"']([^\"']+)[\"']", re.I)
 LINE_ANCHOR = re.compile(r"L(\d+)(?:C\d+)?(?:-L(\d+)(?:C\d+)?)?")
@@ -162,6 +163,10 @@ def links(text: str) -> list:
         found.append((line_of(m.start()), defs.get(label, f"[undefined reference: {label}]")))
     for m in AUTOLINK.finditer(prose):
         found.append((line_of(m.start()), m.group(1)))
+    bare = INLINE.sub(lambda m: re.sub(r"[^\n]", " ", m.group(0)), AUTOLINK.sub(
+        lambda m: re.sub(r"[^\n]", " ", m.group(0)), prose))
+    for m in BARE_URL.finditer(bare):
+        found.append((line_of(m.start()), m.group(0).rstrip(".,:;!?'\"")))
     for m in HTML_LINK.finditer(prose):
         found.append((line_of(m.start()), m.group(1)))
     for m in REF_DEF.finditer(prose):
@@ -377,11 +382,13 @@ def test_a_broken_file_link_and_a_broken_anchor_fail(tmp_path):
         "[gone](docs/missing.md) [bad anchor](docs/other.md#no-such-section)\n"
         "[wrapped\ntext](#nowhere) [code gone](core/nothing.py) [line](core/params.py#L9)\n"
         "[out](../elsewhere.md) [web](https://rerun.io) [bad web](https://no-dot/)\n"
+        "bare https://rerun.io/docs, and bare https://bad_host/x.\n"
         "`[in code](docs/missing-too.md)`\n"
         "```\n[fenced](docs/missing-three.md)\n```\n"))
     problems = check_page(page, str(tmp_path))
     text = "\n".join(problems)
-    assert len(problems) == 7, text
+    assert len(problems) == 8, text
+    assert "README.md:8: https://bad_host/x: malformed host 'bad_host'" in text
     assert "README.md:4: docs/missing.md: no such file" in text
     assert "README.md:4: docs/other.md#no-such-section: no heading #no-such-section" in text
     assert "README.md:5: #nowhere: no heading #nowhere in README.md" in text
