@@ -37,6 +37,9 @@ HOST = re.compile(r"^(?:[A-Za-z0-9](?:[A-Za-z0-9-]*[A-Za-z0-9])?\.)+[A-Za-z]{2,}
                   r"|^localhost$|^\d{1,3}(?:\.\d{1,3}){3}$")
 
 
+SKIP_DIRS = {"__pycache__", "build", "dist", "results", "node_modules", "venv"}
+
+
 def tracked(root: str = ROOT) -> list:
     """The repository's tracked files (relative paths), or every file under
     root when it is not a git work tree (a temporary directory in a test)."""
@@ -48,8 +51,13 @@ def tracked(root: str = ROOT) -> list:
             return files
     except (OSError, subprocess.CalledProcessError):
         pass
-    return [os.path.relpath(os.path.join(d, f), root)
-            for d, _, fs in os.walk(root) for f in fs]
+    out = []
+    for d, dirs, fs in os.walk(root):
+        # not the repository's own: a venv, caches, build output, results
+        dirs[:] = [x for x in dirs if not x.startswith(".") and x not in SKIP_DIRS
+                   and not x.endswith(".egg-info")]
+        out += [os.path.relpath(os.path.join(d, f), root) for f in fs]
+    return out
 
 
 def markdown_of(path: str) -> str:
@@ -365,6 +373,15 @@ def test_the_repository_pages_have_links_to_check():
 
 
 # -- negative controls, through the same functions ------------------------------------
+
+def test_outside_git_the_pages_are_the_repositorys_own(tmp_path):
+    """Without git (an unpacked sdist), the files are found by walking the
+    tree, and a venv's or a cache's pages are not the repository's."""
+    _page(tmp_path, "docs/a.md", "# A\n")
+    _page(tmp_path, ".venv/lib/site-packages/x/README.md", "[broken](nowhere.md)\n")
+    _page(tmp_path, "subcdm.egg-info/README.md", "[broken](nowhere.md)\n")
+    assert pages(tracked(str(tmp_path))) == ["docs/a.md"]
+
 
 def _page(tmp_path, name, text):
     p = tmp_path / name
