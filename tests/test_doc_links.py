@@ -342,7 +342,8 @@ def pages(files) -> list:
 
 
 def test_every_markdown_link_and_anchor_resolves():
-    files = set(tracked())
+    # tracked and present (a file deleted in the work tree is no link target)
+    files = {f for f in tracked() if os.path.exists(os.path.join(ROOT, f))}
     todo = pages(files)
     assert "README.md" in todo and "deploy/README.md" in todo
     assert any(f.startswith("docs/sweep/") for f in todo)
