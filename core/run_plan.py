@@ -11,6 +11,9 @@ orchestrator's ``config`` message, whose payload ``to_message`` writes) give:
     (core/faults.py); ``crashes`` and ``respawn_at`` (the orchestrator's side);
   - ``radio_seed``: the range gate's random stream (world/rangegate.py
     RangeGate.of_plan builds the gate);
+  - ``floor``: the floor's recipe (``FloorPlan``: size, tile, black share and
+    the seed of its tile shuffle); the world builds its tiles from it and the
+    Rerun view draws the same tiles from it (world/floor.py Floor.of_plan);
   - ``stall_s``: how long a process waits for a tick before it takes the
     run as stalled; ``robot_lease_ms``: the Zenoh lease of the robots (and of
     the router), long enough for the longest scheduled freeze.
@@ -19,6 +22,8 @@ the root seed alone).
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from subcdm.core.config import from_dict, to_dict
 from subcdm.core.faults import fault_schedule, longest_down_s
 from subcdm.core.initial import initial_leader, initial_opinions
@@ -26,6 +31,22 @@ from subcdm.core.seeding import derive_seed
 
 # the Zenoh lease grows with the swarm: at least this many ms per robot (robot_lease_ms)
 SCALE_LEASE_MS_PER_ROBOT = 10
+
+
+class FloorPlan(NamedTuple):
+    """What the floor's tiles are made from: ``Floor.of_plan`` (world/floor.py)
+    lays them out. Derived here alone, so the world and the Rerun view cannot
+    draw two floors."""
+    size: float        # m, the arena's side
+    tile: float        # m, a tile's side
+    black: float       # share of black tiles
+    seed: int          # the tile shuffle's seed: the "tiles" stream of the root seed
+
+
+def floor_plan(arena, black: float, root_seed: int) -> FloorPlan:
+    """The floor of an arena (``ArenaParams``) with this black share, drawn from
+    ``root_seed`` (the run's seed; a test may give another)."""
+    return FloorPlan(arena.size, arena.tile, black, derive_seed(root_seed, "tiles"))
 
 
 def leader_of(cfg):
@@ -67,6 +88,7 @@ class RunPlan:
         for rid, _, back, life in respawns_of(self.crashes):
             self.respawn_at.setdefault(back, []).append((rid, life))
         self.radio_seed = derive_seed(cfg.seed, "radio")
+        self.floor = floor_plan(cfg.arena, cfg.black, cfg.seed)
         self.stall_s = stall_s(cfg)
 
     @classmethod

@@ -7,7 +7,8 @@ the source, at module level or inside a function, read with ``ast``.
     orchestrator/  anything: the experimenter (engines, observers, CLI)
 
 and the controllers import no zenoh, pymunk, rerun or numpy. A run is built in
-one place (core/run_plan.py: opinions, leader, fault schedule, radio stream),
+one place (core/run_plan.py: opinions, leader, fault schedule, radio stream,
+the floor's tiles),
 the processes share their node code through core/ (not each other's files),
 and a handler reads a message through core/protocol.receive.
 """
@@ -121,21 +122,65 @@ def all_modules():
 
 
 # what a run is made of, drawn from the seed: built by core/run_plan.py alone
-PLAN_PARTS = {"fault_schedule", "initial_opinions", "initial_leader"}
+PLAN_PARTS = {"fixed": {"fault_schedule", "initial_opinions", "initial_leader"},
+              # streams of the root seed the plan derives (derive_seed(seed, NAME))
+              "streams": {"radio", "tiles"}}
+# the floor's tiles are laid out from the plan's FloorPlan (world/floor.py Floor.of_plan)
+FLOOR_MAKERS = {os.path.join("world", "floor.py")}
+
+
+def plan_violations(root: str = None) -> list:
+    """Calls outside core/run_plan.py that derive what the run plan derives:
+    its parts, a derive_seed of one of its streams, or a Floor laid out by
+    hand (not Floor.of_plan) outside world/floor.py."""
+    root = root or ROOT
+    bad = []
+    for package in PACKAGES:
+        for dirpath, _, files in os.walk(os.path.join(root, package)):
+            for f in sorted(files):
+                if not f.endswith(".py"):
+                    continue
+                path = os.path.join(dirpath, f)
+                rel = os.path.relpath(path, root)
+                if rel == os.path.join("core", "run_plan.py"):
+                    continue
+                for line, name, node in calls_in(path):
+                    stream = name == "derive_seed" and any(
+                        isinstance(a, ast.Constant) and a.value in PLAN_PARTS["streams"]
+                        for a in node.args)
+                    floor = (name == "Floor" and isinstance(node.func, (ast.Name, ast.Attribute))
+                             and rel not in FLOOR_MAKERS)
+                    if name in PLAN_PARTS["fixed"] or stream or floor:
+                        bad.append(f"{rel}:{line} calls {name} (the run plan's: core/run_plan.py)")
+    return bad
 
 
 def test_a_run_is_planned_in_one_place():
-    bad = []
-    for path in all_modules():
-        rel = os.path.relpath(path, ROOT)
-        if rel == os.path.join("core", "run_plan.py"):
-            continue
-        for line, name, node in calls_in(path):
-            radio = name == "derive_seed" and any(
-                isinstance(a, ast.Constant) and a.value == "radio" for a in node.args)
-            if name in PLAN_PARTS or radio:
-                bad.append(f"{rel}:{line} calls {name} (the run plan's: core/run_plan.py)")
+    bad = plan_violations()
     assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("source,called", [
+    ("from subcdm.core.seeding import derive_seed\n"
+     "def floor_seed(cfg):\n    return derive_seed(cfg.seed, 'tiles')\n", "derive_seed"),
+    ("from subcdm.core.seeding import derive_seed\nSEED = derive_seed(7, 'radio')\n",
+     "derive_seed"),
+    ("import numpy as np\nfrom subcdm.world.floor import Floor\n"
+     "def f(cfg, seed):\n    return Floor(8.0, 0.2, 0.44, np.random.default_rng(seed))\n",
+     "Floor"),
+    ("from subcdm.core.initial import initial_opinions\nOPS = initial_opinions(7, 10)\n",
+     "initial_opinions"),
+])
+def test_the_plan_check_sees_a_second_derivation(tmp_path, source, called):
+    """Its negative control: a module that derives the floor's seed, the radio's,
+    lays out a floor or draws the opinions itself is named, line and call."""
+    (tmp_path / "orchestrator").mkdir()
+    (tmp_path / "orchestrator" / "x.py").write_text(source)
+    (tmp_path / "core").mkdir()
+    (tmp_path / "core" / "run_plan.py").write_text(source)     # the plan may
+    bad = plan_violations(str(tmp_path))
+    assert len(bad) == 1 and bad[0].startswith(os.path.join("orchestrator", "x.py") + ":")
+    assert f"calls {called}" in bad[0], bad
 
 
 def test_the_processes_share_node_code_through_core():

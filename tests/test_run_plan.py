@@ -30,6 +30,7 @@ def test_a_process_rebuilds_the_orchestrators_plan():
         assert theirs.down == plan.down, scenario
         assert theirs.crashes == plan.crashes and theirs.return_ticks == plan.return_ticks
         assert theirs.radio_seed == plan.radio_seed and theirs.stall_s == plan.stall_s
+        assert theirs.floor == plan.floor
         assert theirs.robot_lease_ms == plan.robot_lease_ms
 
 
@@ -42,6 +43,25 @@ def test_the_plan_is_the_seeds():
     assert RunPlan.of(cfg).opinions == plan.opinions
     assert leader_of(cfg_for("distributed")) is None
     assert leader_of(cfg_for("leader", leader={"election": "start"})) is None
+
+
+def test_the_floor_is_the_plans_in_the_world_and_the_view():
+    """The world's tiles and the Rerun view's are laid out from the plan's
+    FloorPlan: one seed ("tiles"), one shuffle; another seed, another floor."""
+    import numpy as np
+    from subcdm.core.seeding import derive_seed
+    from subcdm.orchestrator.observing.rerun_draw import floor_of
+    from subcdm.world.floor import Floor
+    from subcdm.world.world import World
+    cfg = cfg_for("leader", robots=20, black=0.34)
+    plan = RunPlan.of(cfg)
+    assert plan.floor == (cfg.arena.size, cfg.arena.tile, 0.34, derive_seed(cfg.seed, "tiles"))
+    tiles = Floor.of_plan(plan.floor).black
+    assert np.array_equal(World.of_run(cfg).floor.black, tiles)
+    assert np.array_equal(floor_of(cfg).black, tiles)
+    assert tiles.sum() == round(0.34 * tiles.size)
+    other = RunPlan.of(cfg_for("leader", robots=20, black=0.34, seed=cfg.seed + 1))
+    assert not np.array_equal(Floor.of_plan(other.floor).black, tiles)
 
 
 def test_respawns_are_counted_once_per_robot():

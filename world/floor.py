@@ -25,6 +25,12 @@ class Floor:
         self._white_flat = (~flat).astype(np.float64)
         self._white_bits = (~flat).astype(np.intp)
 
+    @classmethod
+    def of_plan(cls, plan) -> "Floor":
+        """The floor of a run (``subcdm.core.run_plan.FloorPlan``: the one
+        place its seed is derived)."""
+        return cls(plan.size, plan.tile, plan.black, np.random.default_rng(plan.seed))
+
     @property
     def black_fraction(self) -> float:
         return float(self.black.mean())

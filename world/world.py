@@ -14,6 +14,7 @@ import numpy as np
 from subcdm.core.geometry import PLACEMENT_GAP, placement_capacity  # noqa: F401  (re-exported)
 from subcdm.core.messages import NOTHING_NEAR, Sense
 from subcdm.core.params import ArenaParams, BodyParams, NoiseParams
+from subcdm.core.run_plan import floor_plan
 from subcdm.core.seeding import derive_seed
 from subcdm.world import sensors
 from subcdm.world.floor import Floor
@@ -66,7 +67,7 @@ class World:
         self.arena, self.body = arena, body
         self.dt = 1.0 / tick_rate
         a = arena
-        self.floor = Floor(a.size, a.tile, black, _rng(root_seed, "tiles"))
+        self.floor = Floor.of_plan(floor_plan(a, black, root_seed))
         self.radius = body.diameter / 2
         self.physics = Physics(a.size, self.radius, body.mass, body.wheel_base,
                                body.max_wheel_speed)

@@ -59,7 +59,7 @@ import numpy as np
 
 from subcdm.core.params import (DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_NAMES,
                           ROLE_RELAY)
-from subcdm.core.seeding import derive_seed
+from subcdm.core.run_plan import floor_plan
 from subcdm.world.floor import Floor
 
 APP_ID = "subcdm"
@@ -90,10 +90,8 @@ def recording_id(cfg, engine: str) -> str:
 
 
 def floor_of(cfg) -> Floor:
-    """The run's floor, derived from the config as the world derives it
-    (``subcdm.world.world.World``: the "tiles" stream of the root seed)."""
-    a = cfg.arena
-    return Floor(a.size, a.tile, cfg.black, np.random.default_rng(derive_seed(cfg.seed, "tiles")))
+    """The run's floor: the run plan's (core/run_plan.floor_plan), as the world's."""
+    return Floor.of_plan(floor_plan(cfg.arena, cfg.black, cfg.seed))
 
 
 ROLE_DOT_LUT = np.array([ROLE_DOT[k] for k in range(len(ROLE_NAMES))], dtype=np.float32)
