@@ -1,6 +1,7 @@
 """Run configuration: frozen dataclasses, loaded from TOML, overridden by flags.
 
-An unknown key or a bad value is a ``ConfigError`` naming the key and the file.
+An unknown key or a bad value is a ``ConfigError`` naming the key and the file;
+what a key may be is declared on its dataclass field (core/constraints.py).
 Profiles: ``paper`` (default) and ``reference-code`` (values of the authors'
 ARGoS code); a profile sets defaults, the file and the flags override them.
 """
@@ -13,6 +14,9 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 from subcdm.core import strategies
+from subcdm.core.constraints import (constraint_of, count, integer, non_negative, one_of,
+                                     positive, probability, robot_id, sections, signed,
+                                     strategy_name, undeclared)
 from subcdm.core.geometry import placement_capacity
 from subcdm.core.params import (REFERENCE_CODE, STRATEGIES, ArenaParams, BodyParams, CommParams,
                          ControllerParams, DistributedParams, DmvdParams, NoiseParams,
@@ -27,67 +31,73 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class DecisionParams:
-    threshold: float = 0.8       # share of robots holding one opinion
-    hold_s: float = 30.0         # ... for at least this long
+    threshold: float = probability(0.8)  # share of robots holding one opinion
+    hold_s: float = non_negative(30.0)  # ... for at least this long
     # smallest S_DM the subset detector judges: as many robots as the leader's
     # own evaluation needs opinions (n_op), so the leader and its first few
     # members, still on their random initial opinions, cannot "decide" at 30 s
-    min_subset: int = 10
-    steady_window_s: float = 30.0  # DM robots at steady state: median over the run's last window
+    min_subset: int = integer(10)
+    # DM robots at steady state: median over the run's last window
+    steady_window_s: float = non_negative(30.0)
     # when the run ends, so that its last window is a steady state:
     # "leader-final": a leader-based run (adaptive s) goes on after the primary
     # detector fires until its leader's own evaluation is final (k consistent
     # decisions: s no longer changes) and one steady window after that, or
     # max_time; "decision": every run ends when the primary detector fires
     # (the leader's evaluation may still be raising s then)
-    steady: str = "leader-final"
+    steady: str = one_of("leader-final", ("leader-final", "decision"))
     # no run ends before this (a fixed coverage window for Moran's I)
-    min_time_s: float = 0.0
+    min_time_s: float = non_negative(0.0)
 
 
 @dataclass(frozen=True)
 class EmulatorParams:
-    clock: str = "lockstep"      # or "realtime"
-    speed: float = 1.0           # realtime: multiple of 10 ticks/s
-    deadline_s: float = 5.0      # lockstep: longest wait for one tick's messages
-    start_timeout_s: float = 60.0
-    lease_ms: int = 1000         # Zenoh link lease: a frozen peer is seen gone after ~this
+    clock: str = one_of("lockstep", ("lockstep", "realtime"))
+    speed: float = positive(1.0)  # realtime: multiple of 10 ticks/s
+    deadline_s: float = positive(5.0)  # lockstep: longest wait for one tick's messages
+    start_timeout_s: float = positive(60.0)
+    # Zenoh link lease: a frozen peer is seen gone after ~this. Links expire
+    # after the lease: measured with 20 robots at load ~20, 250 ms crawled (440
+    # late robot-ticks in 118 ticks), 100 ms lost the world within 3 s, 1 ms
+    # never started; 500 ms ran clean with 20 and 100 robots.
+    lease_ms: int = integer(1000, low=500)
     # where the run's Zenoh router lives when none is given (--connect):
     # "gate" (the range-gate process hosts it: one hop for every robot message;
     # measured faster, benchmarks/bench_emulator.py --router both) or
     # "orchestrator" (embedded there)
-    router: str = "gate"
+    router: str = one_of("gate", ("orchestrator", "gate"))
 
 
 @dataclass(frozen=True)
 class FaultParams:
     """Disturbances injected by the orchestrator (a schedule drawn from the seed)."""
-    malfunction_prob: float = 0.0    # each robot malfunctions once with this probability
-    malfunction_min_s: float = 5.0   # ... for U(min, max) seconds
-    malfunction_max_s: float = 20.0
-    malfunction_window_s: float = 300.0  # ... starting at U(0, window) s
+    # each robot malfunctions once with this probability
+    malfunction_prob: float = probability(0.0)
+    malfunction_min_s: float = non_negative(5.0)  # ... for U(min, max) seconds
+    malfunction_max_s: float = non_negative(20.0)
+    malfunction_window_s: float = non_negative(300.0)  # ... starting at U(0, window) s
     # Intermittent malfunctions (on when the down mean is > 0): every robot,
     # the leader included, alternates up for Exp(up mean) and down for
     # Exp(down mean) over the whole run, from the stationary state, so a
     # share down / (up + down) of robot-time is down.
-    malfunction_up_mean_s: float = 0.0
-    malfunction_down_mean_s: float = 0.0
-    crash_robots: int = 0            # robots killed (SIGKILL in the emulator) at crash_at_s
-    crash_at_s: float = 60.0
-    respawn_after_s: float = -1.0    # >= 0: a crashed robot restarts with a fresh controller
-    leader_down_at_s: float = -1.0   # >= 0: the leader malfunctions at this time ...
-    leader_down_s: float = 60.0      # ... for this long
+    malfunction_up_mean_s: float = non_negative(0.0)
+    malfunction_down_mean_s: float = non_negative(0.0)
+    crash_robots: int = count(0)     # robots killed (SIGKILL in the emulator) at crash_at_s
+    crash_at_s: float = non_negative(60.0)
+    respawn_after_s: float = signed(-1.0)  # >= 0: a crashed robot restarts with a fresh controller
+    leader_down_at_s: float = signed(-1.0)  # >= 0: the leader malfunctions at this time ...
+    leader_down_s: float = non_negative(60.0)  # ... for this long
 
 
 @dataclass(frozen=True)
 class Config:
-    profile: str = "paper"
-    strategy: str = "distributed"
-    robots: int = 100
-    seed: int = 7
-    black: float = 0.44
-    max_time: float = 1500.0     # simulated seconds
-    leader_id: Optional[int] = None   # leader-based: None = drawn from the seed
+    profile: str = one_of("paper", PROFILES)
+    strategy: str = strategy_name("distributed")
+    robots: int = integer(100)
+    seed: int = count(7)
+    black: float = probability(0.44)
+    max_time: float = positive(1500.0)  # simulated seconds
+    leader_id: Optional[int] = robot_id(None)  # leader-based: None = drawn from the seed
     controller: ControllerParams = field(default_factory=ControllerParams)
     arena: ArenaParams = field(default_factory=ArenaParams)
     body: BodyParams = field(default_factory=BodyParams)
@@ -98,7 +108,7 @@ class Config:
     faults: FaultParams = field(default_factory=FaultParams)
     # strategy name -> the keys of its [strategy.<name>] section (a plugin's
     # Params, core/strategies.py); empty for the built-in strategies
-    strategy_params: dict = field(default_factory=dict, hash=False)
+    strategy_params: dict = sections()
 
     @property
     def tick_rate(self) -> int:
@@ -125,82 +135,60 @@ SECTIONS = {
 }
 TOP_LEVEL = ("profile", "strategy", "robots", "seed", "black", "max_time", "leader_id",
              "tick_rate")
-CHOICES = {
-    "profile": PROFILES,
-    "dmvd.voter_rule": ("random-neighbour", "two-neighbours"),
-    "dmvd.method": ("dmvd", "dmmd"),
-    "emulator.clock": ("lockstep", "realtime"),
-    "emulator.router": ("orchestrator", "gate"),
-    "leader.election": ("off", "fixed", "start"),
-    "distributed.alpha_update": ("per-observation", "per-tick"),
-    "decision.steady": ("leader-final", "decision"),
-}
-PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold", "leader.r_op",
-                 "faults.malfunction_prob",
-                 "distributed.p_step", "distributed.gamma", "distributed.alpha_step"}
-NON_NEGATIVE_INT = {"leader.leader_hop", "faults.crash_robots", "leader.fixed_s",
-                    "distributed.fixed_s"}
 # keys that changed section: a file with the old name gets told the new one
 MOVED = {"walk.wheel_base": "body.wheel_base"}
-SIGNED = {"faults.respawn_after_s", "faults.leader_down_at_s"}   # negative = off
-# > 0: a size, a mass or a divisor (0 crashed pymunk, the floor or the clock)
-POSITIVE = {"max_time", "arena.size", "arena.tile", "body.diameter", "body.mass",
-            "body.wheel_base", "emulator.speed", "emulator.deadline_s",
-            "emulator.start_timeout_s"}
-# Zenoh links expire after the lease: measured with 20 robots at load ~20,
-# 250 ms crawled (440 late robot-ticks in 118 ticks), 100 ms lost the world
-# within 3 s, 1 ms never started; 500 ms ran clean with 20 and 100 robots.
-INT_MIN = {"emulator.lease_ms": 500}
-S_LIMIT = 32767          # the trace stores s as int16 (orchestrator/observing/trace.py)
 MAX_TILES = 10_000_000   # the floor holds 9 bytes a tile (and the recorder an image of it)
 
 
-def _check_value(name: str, value, default, source: str):
-    where = f"{name!r} in {source}"
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected true or false, got {value!r}")
-    elif isinstance(default, int) and name != "leader_id":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        low = INT_MIN.get(name, 0 if name in NON_NEGATIVE_INT or name == "seed" else 1)
-        if value < low:
-            raise ConfigError(f"{where}: must be >= {low}, got {value}")
-        if name.endswith("s_max") and value > S_LIMIT:
-            raise ConfigError(f"{where}: must be <= {S_LIMIT}, got {value}")
-    elif isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"{where}: must be a finite number, got {value}")
-        if value < 0 and name not in SIGNED:
-            raise ConfigError(f"{where}: must be a non-negative number, got {value}")
-        if value == 0 and name in POSITIVE:
-            raise ConfigError(f"{where}: must be greater than 0, got {value}")
-        if name in PROBABILITIES and value > 1.0:
-            raise ConfigError(f"{where}: must be in [0, 1], got {value}")
-    elif isinstance(default, str):
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
-    if name == "strategy":
+def _constraints() -> dict:
+    """Dotted key -> the Constraint its field declares (core/constraints.py).
+    A section with a field that declares none is refused here, at import: the
+    config could not check that key."""
+    out = {f.name: constraint_of(f) for f in dataclasses.fields(Config)
+           if f.name in TOP_LEVEL}
+    out["tick_rate"] = constraint_of(
+        next(f for f in dataclasses.fields(ControllerParams) if f.name == "tick_rate"))
+    for section, (_, cls) in SECTIONS.items():
+        missing = undeclared(cls)
+        if missing:
+            raise TypeError(f"{cls.__name__} ([{section}]): field(s) {', '.join(missing)} "
+                            f"declare no constraint (core/constraints.py)")
+        out.update({f"{section}.{f.name}": constraint_of(f) for f in dataclasses.fields(cls)})
+    missing = [k for k in TOP_LEVEL if out.get(k) is None]
+    if missing:
+        raise TypeError(f"Config: {', '.join(missing)} declare no constraint")
+    return out
+
+
+CONSTRAINTS = _constraints()
+
+
+def _check_value(name: str, value, source: str):
+    """A key's value checked against the constraint its field declares."""
+    constraint = CONSTRAINTS[name]
+    try:
+        value = constraint.check(value)
+    except ValueError as exc:
+        raise ConfigError(f"{name!r} in {source}: {exc}") from None
+    if constraint.kind == "strategy":
         try:
             strategies.resolve(value)
         except strategies.StrategyError as exc:
-            raise ConfigError(f"{where}: {exc}") from None
-    if name in CHOICES and value not in CHOICES[name]:
-        raise ConfigError(f"{where}: {value!r} is not one of {', '.join(CHOICES[name])}")
-    if name == "leader_id" and value is not None and (
-            isinstance(value, bool) or not isinstance(value, int) or value < 0):
-        raise ConfigError(f"{where}: expected a robot id (integer >= 0), got {value!r}")
+            raise ConfigError(f"{name!r} in {source}: {exc}") from None
     return value
 
 
-def _plugin_value(name: str, value, default, source: str):
-    """A plugin parameter: the type of its default (an int is a number where
-    the default is a float; a default of None takes anything); ranges are the
-    plugin's own (its Params' __post_init__)."""
+def _plugin_value(name: str, value, default, source: str, constraint=None):
+    """A plugin parameter: checked against the constraint its field declares
+    (core/constraints.py), if it declares one; else the type of its default
+    (an int is a number where the default is a float; a default of None takes
+    anything), ranges being the plugin's own (its Params' __post_init__)."""
     where = f"{name!r} in {source}"
+    if constraint is not None:
+        try:
+            return constraint.check(value)
+        except ValueError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
     if default is None:
         return value
     if isinstance(default, bool) or isinstance(value, bool):
@@ -234,13 +222,14 @@ def _strategy_section(name: str, values, current: dict, source: str) -> dict:
                                  if name in SECTIONS else ""))
         return {}
     defaults = params()
-    known = {f.name for f in dataclasses.fields(params)}
+    known = {f.name: f for f in dataclasses.fields(params)}
     out = dict(current)
     for k, v in values.items():
         if k not in known:
             raise ConfigError(f"unknown key 'strategy.{name}.{k}' in {source}; "
                               f"known keys of {where}: {', '.join(sorted(known))}")
-        out[k] = _plugin_value(f"strategy.{name}.{k}", v, getattr(defaults, k), source)
+        out[k] = _plugin_value(f"strategy.{name}.{k}", v, getattr(defaults, k), source,
+                               constraint_of(known[k]))
     try:
         params(**out)    # a Params with its own checks (__post_init__) has its say
     except (TypeError, ValueError) as exc:
@@ -262,7 +251,7 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
     (``check``)."""
     data = dict(data)
     profile = data.get("profile", base.profile if base else "paper")
-    _check_value("profile", profile, "paper", source)
+    _check_value("profile", profile, source)
     cfg = base or Config()
     if base is None and profile == "reference-code":
         for section, values in REFERENCE_CODE.items():
@@ -285,7 +274,7 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
                         raise ConfigError(f"key '{key}.{k}' in {source} is now '{moved}'")
                     raise ConfigError(f"unknown key '{key}.{k}' in {source}; "
                                       f"known keys of [{key}]: {', '.join(sorted(known))}")
-                changes[k] = _check_value(f"{key}.{k}", v, getattr(current, k), source)
+                changes[k] = _check_value(f"{key}.{k}", v, source)
             cfg = _apply(cfg, path, changes)
         elif key == "strategy" and isinstance(value, dict):
             # [strategy] name = "..." and [strategy.<name>] sections (TOML
@@ -293,7 +282,7 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
             sections = dict(cfg.strategy_params)
             for name, v in value.items():
                 if name == "name":
-                    top["strategy"] = _check_value("strategy", v, "", source)
+                    top["strategy"] = _check_value("strategy", v, source)
                 elif isinstance(v, dict):
                     sections[name] = _strategy_section(name, v, sections.get(name, {}), source)
                 elif "." in name:     # a sweep's dotted key: strategy.<name>.<key>
@@ -311,12 +300,10 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
                 sections[name] = _strategy_section(name, v, sections.get(name, {}), source)
             cfg = dataclasses.replace(cfg, strategy_params=sections)
         elif key in TOP_LEVEL:
-            default = getattr(Config(), key) if key != "tick_rate" else 10
             if key == "tick_rate":
-                cfg = _apply(cfg, ("controller",),
-                             {"tick_rate": _check_value(key, value, default, source)})
+                cfg = _apply(cfg, ("controller",), {"tick_rate": _check_value(key, value, source)})
             else:
-                top[key] = _check_value(key, value, default, source)
+                top[key] = _check_value(key, value, source)
         else:
             raise ConfigError(f"unknown key {key!r} in {source}; known: "
                               f"{', '.join(TOP_LEVEL + tuple(SECTIONS))}")

@@ -45,6 +45,8 @@ import math
 
 import orjson   # JSON in C: 4x faster to parse, 15x to write than the stdlib's (measured)
 
+from subcdm.core.params import S_MAX  # noqa: F401  (the wire's bound on s; protocol.S_MAX)
+
 VERSION = 1
 PREFIX = "subcdm"
 KINDS = ("orchestrator", "world", "gate", "agent", "recorder")
@@ -235,7 +237,6 @@ def decode(data, mtype: str, run: str) -> dict:
 # at observed ticks <= t is delivered; the gate waits for it before a return tick
 CTL_OPS = ("start", "stop", "faults")
 ROLES = range(5)      # subcdm.core.params.ROLE_IDLE .. ROLE_DOWN
-S_MAX = 32767         # the trace stores s as int16
 
 
 def _number(x) -> bool:
