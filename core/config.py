@@ -11,7 +11,7 @@ import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Optional, Sequence
 
 from subcdm.core import strategies
 from subcdm.core.constraints import (constraint_of, count, integer, non_negative, one_of,
@@ -252,10 +252,7 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
     data = dict(data)
     profile = data.get("profile", base.profile if base else "paper")
     _check_value("profile", profile, source)
-    cfg = base or Config()
-    if base is None and profile == "reference-code":
-        for section, values in REFERENCE_CODE.items():
-            cfg = _apply(cfg, SECTIONS[section][0], values)
+    cfg = base or defaults(profile)
     top = {}
     for key, value in data.items():
         if key in SECTIONS:
@@ -370,19 +367,95 @@ def read_toml(path: str, what: str = "config file") -> dict:
                           f"{exc.object[exc.start]:#04x} at offset {exc.start}") from None
 
 
-def load(path: Optional[str] = None, overrides: Optional[dict] = None,
-         partial: bool = False) -> Config:
-    """Profile defaults, then the TOML file, then flag overrides."""
-    cfg = None
-    if path:
-        data = read_toml(path)
-        if overrides and "profile" in overrides:
-            data["profile"] = overrides["profile"]
-        cfg = build(data, path, partial=partial or bool(overrides))
-    if overrides:
-        cfg = (build(overrides, "command line", base=cfg, partial=partial) if cfg
-               else build(overrides, partial=partial))
-    return cfg or Config()
+def defaults(profile: str = "paper") -> Config:
+    """The profile's defaults: the paper's values, or those of the authors'
+    code (core/params.py REFERENCE_CODE)."""
+    cfg = Config(profile=profile)
+    if profile == "reference-code":
+        for section, values in REFERENCE_CODE.items():
+            cfg = _apply(cfg, SECTIONS[section][0], values)
+    return cfg
+
+
+def nested(settings: dict) -> dict:
+    """Settings in the TOML layout: a dotted key (``comm.drop``, a sweep's
+    ``strategy.<name>.<key>``) goes into its section, a dict holds a section's
+    keys, and ``strategy`` beside a ``[strategy.<name>]`` section becomes
+    ``[strategy] name = ...`` (TOML cannot hold both)."""
+    out: dict = {}
+
+    def section(name: str) -> dict:
+        held = out.get(name)
+        if held is not None and not isinstance(held, dict):
+            out[name] = held = {"name": held}
+        return out.setdefault(name, {})
+
+    for key, value in settings.items():
+        if "." in key:
+            head, rest = key.split(".", 1)
+            section(head)[rest] = value
+        elif isinstance(value, dict):
+            section(key).update(value)
+        elif isinstance(out.get(key), dict):
+            out[key]["name"] = value
+        else:
+            out[key] = value
+    return out
+
+
+def layered(file: Optional[str] = None, scenario: Optional[str] = None,
+            settings: Sequence = (), strategy_params: Optional[dict] = None) -> Config:
+    """The one config pipeline of the command line, the API and sweeps:
+
+    the profile's defaults, then the config ``file``, then the ``scenario``
+    file (a path: orchestrator/experiments/scenarios.path_of resolves a
+    built-in name), then each ``settings`` layer in order, a ``(data,
+    where)`` pair: flags, API keywords or a sweep point's keys, in the TOML
+    layout or dotted (``nested``), ``where`` naming where they came from
+    ("command line", "subcdm settings", a sweep file). ``strategy_params``:
+    keys of the ``[strategy.<name>]`` section of whichever strategy the layers
+    chose (they count as the last settings layer's).
+
+    The profile is the one the last layer naming it gives (a flag over a
+    scenario over a file): its defaults are the bottom layer whichever layer
+    named it. Every key is checked as its layer is read, naming the key and
+    the layer's file; the whole config once, at the end (a file's arena may be
+    too small for the default robots and right for the robots a flag gives),
+    naming every layer given ("run.toml and noise-20.toml and command line")."""
+    layers = []
+    if file:
+        layers.append((read_toml(file), file))
+    if scenario:
+        layers.append((read_toml(scenario, "scenario file"), scenario))
+    given = [where for _, where in layers]
+    for data, where in settings:
+        if data:
+            layers.append((nested(data), where))
+            given.append(where)
+    # strategy_params count as the last settings layer's (given even if its data is empty)
+    own_where = settings[-1][1] if settings else "command line"
+    if strategy_params and own_where not in given:
+        given.append(own_where)
+    profile, named_in = "paper", None
+    for data, where in layers:
+        if "profile" in data:
+            profile, named_in = data["profile"], where
+    if named_in is not None:
+        _check_value("profile", profile, named_in)
+    cfg = defaults(profile)
+    for data, where in layers:
+        data = {k: v for k, v in data.items() if k != "profile"}
+        if data:
+            cfg = build(data, where, base=cfg, partial=True)
+    if strategy_params:
+        cfg = build({"strategy": {cfg.strategy: dict(strategy_params)}}, own_where, base=cfg,
+                    partial=True)
+    return check(cfg, " and ".join(dict.fromkeys(given)) or "the defaults")
+
+
+def load(path: Optional[str] = None, overrides: Optional[dict] = None) -> Config:
+    """Profile defaults, then the TOML file, then flag overrides (``layered``)."""
+    return layered(path, settings=[(overrides or {}, "command line")])
 
 
 def to_dict(cfg: Config) -> dict:

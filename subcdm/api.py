@@ -16,7 +16,7 @@ from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
-from subcdm.core.config import Config, ConfigError, build, check, from_dict, load as load_config
+from subcdm.core.config import Config, ConfigError, from_dict, layered
 
 # the per-second series of a result, as numpy arrays (None -> NaN)
 SERIES = ("dm_robots_per_s", "white_share_dm_per_s", "white_share_all_per_s",
@@ -142,30 +142,18 @@ def config(strategy: Optional[str] = None, black: Optional[float] = None,
            profile: Optional[str] = None, scenario: Optional[str] = None,
            strategy_params: Optional[dict] = None, **settings: Any) -> Config:
     """The checked Config of these settings (the layers of the command line:
-    profile, the config file, the scenario, then the rest). A bad key or
-    value, or a broken strategy plugin, is a ``ConfigError`` naming it."""
-    cfg = load_config(config, {"profile": profile} if profile else None, partial=True)
-    if scenario:
-        from subcdm.orchestrator.experiments.scenarios import apply_scenario
-        cfg = apply_scenario(cfg, scenario, partial=True)
-    data: dict = {}
-    for key, value in settings.items():
-        if "." in key:
-            section, name = key.split(".", 1)
-            data.setdefault(section, {})[name] = value
-        elif isinstance(value, dict):
-            data.setdefault(key, {}).update(value)
-        else:
-            data[key] = value
-    for key, value in (("strategy", strategy), ("black", black), ("seed", seed)):
+    profile, the config file, the scenario, then the rest; core/config.layered).
+    A bad key or value, or a broken strategy plugin, is a ``ConfigError``
+    naming it and its file ("subcdm settings" for these keywords)."""
+    data = dict(settings)
+    for key, value in (("strategy", strategy), ("black", black), ("seed", seed),
+                       ("profile", profile)):
         if value is not None:
             data[key] = value
-    if strategy_params:
-        name = data.get("strategy", cfg.strategy)
-        data["strategy"] = {"name": name, name: dict(strategy_params)}
-    if data:
-        cfg = build(data, "subcdm settings", base=cfg, partial=True)
-    return check(cfg, "subcdm settings")
+    if scenario:
+        from subcdm.orchestrator.experiments.scenarios import path_of
+        scenario = path_of(scenario)
+    return layered(config, scenario, [(data, "subcdm settings")], strategy_params)
 
 
 def _check_name(name: Optional[str]) -> None:
@@ -258,7 +246,7 @@ def sweep(spec_or_path: Union[str, dict, None] = None, *, out: str,
     overrides = {k: ",".join(map(str, v)) if isinstance(v, (list, tuple)) else v
                  for k, v in overrides.items()}
     spec = load_spec(spec_or_path, overrides,
-                     {"reps": reps, "seed0": seed0, "engine": engine})
+                     {"reps": reps, "seed0": seed0, "engine": engine}, "subcdm settings")
     parent = os.path.dirname(out)
     if parent:
         os.makedirs(parent, exist_ok=True)

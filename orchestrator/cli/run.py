@@ -11,7 +11,7 @@ import time
 
 from subcdm.core.processes import set_on_signal
 from subcdm.core import protocol as P
-from subcdm.core.config import ConfigError, build
+from subcdm.core.config import ConfigError
 from subcdm.orchestrator.cli.run_flags import (Outputs, add_run_flags, config_from_args,
                                         progress_line, recording_options, save_result)
 from subcdm.orchestrator.observing import rerun_log as recorder
@@ -75,8 +75,7 @@ def robot_counts(cfg, monitor, em) -> str:
 
 
 def emulator_config(args):
-    """The run's Config with the emulator's own flags applied."""
-    cfg = config_from_args(args)
+    """The run's Config with the emulator's own flags among the flags."""
     over = {}
     if args.clock:
         over["clock"] = args.clock
@@ -86,7 +85,7 @@ def emulator_config(args):
         over["start_timeout_s"] = args.start_timeout
     if args.router:
         over["router"] = args.router
-    return build({"emulator": over}, "command line", base=cfg) if over else cfg
+    return config_from_args(args, {"emulator": over} if over else None)
 
 
 def cmd_run(args) -> int:

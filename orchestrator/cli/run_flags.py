@@ -7,7 +7,7 @@ import os
 import sys
 from typing import Optional
 
-from subcdm.core.config import PROFILES, STRATEGIES, ConfigError, build, check, load
+from subcdm.core.config import PROFILES, STRATEGIES, ConfigError, layered
 from subcdm.orchestrator.observing import rerun_log
 from subcdm.orchestrator.observing.rerun_log import RecordingOptions
 
@@ -36,24 +36,18 @@ def add_run_flags(p: argparse.ArgumentParser):
     add_recording_flags(p)   # --spawn, --rerun-connect, --serve-web, --rrd, --no-rrd
 
 
-def config_from_args(args):
-    """Profile, then the config file, then the scenario, then the flags."""
-    overrides = {key: getattr(args, flag) for flag, key in RUN_FLAGS
-                 if getattr(args, flag, None) is not None}
-    # only the last layer is checked as a whole (a file's arena may be too
-    # small for the default robots and right for the --robots given with it)
-    cfg = load(args.config, {"profile": overrides["profile"]} if "profile" in overrides else None,
-               partial=True)
-    sources = [args.config] if args.config else []
-    if getattr(args, "scenario", None):
-        from subcdm.orchestrator.experiments.scenarios import apply_scenario, path_of
-        cfg = apply_scenario(cfg, args.scenario, partial=True)
-        sources.append(path_of(args.scenario))
-    rest = {k: v for k, v in overrides.items() if k != "profile"}
-    if rest or "profile" in overrides:
-        cfg = build(rest, "command line", base=cfg, partial=True)
-        sources.append("command line")
-    return check(cfg, " and ".join(sources) or "the defaults")
+def config_from_args(args, extra: Optional[dict] = None):
+    """The run's checked Config: the profile, the config file, the scenario,
+    then the flags (and ``extra``: a command's own flags in the TOML layout,
+    e.g. run's [emulator] ones), layered and checked by core/config.layered."""
+    flags = {key: getattr(args, flag) for flag, key in RUN_FLAGS
+             if getattr(args, flag, None) is not None}
+    flags.update(extra or {})
+    scenario = getattr(args, "scenario", None)
+    if scenario:
+        from subcdm.orchestrator.experiments.scenarios import path_of
+        scenario = path_of(scenario)
+    return layered(args.config, scenario, [(flags, "command line")])
 
 
 def make_out_dir(path: str) -> None:

@@ -41,7 +41,7 @@ import math
 import re
 from typing import Optional
 
-from subcdm.core.config import SECTIONS, TOP_LEVEL, Config, ConfigError, build, read_toml
+from subcdm.core.config import SECTIONS, TOP_LEVEL, Config, ConfigError, layered, read_toml
 
 SPECIAL = ("scenario", "fixed_s")
 SWEEP_OPTIONS = {"reps": 1, "seed0": 1, "seeds": None, "coverage": False,
@@ -164,24 +164,6 @@ def flatten(data: dict, prefix: str = "") -> dict:
     return out
 
 
-def unflatten(flat: dict) -> dict:
-    """{dotted key: value} -> the TOML layout. ``strategy`` with a plugin's
-    ``strategy.<name>.<key>`` beside it becomes ``[strategy] name = ...``."""
-    out = {}
-    for k, v in flat.items():
-        if "." in k:
-            section, name = k.split(".", 1)
-            held = out.get(section)
-            if held is not None and not isinstance(held, dict):
-                out[section] = held = {"name": held}
-            out.setdefault(section, {})[name] = v
-        elif isinstance(out.get(k), dict):
-            out[k]["name"] = v
-        else:
-            out[k] = v
-    return out
-
-
 @dataclasses.dataclass
 class SweepSpec:
     settings: dict                 # dotted key -> list of values (len > 1: an axis)
@@ -193,6 +175,9 @@ class SweepSpec:
     coverage_window_s: float = 500.0
     engine: str = "in-process"
     jobs: Optional[int] = None
+    # dotted key -> where it was set (the sweep file's path, "command line",
+    # "subcdm settings"): a bad value's error names it
+    sources: dict = dataclasses.field(default_factory=dict)
 
     @property
     def axes(self) -> list:
@@ -214,9 +199,10 @@ def rep_seed(root: int, rep: int) -> int:
 
 
 def load_spec(path: Optional[str] = None, overrides: Optional[dict] = None,
-              options: Optional[dict] = None) -> SweepSpec:
+              options: Optional[dict] = None, source: str = "command line") -> SweepSpec:
     """The sweep TOML (optional), then flag settings (dotted key -> raw value)
-    and flag options (reps, seed0, ...) on top."""
+    and flag options (reps, seed0, ...) on top; ``source`` names where the
+    overrides come from (their errors say it)."""
     data = {}
     if path:
         data = read_toml(path, "sweep file")
@@ -230,6 +216,8 @@ def load_spec(path: Optional[str] = None, overrides: Optional[dict] = None,
         if v is not None:
             opts[k] = v
     raw = flatten(data)
+    sources = {k: path for k in raw if k not in (overrides or {})}
+    sources.update({k: source for k in overrides or {}})
     raw.update(overrides or {})
     settings = {k: parse_values(k, v) for k, v in raw.items()}
     if opts["engine"] not in ENGINES:
@@ -261,7 +249,7 @@ def load_spec(path: Optional[str] = None, overrides: Optional[dict] = None,
                      seeds=opts["seeds"], coverage=bool(opts["coverage"]),
                      coverage_cells=int(opts["coverage_cells"]),
                      coverage_window_s=float(opts["coverage_window_s"]),
-                     engine=opts["engine"], jobs=opts["jobs"])
+                     engine=opts["engine"], jobs=opts["jobs"], sources=sources)
     return spec
 
 
@@ -333,27 +321,36 @@ def expand(spec: SweepSpec) -> list:
             tasks.append({"key": key, "rep": rep, "seed": seed, "root_seed": spec.seed0
                           if spec.seeds is None else None,
                           "point": point, "axes": {k: point[k] for k in axes if k in point},
-                          "engine": spec.engine, "coverage": cov})
+                          "engine": spec.engine, "coverage": cov, "sources": spec.sources})
     return tasks
 
 
 def config_for(task: dict):
-    """Profile, then the scenario, then the point's settings, then the seed
-    (the order of `subcdm simulate`: a setting overrides the scenario)."""
+    """The run's Config: core/config.layered with the point's scenario and its
+    settings (the order of `subcdm simulate`: a setting overrides the
+    scenario, a profile among them gives the defaults), then the seed. The
+    settings are a layer per place they were set (the sweep file, the
+    flags), so a bad one's error names its file."""
     point = dict(task["point"])
+    sources = dict(task.get("sources") or {})
     scenario = point.pop("scenario", None)
     fixed_s = point.pop("fixed_s", None)
     if fixed_s is not None:
-        point.setdefault("leader.fixed_s", fixed_s)
-        point.setdefault("distributed.fixed_s", fixed_s)
-    profile = point.pop("profile", None)
-    cfg = build({"profile": profile}, "sweep") if profile else Config()
+        for key in ("leader.fixed_s", "distributed.fixed_s"):
+            if key not in point:
+                point[key] = fixed_s
+                sources[key] = sources.get("fixed_s", "sweep")
+    layers: dict = {}
+    for where in dict.fromkeys(sources.values()):     # the file's layer before the flags'
+        layers[where] = {}
+    for key, value in point.items():
+        layers.setdefault(sources.get(key, "sweep"), {})[key] = value
+    layers = {where: data for where, data in layers.items() if data} or {"sweep": {}}
+    list(layers.values())[-1]["seed"] = int(task["seed"])
     if scenario:
-        from subcdm.orchestrator.experiments.scenarios import apply_scenario
-        cfg = apply_scenario(cfg, scenario)
-    data = unflatten(point)
-    data["seed"] = int(task["seed"])
-    return build(data, "sweep", base=cfg)
+        from subcdm.orchestrator.experiments.scenarios import path_of
+        scenario = path_of(scenario)
+    return layered(None, scenario, [(data, where) for where, data in layers.items()])
 
 
 def validate(tasks: list, this_host: bool = True):
