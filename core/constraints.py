@@ -6,7 +6,7 @@ default, e.g. ``drop: float = probability(0.0)`` or ``s_max: int =
 integer(30, high=S_MAX)``; the constraint rides in the field's metadata, where
 ``subcdm.core.config`` reads it when a key is set (a file, a scenario, a flag,
 an API keyword or a sweep axis). A new field cannot miss its check: the config
-refuses a section whose numeric field declares none (tests/test_config.py).
+refuses, at import, a section with a field that declares none (tests/test_constraints.py).
 """
 from __future__ import annotations
 
@@ -64,6 +64,9 @@ class Constraint:
             if value is not None and (isinstance(value, bool) or not isinstance(value, int)
                                       or value < 0):
                 raise ValueError(f"expected a robot id (integer >= 0), got {value!r}")
+        elif self.kind == "sections":
+            raise AssertionError("plugin sections are checked one by one, each by its "
+                                 "strategy's Params (core/config.py _strategy_section)")
         else:
             raise AssertionError(f"unknown constraint kind {self.kind!r}")
         return value
