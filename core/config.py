@@ -408,8 +408,8 @@ def layered(file: Optional[str] = None, scenario: Optional[str] = None,
     """The one config pipeline of the command line, the API and sweeps:
 
     the profile's defaults, then the config ``file``, then the ``scenario``
-    file (a path: orchestrator/experiments/scenarios.path_of resolves a
-    built-in name), then each ``settings`` layer in order, a ``(data,
+    file (a path: ``path_of`` in orchestrator/experiments/scenarios/ resolves
+    a built-in name), then each ``settings`` layer in order, a ``(data,
     where)`` pair: flags, API keywords or a sweep point's keys, in the TOML
     layout or dotted (``nested``), ``where`` naming where they came from
     ("command line", "subcdm settings", a sweep file). ``strategy_params``:
