@@ -34,11 +34,34 @@ from subcdm.orchestrator.observing.coverage import MORAN_WEIGHTS
 from subcdm.orchestrator.observing.moran import moran_i
 from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
 from subcdm.orchestrator.experiments.sweep_store import black_white_ratio
-from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, by, common_blacks,
-                                       decision_time, pct, scenario_of, strategies_in)
+from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, arm_of, arms_in, by,
+                                       common_blacks, decision_time, label_of, pct,
+                                       scenario_of, strategies_in)
 from subcdm.orchestrator.reports.stats import wilson
 
 COLOURS = {"leader": "tab:blue", "distributed": "tab:orange", "swarm": "tab:green"}
+# every other arm (a plugin, each of its parameter points) gets one of these,
+# never a built-in's: in the report's arm order (use_colours), so one arm has
+# one colour in every figure of a report
+OTHER_COLOURS = ("tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:red",
+                 "tab:gray", "gold", "darkblue", "lime", "teal", "salmon")
+_report_colours: dict = {}
+
+
+def use_colours(rows) -> dict:
+    """Fix the colours of the arms of a report's rows (its figures share them)."""
+    others = [a for a in arms_in(rows) if a not in COLOURS]
+    _report_colours.clear()
+    _report_colours.update({a: OTHER_COLOURS[i % len(OTHER_COLOURS)] for i, a in enumerate(others)})
+    return dict(COLOURS, **_report_colours)
+
+
+def colour_of(arm: str) -> str:
+    if arm in COLOURS:
+        return COLOURS[arm]
+    if arm not in _report_colours:       # a figure drawn outside write_report
+        _report_colours[arm] = OTHER_COLOURS[len(_report_colours) % len(OTHER_COLOURS)]
+    return _report_colours[arm]
 
 
 # ------------------------------------------------------------------- figures
@@ -62,8 +85,8 @@ def fig_accuracy(rows, path):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     blacks = sorted({r["black"] for r in rows})
-    for s in strategies_in(rows):
-        g = by([r for r in rows if r["strategy"] == s], "black")
+    for s in arms_in(rows):
+        g = by([r for r in rows if arm_of(r) == s], "black")
         xs, ys, lo, hi = [], [], [], []
         for b in blacks:
             if (b,) not in g:
@@ -71,8 +94,8 @@ def fig_accuracy(rows, path):
             a, k, n = accuracy(g[(b,)])
             w = wilson(k, n)
             xs.append(black_white_ratio(b)); ys.append(a); lo.append(w[0]); hi.append(w[1])
-        ax.plot(xs, ys, "o-", color=COLOURS.get(s), label=STRATEGY_LABEL.get(s, s))
-        ax.fill_between(xs, lo, hi, color=COLOURS.get(s), alpha=0.15, lw=0)
+        ax.plot(xs, ys, "o-", color=colour_of(s), label=label_of(s))
+        ax.fill_between(xs, lo, hi, color=colour_of(s), alpha=0.15, lw=0)
     _ratio_axis(ax, blacks)
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel("accuracy (share of runs correct)")
@@ -87,8 +110,8 @@ def fig_bands(rows, path, field, ylabel, title, only_decided=False):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     blacks = sorted({r["black"] for r in rows})
-    for s in strategies_in(rows):
-        g = by([r for r in rows if r["strategy"] == s], "black")
+    for s in arms_in(rows):
+        g = by([r for r in rows if arm_of(r) == s], "black")
         xs, med, q = [], [], {5: [], 25: [], 75: [], 95: []}
         for b in blacks:
             vals = [r.get(field) for r in g.get((b,), []) if r.get(field) is not None]
@@ -100,8 +123,8 @@ def fig_bands(rows, path, field, ylabel, title, only_decided=False):
                 q[k].append(pct(vals, k))
         if not xs:
             continue
-        c = COLOURS.get(s)
-        ax.plot(xs, med, "o-", color=c, label=STRATEGY_LABEL.get(s, s))
+        c = colour_of(s)
+        ax.plot(xs, med, "o-", color=c, label=label_of(s))
         ax.fill_between(xs, q[25], q[75], color=c, alpha=0.25, lw=0)
         ax.fill_between(xs, q[5], q[95], color=c, alpha=0.10, lw=0)
     _ratio_axis(ax, blacks)
@@ -175,11 +198,11 @@ def interior_moran(row) -> Optional[float]:
 
 def fig_coverage(rows, path):
     plt = _plt()
-    strategies = strategies_in(rows)
+    strategies = arms_in(rows)
     fig, axes = plt.subplots(1, len(strategies), figsize=(4.3 * len(strategies), 4.6),
                              squeeze=False, layout="constrained")
     for ax, s in zip(axes[0], strategies):
-        runs = [r for r in rows if r["strategy"] == s and occupancy(r) is not None]
+        runs = [r for r in rows if arm_of(r) == s and occupancy(r) is not None]
         if not runs:
             ax.set_axis_off()
             continue
@@ -190,7 +213,7 @@ def fig_coverage(rows, path):
         fig.colorbar(im, ax=ax, shrink=0.75)
         per_run = [r["coverage"]["moran_i"] for r in runs if r["coverage"].get("moran_i") is not None]
         inner = [v for v in (interior_moran(r) for r in runs) if v is not None]
-        ax.set_title(f"{STRATEGY_LABEL.get(s, s)}, {len(runs)} runs\n"
+        ax.set_title(f"{label_of(s)}, {len(runs)} runs\n"
                      f"Moran's I of the mean map {moran_i(m):.3f}\nper run: median "
                      f"{np.median(per_run) if per_run else math.nan:.3f}, "
                      f"interior {np.median(inner) if inner else math.nan:.3f}", fontsize=8)
@@ -219,9 +242,9 @@ def _boxes(ax, groups, labels, strategies):
         bp = ax.boxplot(data, positions=pos, widths=width * 0.9, patch_artist=True,
                         manage_ticks=False, medianprops={"color": "black"})
         for patch in bp["boxes"]:
-            patch.set_facecolor(COLOURS.get(s, "grey"))
+            patch.set_facecolor(colour_of(s))
             patch.set_alpha(0.6)
-        ax.plot([], [], "s", color=COLOURS.get(s, "grey"), label=STRATEGY_LABEL.get(s, s))
+        ax.plot([], [], "s", color=colour_of(s), label=label_of(s))
     ax.set_xticks(range(len(labels)))
     ax.set_xticklabels(labels, fontsize=8, rotation=20 if len(labels) > 4 else 0)
     ax.grid(alpha=0.3, axis="y")
@@ -235,9 +258,9 @@ def fig_disturbance(rows, path):
     labels = sorted({scenario_of(r) for r in adaptive}, key=lambda x: (x != "baseline", x))
     groups = defaultdict(list)
     for r in adaptive:
-        groups[(scenario_of(r), r["strategy"])].append(r.get("dm_robots_steady"))
+        groups[(scenario_of(r), arm_of(r))].append(r.get("dm_robots_steady"))
     fig, ax = plt.subplots(figsize=(max(6.4, 1.3 * len(labels) + 2), 4.0))
-    _boxes(ax, groups, labels, strategies_in(adaptive))
+    _boxes(ax, groups, labels, arms_in(adaptive))
     ax.set_ylabel("DM robots at steady state")
     ax.set_xlabel("disturbance (scenario)")
     ax.set_title("DM robots per disturbance type (black fraction "
@@ -262,7 +285,7 @@ def fig_robustness(rows, path):
     adaptive = common_blacks(rows)
     blacks = sorted({r["black"] for r in adaptive})
     labels = sorted({scenario_of(r) for r in adaptive}, key=_scenario_order)
-    strategies = strategies_in(adaptive)
+    strategies = arms_in(adaptive)
     fig, axes = plt.subplots(3, len(blacks), figsize=(max(6.4, 1.1 * len(labels) + 2) * len(blacks),
                                                       9.6), squeeze=False)
     width = 0.8 / max(1, len(strategies))
@@ -270,15 +293,15 @@ def fig_robustness(rows, path):
         rb = [r for r in adaptive if r["black"] == black]
         dm_groups, t_groups = defaultdict(list), defaultdict(list)
         for r in rb:
-            dm_groups[(scenario_of(r), r["strategy"])].append(r.get("dm_robots_steady"))
-            t_groups[(scenario_of(r), r["strategy"])].append(decision_time(r))
+            dm_groups[(scenario_of(r), arm_of(r))].append(r.get("dm_robots_steady"))
+            t_groups[(scenario_of(r), arm_of(r))].append(decision_time(r))
         _boxes(axes[0][col], dm_groups, labels, strategies)
         _boxes(axes[2][col], t_groups, labels, strategies)
         ax = axes[1][col]
         for j, st in enumerate(strategies):
             xs, ys, lo, hi = [], [], [], []
             for i, lab in enumerate(labels):
-                sr = [r for r in rb if r["strategy"] == st and scenario_of(r) == lab]
+                sr = [r for r in rb if arm_of(r) == st and scenario_of(r) == lab]
                 if not sr:
                     continue
                 a, k, n = accuracy(sr)
@@ -288,7 +311,7 @@ def fig_robustness(rows, path):
                 lo.append(max(0.0, 100 * (a - w[0])))      # (rounding at 0 and 1)
                 hi.append(max(0.0, 100 * (w[1] - a)))
             ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", ms=4, capsize=2,
-                        color=COLOURS.get(st, "grey"), label=STRATEGY_LABEL.get(st, st))
+                        color=colour_of(st), label=label_of(st))
         ax.set_xticks(range(len(labels)))
         ax.set_xticklabels(labels, fontsize=8, rotation=20 if len(labels) > 4 else 0)
         ax.set_ylim(0, 105)
@@ -307,12 +330,12 @@ def fig_robustness(rows, path):
 def fig_moran(rows, path):
     plt = _plt()
     cov = [r for r in rows if r.get("coverage") and r["coverage"].get("moran_i") is not None]
-    strategies = strategies_in(cov)
+    strategies = arms_in(cov)
     groups = defaultdict(list)
     labels = ["whole grid", "interior (no wall ring)"]
     for r in cov:
-        groups[(labels[0], r["strategy"])].append(r["coverage"]["moran_i"])
-        groups[(labels[1], r["strategy"])].append(interior_moran(r))
+        groups[(labels[0], arm_of(r))].append(r["coverage"]["moran_i"])
+        groups[(labels[1], arm_of(r))].append(interior_moran(r))
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
     _boxes(ax, groups, labels, strategies)
     ax.axhline(0, color="k", lw=0.6)

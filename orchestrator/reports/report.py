@@ -11,9 +11,10 @@ import os
 from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
 from subcdm.orchestrator.experiments.sweep_store import black_white_ratio
 from subcdm.orchestrator.observing.coverage import MORAN_WEIGHTS
+from subcdm.orchestrator.reports.comparison import comparison_markdown
 from subcdm.orchestrator.reports.figures import (fig_accuracy, fig_bands, fig_coverage, fig_disturbance,
                                           fig_dm_over_time, fig_moran, fig_robustness,
-                                          interior_moran, occupancy)
+                                          interior_moran, occupancy, use_colours)
 from subcdm.orchestrator.reports.fidelity import profile_order
 from subcdm.orchestrator.reports.methods import methods_markdown
 from subcdm.orchestrator.reports.verdict import split_reruns
@@ -99,6 +100,7 @@ def markdown(rows, figures, sources) -> str:
     if fixed:
         out += ["## Fixed s", ""]
         out += table(fixed, ("strategy", fixed_s_of), ["strategy", "s"]) + [""]
+    out += comparison_markdown(rows)
     if any(r.get("coverage") for r in rows):
         out += [f"Moran's I weight matrix: {MORAN_WEIGHTS}, over a "
                 f"{rows[0].get('coverage', {}).get('cells', 40)} x "
@@ -160,7 +162,12 @@ def fidelity_text(sel: dict, sources) -> str:
     """fidelity.md of a selection."""
     from subcdm.orchestrator.reports.fidelity import fidelity_markdown   # (it imports no figure code)
     vr = sel["verdict_rows"]
-    return fidelity_markdown(ratio_rows(vr), vr, sources, sel["reruns"]) + "\n"
+    md = fidelity_markdown(ratio_rows(vr), vr, sources, sel["reruns"])
+    # beside the verdicts, every strategy present compared (the tables' rows:
+    # one profile, one method)
+    compared = comparison_markdown(sel["rows"], f"Strategies compared (`{sel['profiles'][0]}` "
+                                   "profile), beside the paper's verdicts")
+    return md + ("\n\n" + "\n".join(compared).rstrip("\n") if compared else "") + "\n"
 
 
 def write_report(paths, out_dir: str, only=None) -> dict:
@@ -173,6 +180,7 @@ def write_report(paths, out_dir: str, only=None) -> dict:
                              f"known: {', '.join(FIGURES)}")
     sel = select(paths)
     rows = sel["rows"]
+    use_colours(rows)                  # one colour per arm in every figure
     os.makedirs(out_dir, exist_ok=True)
     figures = []
 

@@ -102,6 +102,20 @@ def arm_order(row) -> tuple:
     return rank, str(name), values
 
 
+def arms_in(rows) -> list:
+    """The arms present (arm_of: a plugin's parameter points apart), in
+    arm_order: what a figure draws one colour and one legend entry for."""
+    first = {}
+    for r in rows:
+        first.setdefault(arm_of(r), r)
+    return sorted(first, key=lambda a: arm_order(first[a]))
+
+
+def label_of(arm: str) -> str:
+    """An arm's legend and table label: a built-in's paper name, else the arm."""
+    return STRATEGY_LABEL.get(arm, arm)
+
+
 def strategies_in(rows) -> list:
     present = {r["strategy"] for r in rows}
     return [s for s in STRATEGY_ORDER if s in present] + sorted(present - set(STRATEGY_ORDER))
