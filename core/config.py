@@ -14,9 +14,10 @@ from typing import Optional
 
 from subcdm.core import strategies
 from subcdm.core.geometry import placement_capacity
-from subcdm.core.params import (REFERENCE_CODE, STRATEGIES, ArenaParams, BodyParams, CommParams,
-                         ControllerParams, DistributedParams, DmvdParams, NoiseParams,
-                         LeaderParams, WalkParams)
+from subcdm.core.params import (REFERENCE_CODE, ArenaParams, BodyParams, CommParams,
+                         ControllerParams, DmvdParams, NoiseParams, WalkParams)
+
+STRATEGIES = strategies.BUILTIN   # the built-in names (the subcdm distribution's entry points)
 
 PROFILES = ("paper", "reference-code")
 
@@ -82,7 +83,7 @@ class FaultParams:
 @dataclass(frozen=True)
 class Config:
     profile: str = "paper"
-    strategy: str = "distributed"
+    strategy: str = strategies.default_name()   # the built-in whose class says DEFAULT = True
     robots: int = 100
     seed: int = 7
     black: float = 0.44
@@ -109,12 +110,12 @@ class Config:
         return int(round(self.max_time * self.tick_rate))
 
 
-# TOML section -> (path of attributes from Config, dataclass)
+# TOML section -> (path of attributes from Config, dataclass); after the
+# shared ones, every built-in strategy's own (its class's CONFIG_SECTION and
+# Params: core/strategies.py), a path under controller's sections
 SECTIONS = {
     "walk": (("controller", "walk"), WalkParams),
     "dmvd": (("controller", "dmvd"), DmvdParams),
-    "leader": (("controller", "leader"), LeaderParams),
-    "distributed": (("controller", "distributed"), DistributedParams),
     "arena": (("arena",), ArenaParams),
     "body": (("body",), BodyParams),
     "comm": (("comm",), CommParams),
@@ -123,6 +124,8 @@ SECTIONS = {
     "emulator": (("emulator",), EmulatorParams),
     "faults": (("faults",), FaultParams),
 }
+SECTIONS.update({name: (("controller", name), strategies.section_params(name))
+                 for name in strategies.section_names()})
 TOP_LEVEL = ("profile", "strategy", "robots", "seed", "black", "max_time", "leader_id",
              "tick_rate")
 CHOICES = {
@@ -131,15 +134,22 @@ CHOICES = {
     "dmvd.method": ("dmvd", "dmmd"),
     "emulator.clock": ("lockstep", "realtime"),
     "emulator.router": ("orchestrator", "gate"),
-    "leader.election": ("off", "fixed", "start"),
-    "distributed.alpha_update": ("per-observation", "per-tick"),
     "decision.steady": ("leader-final", "decision"),
 }
-PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold", "leader.r_op",
-                 "faults.malfunction_prob",
-                 "distributed.p_step", "distributed.gamma", "distributed.alpha_step"}
-NON_NEGATIVE_INT = {"leader.leader_hop", "faults.crash_robots", "leader.fixed_s",
-                    "distributed.fixed_s"}
+PROBABILITIES = {"black", "comm.drop", "noise.ground", "decision.threshold",
+                 "faults.malfunction_prob"}
+NON_NEGATIVE_INT = {"faults.crash_robots"}
+# a strategy section's constraints are beside its fields (metadata "choices",
+# "probability", "min": agent/controllers/leader.py's LeaderParams, say)
+for _section in strategies.section_names():
+    for _f in dataclasses.fields(SECTIONS[_section][1]):
+        _key = f"{_section}.{_f.name}"
+        if "choices" in _f.metadata:
+            CHOICES[_key] = tuple(_f.metadata["choices"])
+        if _f.metadata.get("probability"):
+            PROBABILITIES.add(_key)
+        if _f.metadata.get("min") == 0:
+            NON_NEGATIVE_INT.add(_key)
 # keys that changed section: a file with the old name gets told the new one
 MOVED = {"walk.wheel_base": "body.wheel_base"}
 SIGNED = {"faults.respawn_after_s", "faults.leader_down_at_s"}   # negative = off
@@ -251,6 +261,10 @@ def _strategy_section(name: str, values, current: dict, source: str) -> dict:
 def _apply(cfg: Config, path: tuple, changes: dict) -> Config:
     if not path:
         return dataclasses.replace(cfg, **changes)
+    if isinstance(cfg, ControllerParams) and path[0] in cfg.sections:   # a strategy's section
+        sections = dict(cfg.sections)
+        sections[path[0]] = _apply(sections[path[0]], path[1:], changes)
+        return dataclasses.replace(cfg, sections=sections)
     inner = getattr(cfg, path[0])
     return dataclasses.replace(cfg, **{path[0]: _apply(inner, path[1:], changes)})
 
@@ -265,7 +279,7 @@ def build(data: dict, source: str = "command line", base: Optional[Config] = Non
     _check_value("profile", profile, "paper", source)
     cfg = base or Config()
     if base is None and profile == "reference-code":
-        for section, values in REFERENCE_CODE.items():
+        for section, values in {**REFERENCE_CODE, **strategies.section_profiles(profile)}.items():
             cfg = _apply(cfg, SECTIONS[section][0], values)
     top = {}
     for key, value in data.items():
@@ -351,16 +365,23 @@ def check(cfg: Config, source: str = "command line") -> Config:
             f"'robots' in {source}: {cfg.robots} robots of [body] diameter = "
             f"{cfg.body.diameter} m cannot be placed in an [arena] size = {a.size} m arena "
             f"(at most {fits}: random placement without overlap)")
-    for section in ("leader", "distributed"):
-        p = getattr(cfg.controller, section)
-        if p.fixed_s > p.s_max:
-            raise ConfigError(f"'{section}.fixed_s' in {source}: {p.fixed_s} is more than "
-                              f"[{section}] s_max = {p.s_max}")
+    # a strategy section's rules on values that clash together (its owner's
+    # config_problem hook; e.g. fixed_s above s_max)
+    for section, (_, owner) in strategies._sections().items():
+        problem_of = getattr(strategies.builtin_classes()[owner], "config_problem", None)
+        problem = problem_of(cfg.controller.sections[section]) if problem_of else None
+        if problem:
+            raise ConfigError(f"'{section}.{problem[0]}' in {source}: {problem[1]}")
     # the strategy itself: built and stepped once on synthetic ticks (cached)
     try:
         found = strategies.resolve(cfg.strategy)
-        strategies.check(cfg.strategy, cfg.controller,
-                         found.params_of(cfg.strategy_params.get(cfg.strategy)), cfg.robots)
+        own = strategies.run_params(cfg)
+        problem_of = getattr(found.cls, "config_problem", None)
+        problem = problem_of(own) if problem_of and own is not None and found.section is None \
+            else None
+        if problem:
+            raise ConfigError(f"'strategy.{cfg.strategy}.{problem[0]}' in {source}: {problem[1]}")
+        strategies.check(cfg.strategy, cfg.controller, own, cfg.robots)
     except strategies.StrategyError as exc:
         raise ConfigError(f"'strategy' in {source}: {exc}") from None
     return cfg
@@ -400,6 +421,8 @@ def load(path: Optional[str] = None, overrides: Optional[dict] = None,
 
 def to_dict(cfg: Config) -> dict:
     d = dataclasses.asdict(cfg)
+    # the strategies' sections sit beside walk and dmvd, as they always did
+    d["controller"].update(d["controller"].pop("sections"))
     if not d["strategy_params"]:
         del d["strategy_params"]   # a built-in strategy's config as before plugins
     return d

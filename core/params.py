@@ -1,11 +1,13 @@
 """Parameters of a run's parts and the foot-bot's sensor layout (stdlib only).
 
-Controller sections (walk, dmvd, leader, distributed) and world sections
-(arena, body, comm, noise); the run's whole schema is subcdm.core.config.Config.
+Controller sections shared by every strategy (walk, dmvd; a strategy's own
+section is its class's Params: core/strategies.py) and world sections (arena,
+body, comm, noise); the run's whole schema is subcdm.core.config.Config.
 
 Times are in seconds, as in the paper; controllers convert them to ticks with
 ``tick_rate``. Defaults are the paper's values; ``REFERENCE_CODE`` holds the
-values of the authors' ARGoS controllers (README.md, "Configuration": what the
+values of the authors' ARGoS controllers for the shared sections (a
+strategy's own are its class's ``PROFILES``) (README.md, "Configuration": what the
 ``reference-code`` profile changes).
 """
 from __future__ import annotations
@@ -14,9 +16,6 @@ import math
 from dataclasses import dataclass, field
 
 TICK_RATE = 10  # ticks per second, paper and ARGoS experiment files
-
-# swarm: the whole swarm runs DMVD; leader, distributed: SubCDM's two strategies
-STRATEGIES = ("swarm", "leader", "distributed")
 
 # Foot-bot hardware as ARGoS models it: 24 proximity sensors every 15 deg,
 # starting at 7.5 deg; 4 motor-ground sensors near the centre (body frame, m).
@@ -58,73 +57,50 @@ class DmvdParams:
     method: str = "dmvd"
 
 
-@dataclass(frozen=True)
-class LeaderParams:
-    role_mean_s: float = 20.0        # tau_role
-    hop_timeout_s: float = 5.0       # route cleared after this long unsupported
-    # the leader's own hop count: 0 in the paper, 1 in the authors' code; its
-    # direct neighbours are at hop 1 either way (the code stores hop 1 in the
-    # leader and in them), so S_DM = {h <= s} is the same set
-    leader_hop: int = 0
-    # authors' code: the leader takes opinions into its evaluation only while
-    # it disseminates itself (the paper: from disseminating neighbours)
-    collect_while_disseminating: bool = False
-    max_hops: int = 30
-    n_op: int = 10
-    r_op: float = 0.8
-    tau_op_s: float = 10.0
-    k: int = 2
-    s_time_limit_s: float = 150.0
-    max_opinions: int = 20           # distinct opinions the leader keeps
-    s_max: int = 30
-    fixed_s: int = 0                 # > 0: hold s at this value (no evaluation steps)
-    # Leader election (after Vasudevan, Kurose and Towsley 2004; value = id):
-    # "off": a random initial leader and no election (the paper's baseline);
-    # "fixed": the same initial leader, and an election in a component that
-    # lost it (the robustness scenarios); "start": no leader at first, elected.
-    election: str = "off"
-    election_timeout_s: float = 20.0  # no heartbeat of the leader for this long -> election
-    election_settle_s: float = 5.0    # a candidate unopposed this long leads
-
-
-@dataclass(frozen=True)
-class DistributedParams:
-    role_mean_s: float = 20.0        # tau_role
-    p_step: float = 0.1              # p_i = p_step * s_i
-    relay_slots: int = 3
-    relay_max_age_s: float = 5.0     # entries older than this are dropped
-    gamma: float = 0.01
-    alpha_step: float = 0.05
-    # "per-tick" (the default, as the authors' code does): alpha_i moves once
-    # per tick per disseminating member heard (a bout reaches a neighbour as
-    # ~20 identical ticks); "per-observation" (this project's first reading of
-    # the text): once per opinion observed, i.e. per neighbour's bout heard.
-    # The text is ambiguous; the code made the paper's figures, and the
-    # verdicts over all claims favour it (README, "Model notes").
-    alpha_update: str = "per-tick"
-    alpha_hold_s: float = 50.0       # code: s_i rises after 500 ticks below; 0: at once
-    s_max: int = 10
-    virtual_opinion: bool = False    # code: non-members compare with a virtual opinion
-    fixed_s: int = 0                 # > 0: every s_i held at this value
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class ControllerParams:
+    """What every robot's controller gets as ``setup.params``: the tick rate,
+    the shared building blocks' sections (walk, dmvd) and ``sections``, the
+    strategies' own config sections (a strategy class that declares
+    ``CONFIG_SECTION``, core/strategies.py: the built-ins' ``[leader]`` and
+    ``[distributed]``), each its Params instance. A section reads as an
+    attribute too (``params.leader``) and may be given as a keyword."""
     tick_rate: int = TICK_RATE
     walk: WalkParams = field(default_factory=WalkParams)
     dmvd: DmvdParams = field(default_factory=DmvdParams)
-    leader: LeaderParams = field(default_factory=LeaderParams)
-    distributed: DistributedParams = field(default_factory=DistributedParams)
+    sections: dict = field(default_factory=dict, hash=False)
+
+    def __init__(self, tick_rate: int = TICK_RATE, walk: WalkParams = None,
+                 dmvd: DmvdParams = None, sections: dict = None, **own):
+        from subcdm.core.strategies import section_defaults, section_params
+        merged = section_defaults()
+        for name, value in {**(sections or {}), **own}.items():
+            cls = section_params(name)     # a ValueError naming an unknown section
+            if type(value) is not cls:
+                raise TypeError(f"ControllerParams {name}= must be a {cls.__name__}, "
+                                f"got {type(value).__name__}")
+            merged[name] = value
+        put = object.__setattr__
+        put(self, "tick_rate", tick_rate)
+        put(self, "walk", WalkParams() if walk is None else walk)
+        put(self, "dmvd", DmvdParams() if dmvd is None else dmvd)
+        put(self, "sections", merged)
+
+    def __getattr__(self, name):
+        # only for names that are not fields: a strategy's section
+        sections = self.__dict__.get("sections")
+        if sections is not None and name in sections:
+            return sections[name]
+        raise AttributeError(f"ControllerParams has no section {name!r}")
+
+    def __reduce__(self):   # pickling (worker pools) goes through __init__
+        return (ControllerParams, (self.tick_rate, self.walk, self.dmvd, self.sections))
 
 
 # Overrides (section -> key -> value) that turn the paper's defaults into the
 # values read from the authors' ARGoS code.
 REFERENCE_CODE = {
     "dmvd": {"voter_rule": "two-neighbours", "quality_floor": True},
-    "leader": {"role_mean_s": 5.0, "leader_hop": 1, "r_op": 0.75, "n_op": 11,
-               "collect_while_disseminating": True},
-    "distributed": {"role_mean_s": 10.0, "relay_slots": 5, "alpha_update": "per-tick",
-                    "alpha_hold_s": 50.0, "virtual_opinion": True, "s_max": 10},
 }
 
 
@@ -133,16 +109,14 @@ def _section(cls, data: dict):
 
 
 def controller_params_from_dict(d: dict) -> ControllerParams:
-    """Rebuild ControllerParams from its ``dataclasses.asdict`` form (a robot
-    process receives it over Zenoh as JSON)."""
-    return ControllerParams(
-        tick_rate=d.get("tick_rate", TICK_RATE),
-        walk=_section(WalkParams, d.get("walk")),
-        dmvd=_section(DmvdParams, d.get("dmvd")),
-        leader=_section(LeaderParams, d.get("leader")),
-        distributed=_section(DistributedParams, d.get("distributed")),
-    )
-
+    """Rebuild ControllerParams from its ``subcdm.core.config.to_dict`` form
+    (every key beside tick_rate, walk and dmvd is a strategy's section)."""
+    from subcdm.core.strategies import section_params
+    own = {k: _section(section_params(k), v) for k, v in d.items()
+           if k not in ("tick_rate", "walk", "dmvd", "sections")}
+    return ControllerParams(tick_rate=d.get("tick_rate", TICK_RATE),
+                            walk=_section(WalkParams, d.get("walk")),
+                            dmvd=_section(DmvdParams, d.get("dmvd")), sections=own)
 
 
 @dataclass(frozen=True)

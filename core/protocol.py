@@ -66,22 +66,15 @@ KEYS = {
     "event": ("orchestrator", ("recorder",)),
 }
 
-# The one-letter keys of the controllers' broadcast payloads (agent/controllers/),
-# as they are sent (tests/test_wire_contract.py collects them from real runs of
-# every strategy and checks them against this table and BROADCAST_SHAPES).
+# The broadcast keys every strategy may use: DMVD's (the building block of
+# subcdm.strategy, agent/controllers/dmvd.py). A strategy's own keys are its
+# class's BROADCAST_FIELDS (core/strategies.py adds them, the built-ins' too:
+# tests/test_wire_contract.py collects the keys of real runs of every
+# strategy and checks them against the strategy's table).
 BROADCAST_FIELDS = {
     "o": "opinion (0 black, 1 white) of a robot disseminating",
-    "d": "the sender is disseminating (DMVD): 1, or (distributed) the number of its "
-         "dissemination bout, so that a listener counts a bout once",
-    "m": "distributed: 1 if the sender is a decision-making member, 0 a relay",
-    "r": "distributed: a relay's table, [[id, opinion, age], ...]",
-    "L": "leader-based: the id of the leader whose heartbeat the sender has",
-    "b": "leader-based: age (ticks) of the freshest heartbeat of that leader the sender has",
-    "h": "leader-based: the sender's hop count to that leader (0: the leader)",
-    "a": "leader-based: age (ticks) of the leader's information behind the route",
-    "s": "leader-based: the subset parameter s the sender knows",
-    "E": "leader-based election: [id, age] of the best candidate the sender knows "
-         "(the highest id) and the age (ticks) of that news",
+    "d": "the sender is disseminating (DMVD): 1, or the number of its dissemination bout, "
+         "so that a listener counts a bout once",
 }
 
 
@@ -97,16 +90,6 @@ def _bit(x) -> bool:
 BROADCAST_SHAPES = {
     "o": ("0 or 1", _bit),
     "d": ("an integer >= 0", _count),
-    "m": ("0 or 1", _bit),
-    "r": ("[[id, 0 or 1, age >= 0], ...]",
-          lambda r: type(r) is list and all(type(e) is list and len(e) == 3 and _count(e[0])
-                                            and _bit(e[1]) and _count(e[2]) for e in r)),
-    "L": ("a robot id", _count),
-    "b": ("an integer >= 0", _count),
-    "h": ("an integer >= 0", _count),
-    "a": ("an integer >= 0", _count),
-    "s": ("an integer >= 1", lambda s: type(s) is int and 1 <= s <= S_MAX),
-    "E": ("[id, age >= 0]", lambda e: type(e) is list and len(e) == 2 and all(map(_count, e))),
 }
 
 
@@ -114,8 +97,8 @@ def broadcast_problems(payload: dict, shapes: dict = None) -> list:
     """What in a broadcast payload (as JSON gives it back) is not in the
     contract: unknown keys, values of the wrong shape. The gate carries
     payloads unchecked (a robot's own business); the tests use this.
-    ``shapes``: key -> (shape, check), default the built-in table (a
-    plugin adds its own keys: core/strategies.py)."""
+    ``shapes``: key -> (shape, check), default the shared table (a
+    strategy adds its own keys: core/strategies.py)."""
     shapes = BROADCAST_SHAPES if shapes is None else shapes
     out = []
     for k, v in payload.items():

@@ -19,6 +19,7 @@ the root seed alone).
 """
 from __future__ import annotations
 
+from subcdm.core import strategies
 from subcdm.core.config import from_dict, to_dict
 from subcdm.core.faults import fault_schedule, longest_down_s
 from subcdm.core.initial import initial_leader, initial_opinions
@@ -29,8 +30,12 @@ SCALE_LEASE_MS_PER_ROBOT = 10
 
 
 def leader_of(cfg):
-    """The initial leader, or None (not leader-based, or elected from the start)."""
-    if cfg.strategy != "leader" or cfg.controller.leader.election == "start":
+    """The initial leader, or None: the strategy's ``has_initial_leader`` hook
+    on its params says whether the run has one (the built-in leader-based
+    one, but for an election from the start); then the config's leader_id,
+    or a robot drawn from the seed."""
+    wants = strategies.hook(cfg.strategy, "has_initial_leader")
+    if wants is None or not wants(strategies.run_params(cfg)):
         return None
     return cfg.leader_id if cfg.leader_id is not None else initial_leader(cfg.seed, cfg.robots)
 

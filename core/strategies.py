@@ -17,9 +17,16 @@ The contract of a strategy class (README, "Write your own strategy"):
   - optional ``Params``: a dataclass (every field with a default) holding the
     keys of its ``[strategy.<name>]`` config section;
   - optional ``BROADCAST_FIELDS``: the strategy's own broadcast keys, beside
-    the built-in ones, as ``{key: (shape, check)}``: a description and a
-    predicate on the value as JSON gives it back. A key may not redefine a
-    built-in one (its meaning is fixed for every listener).
+    the shared ones, as ``{key: (shape, check)}`` or ``(shape, check,
+    meaning)``: a description and a predicate on the value as JSON gives it
+    back. A key may not redefine a shared or built-in one (its meaning is
+    fixed for every listener) but with the same shape (a variant of a
+    built-in says the same).
+  - optional hooks, read from the class, through which the built-ins too own
+    everything of theirs (docs/api.md, "On the class"): ``CONFIG_SECTION``,
+    ``PROFILES``, ``config_problem``, ``has_initial_leader``,
+    ``waits_for_final``, ``TRACKS_LEADERS``, ``summary``, ``fixed_s``,
+    ``RERUN_LAYERS``. Nothing in ``subcdm.core`` names a strategy.
 ``check`` builds one robot of a strategy and steps it on a few synthetic
 ticks, so a plugin that cannot be imported or breaks the contract is a
 ``StrategyError`` naming it before any process starts. (Built-ins may build
@@ -39,10 +46,8 @@ import orjson
 
 from subcdm.core import protocol as P
 from subcdm.core.messages import NOTHING_NEAR, Output, RobotSetup, Sense, Telemetry, Received
-from subcdm.core.params import STRATEGIES
-
 GROUP = "subcdm.strategies"
-BUILTIN = STRATEGIES          # swarm, leader, distributed (registered in pyproject.toml)
+DISTRIBUTION = "subcdm"       # its own entry points of GROUP are the built-ins
 CHECK_TICKS = 40              # synthetic ticks a strategy is stepped on by ``check``
 
 
@@ -85,7 +90,8 @@ class Strategy(NamedTuple):
     name: str                 # as given: an entry-point name or module:Class
     cls: Any                  # the controller class
     params: Optional[type]    # its Params dataclass, or None
-    shapes: dict = P.BROADCAST_SHAPES   # broadcast key -> (shape, check): built-in + its own
+    shapes: dict = P.BROADCAST_SHAPES   # broadcast key -> (shape, check): shared + its own
+    section: Optional[str] = None       # its CONFIG_SECTION (params in cfg.controller), or None
 
     def broadcast_problems(self, payload: dict) -> list:
         """``subcdm.core.protocol.broadcast_problems`` with this strategy's own keys too."""
@@ -117,11 +123,27 @@ def registered() -> dict:
     return _entry_points
 
 
-# the built-ins where the entry points are not installed (a source checkout
-# run without `pip install`); tests/test_strategies.py checks pyproject.toml agrees
-BUILTIN_REFS = {"swarm": "subcdm.agent.controllers.swarm:SwarmController",
-                "leader": "subcdm.agent.controllers.leader:LeaderController",
-                "distributed": "subcdm.agent.controllers.distributed:DistributedController"}
+def _own_entry_points() -> dict:
+    """name -> module:Class of the entry points this distribution registers
+    (pyproject.toml): the built-in strategies. Read from the installed
+    metadata, so nothing here names them."""
+    out = {}
+    for ep in metadata.entry_points(group=GROUP):
+        dist = getattr(ep, "dist", None)
+        if dist is not None and (dist.metadata["Name"] or "").lower() == DISTRIBUTION:
+            out[ep.name] = ep.value
+    return out
+
+
+BUILTIN_REFS = _own_entry_points()
+BUILTIN = tuple(BUILTIN_REFS)
+# The Rerun layers a strategy may ask for (RERUN_LAYERS; drawn by
+# subcdm.orchestrator.observing.rerun_draw): "leader-s", the s of the robot
+# in ROLE_LEADER (a plot, and "leader elected" / "s a -> b" events);
+# "s-distribution", the robots' s (mean, min, max plots, "s_i up" events);
+# "alpha", the robots' mean alpha.
+RERUN_LAYERS = ("leader-s", "s-distribution", "alpha")
+_HOOKS = ("config_problem", "has_initial_leader", "waits_for_final", "summary", "fixed_s")
 
 
 def names() -> tuple:
@@ -145,6 +167,108 @@ def _load_ref(name: str, ref: str):
             raise StrategyError(f"strategy {name!r}: module {module!r} has no "
                                 f"{attr!r}") from None
     return obj
+
+
+_builtin = None               # name -> class of the built-ins, loaded once
+
+
+def builtin_classes() -> dict:
+    """The built-in strategies' classes (loaded from their entry points once)."""
+    global _builtin
+    if _builtin is None:
+        _builtin = {name: _load_ref(name, ref) for name, ref in BUILTIN_REFS.items()}
+    return _builtin
+
+
+def _sections() -> dict:
+    """Config section -> (its Params class, the built-in owning it): the
+    sections every config has (CONFIG_SECTION of a built-in)."""
+    out = {}
+    for name, cls in builtin_classes().items():
+        section = getattr(cls, "CONFIG_SECTION", None)
+        if section is not None:
+            out[section] = (cls.Params, name)
+    return out
+
+
+def default_name() -> str:
+    """The strategy a config that names none runs: the built-in whose class
+    says ``DEFAULT = True`` (exactly one)."""
+    found = [name for name, cls in builtin_classes().items() if getattr(cls, "DEFAULT", False)]
+    if len(found) != 1:
+        raise StrategyError(f"expected one built-in strategy with DEFAULT = True, got {found}")
+    return found[0]
+
+
+def section_names() -> tuple:
+    return tuple(_sections())
+
+
+def section_params(section: str):
+    """The Params class of a strategy's config section; ValueError if none."""
+    got = _sections().get(section)
+    if got is None:
+        raise ValueError(f"no strategy has a config section {section!r} "
+                         f"(sections: {', '.join(_sections()) or 'none'})")
+    return got[0]
+
+
+def section_defaults() -> dict:
+    """Section -> its Params with every default (a new dict)."""
+    return {section: cls() for section, (cls, _) in _sections().items()}
+
+
+def section_profiles(profile: str) -> dict:
+    """Section -> {key: value} a profile sets in it (the owners' PROFILES)."""
+    out = {}
+    for section, (_, owner) in _sections().items():
+        values = (getattr(builtin_classes()[owner], "PROFILES", None) or {}).get(profile)
+        if values:
+            out[section] = dict(values)
+    return out
+
+
+def _entries(cls) -> dict:
+    own = getattr(cls, "BROADCAST_FIELDS", None)
+    return own if isinstance(own, dict) else {}
+
+
+def broadcast_fields() -> dict:
+    """Key -> meaning: the shared keys (core/protocol.py) and every built-in
+    strategy's own (its BROADCAST_FIELDS)."""
+    out = dict(P.BROADCAST_FIELDS)
+    for cls in builtin_classes().values():
+        for key, entry in _entries(cls).items():
+            out.setdefault(key, entry[2] if len(entry) > 2 else entry[0])
+    return out
+
+
+def _builtin_shapes() -> dict:
+    """Key -> (shape, check): the shared keys and the built-ins' own; a
+    strategy may send any of these (as before each strategy declared its own)."""
+    out = dict(P.BROADCAST_SHAPES)
+    for cls in builtin_classes().values():
+        for key, entry in _entries(cls).items():
+            out.setdefault(key, (entry[0], entry[1]))
+    return out
+
+
+def run_params(cfg):
+    """The Params instance of a run's strategy: from its CONFIG_SECTION (a
+    built-in's, ``cfg.controller.sections``) or its ``[strategy.<name>]``
+    section; None if it declares no Params."""
+    found = resolve(cfg.strategy)
+    if found.section is not None:
+        values = cfg.controller.sections[found.section]
+        if type(values) is found.params:
+            return values
+        return found.params(**dataclasses.asdict(values))
+    return found.params_of(cfg.strategy_params.get(cfg.strategy))
+
+
+def hook(name: str, attr: str, default=None):
+    """A strategy class's optional hook (or ``default``)."""
+    return getattr(resolve(name).cls, attr, default)
 
 
 def resolve(name: str) -> Strategy:
@@ -185,33 +309,67 @@ def resolve(name: str) -> Strategy:
         if missing:
             raise StrategyError(f"strategy {name!r}: {cls.__name__}.Params fields need "
                                 f"defaults: {', '.join(missing)}")
-    got = Strategy(name, cls, params, _shapes_of(name, cls))
+    section = _section_of(name, cls, params)
+    for attr in _HOOKS:
+        if getattr(cls, attr, None) is not None and not callable(getattr(cls, attr)):
+            raise StrategyError(f"strategy {name!r}: {cls.__name__}.{attr} is not callable")
+    layers = getattr(cls, "RERUN_LAYERS", ())
+    if (not isinstance(layers, tuple) or any(x not in RERUN_LAYERS for x in layers)
+            or {"leader-s", "s-distribution"} <= set(layers)):   # both draw plots/s
+        raise StrategyError(f"strategy {name!r}: {cls.__name__}.RERUN_LAYERS must be a tuple "
+                            f"of {', '.join(RERUN_LAYERS)} (not both leader-s and "
+                            f"s-distribution); got {layers!r}")
+    got = Strategy(name, cls, params, _shapes_of(name, cls), section)
     _resolved[name] = got
     return got
 
 
+def _section_of(name: str, cls, params) -> Optional[str]:
+    """The class's CONFIG_SECTION, checked: a built-in's section, with Params
+    of the same keys (a variant of a built-in reads that built-in's section)."""
+    section = getattr(cls, "CONFIG_SECTION", None)
+    if section is None:
+        return None
+    where = f"strategy {name!r}: {cls.__name__}.CONFIG_SECTION = {section!r}"
+    if params is None:
+        raise StrategyError(f"{where} needs a Params dataclass")
+    known = _sections()
+    if section not in known:
+        raise StrategyError(f"{where} is not a built-in's section ({', '.join(known)}); "
+                            f"a plugin's own parameters are [strategy.<name>]")
+    want = [f.name for f in dataclasses.fields(known[section][0])]
+    if [f.name for f in dataclasses.fields(params)] != want:
+        raise StrategyError(f"{where}: its Params must have that section's keys "
+                            f"({', '.join(want)})")
+    return section
+
+
 def _shapes_of(name: str, cls) -> dict:
-    """The built-in broadcast shapes plus the class's own BROADCAST_FIELDS
-    (checked: a new non-empty key, a description, a predicate)."""
+    """The shared and built-in broadcast shapes plus the class's own
+    BROADCAST_FIELDS (checked: a non-empty key, a description, a predicate;
+    a key of the shared or built-in table only with the same shape)."""
     own = getattr(cls, "BROADCAST_FIELDS", None)
+    base = _builtin_shapes()
     if own is None:
-        return P.BROADCAST_SHAPES
+        return base
     where = f"strategy {name!r}: {cls.__name__}.BROADCAST_FIELDS"
     if not isinstance(own, dict):
         raise StrategyError(f"{where} must be a dict {{key: (shape, check)}}, "
                             f"got {type(own).__name__}")
-    shapes = dict(P.BROADCAST_SHAPES)
+    shapes = dict(base)
     for key, entry in own.items():
         if not isinstance(key, str) or not key:
             raise StrategyError(f"{where}: key {key!r} is not a non-empty string")
-        if key in P.BROADCAST_SHAPES:
-            raise StrategyError(f"{where}: {key!r} is a built-in key "
-                                f"({P.BROADCAST_FIELDS[key]}); choose another")
-        if (not isinstance(entry, tuple) or len(entry) != 2 or not isinstance(entry[0], str)
-                or not callable(entry[1])):
+        if (not isinstance(entry, tuple) or len(entry) not in (2, 3)
+                or not isinstance(entry[0], str) or not callable(entry[1])):
             raise StrategyError(f"{where}[{key!r}] must be (shape description, check), "
                                 f"a string and a predicate; got {entry!r}")
-        shapes[key] = entry
+        if key in base and (key in P.BROADCAST_SHAPES or base[key][0] != entry[0]):
+            raise StrategyError(f"{where}: {key!r} is a built-in key "
+                                f"({broadcast_fields()[key]}); choose another")
+        if key in base:
+            continue                  # the same key as a built-in's, the same shape
+        shapes[key] = (entry[0], entry[1])
     return shapes
 
 

@@ -16,8 +16,11 @@ from subcdm.agent.controllers.walk import RandomWalk
 from subcdm.core.messages import NOTHING_NEAR, Output, Received, RobotSetup, Sense, Telemetry
 from subcdm.core.params import (DM_ROLES, ROLE_DM, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY,
                          ControllerParams)
-from subcdm.core.protocol import BROADCAST_FIELDS, broadcast_problems
-from subcdm.core.strategies import GROUP, StrategyError, check, names, resolve
+from subcdm.core.protocol import broadcast_problems
+from subcdm.core.strategies import GROUP, StrategyError, broadcast_fields, check, names, resolve
+
+# key -> meaning: the shared broadcast keys and every built-in strategy's own
+BROADCAST_FIELDS = broadcast_fields()
 
 __all__ = ["BROADCAST_FIELDS", "ControllerParams", "DISSEMINATE", "DM_ROLES", "Dmvd",
            "EXPLORE", "GROUP", "NOTHING_NEAR", "Output", "ROLE_DM", "ROLE_IDLE",

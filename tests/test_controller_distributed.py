@@ -10,7 +10,8 @@ import pytest
 
 from subcdm.agent.controllers.distributed import Confidence, DistributedController, RelayTable
 from subcdm.agent.controllers.dmvd import EXPLORE
-from subcdm.core.params import ROLE_DM, ROLE_RELAY, ControllerParams, DistributedParams
+from subcdm.agent.controllers.distributed import DistributedParams
+from subcdm.core.params import ROLE_DM, ROLE_RELAY, ControllerParams
 
 from conftest import BLACK, TR, into_dissemination, sense, within
 

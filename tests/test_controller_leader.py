@@ -10,7 +10,8 @@ import pytest
 
 from subcdm.agent.controllers.dmvd import DISSEMINATE, EXPLORE
 from subcdm.agent.controllers.leader import LeaderController, LeaderEvaluation
-from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER, ControllerParams, LeaderParams
+from subcdm.agent.controllers.leader import LeaderParams
+from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER, ControllerParams
 
 from conftest import TR, sense, within
 

@@ -182,7 +182,8 @@ def test_a_broken_plugin_is_refused_naming_it_before_any_process(case, tmp_path,
 def test_an_unknown_name_lists_the_strategies():
     with pytest.raises(ConfigError) as err:
         build({"strategy": "voting"})
-    assert "voting" in str(err.value) and "swarm, leader, distributed" in str(err.value)
+    assert "voting" in str(err.value)
+    assert all(name in str(err.value) for name in ("swarm", "leader", "distributed"))
 
 
 @pytest.mark.parametrize("strategy", list(strategies.BUILTIN) + [PLUGIN])

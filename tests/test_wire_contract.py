@@ -1,6 +1,8 @@
-"""The wire contract is true (issue 18): every field the controllers broadcast
-is in core/protocol.py's BROADCAST_FIELDS with the shape it documents, and
-every entry there is sent; every repository path the docs name exists."""
+"""The wire contract is true (issue 18): every field a controller broadcasts
+is in core/protocol.py's shared BROADCAST_FIELDS or its own class's
+BROADCAST_FIELDS (issue 29: the built-ins declare theirs as a plugin does),
+with the shape it documents, and every entry there is sent; every repository
+path the docs name exists."""
 from __future__ import annotations
 
 import io
@@ -14,6 +16,7 @@ import orjson
 import pytest
 
 from subcdm.core import protocol as P
+from subcdm.core import strategies
 from subcdm.orchestrator.running.inprocess import InProcessEngine
 
 from conftest import cfg_for
@@ -56,25 +59,42 @@ def test_the_shapes_table_covers_the_fields_table():
     assert set(P.BROADCAST_SHAPES) == set(P.BROADCAST_FIELDS)
 
 
+def own_keys(strategy: str) -> set:
+    """The shared keys and the strategy's own (its class's BROADCAST_FIELDS)."""
+    return set(P.BROADCAST_FIELDS) | set(getattr(strategies.resolve(strategy).cls,
+                                                 "BROADCAST_FIELDS", None) or {})
+
+
 @pytest.mark.parametrize("name", list(RUNS))
 def test_every_broadcast_field_is_in_the_contract_with_its_shape(sent, name):
     assert sent[name], f"{name}: nothing broadcast"
-    problems = sorted({p for b in sent[name] for p in P.broadcast_problems(b)})
+    strategy = strategies.resolve(RUNS[name]["strategy"])
+    problems = sorted({p for b in sent[name] for p in strategy.broadcast_problems(b)})
     assert not problems, f"{name}: " + "; ".join(problems[:10])
+    # and only its own keys: no strategy leans on another's
+    stray = {k for b in sent[name] for k in b} - own_keys(strategy.name)
+    assert not stray, f"{name} sends keys it does not declare: {sorted(stray)}"
 
 
 def test_every_field_of_the_contract_is_sent(sent):
-    keys = {k for payloads in sent.values() for b in payloads for k in b}
-    assert keys == set(P.BROADCAST_FIELDS), (
-        f"documented, never sent: {sorted(set(P.BROADCAST_FIELDS) - keys)}; "
-        f"sent, not documented: {sorted(keys - set(P.BROADCAST_FIELDS))}")
+    for strategy in strategies.BUILTIN:
+        keys = {k for name, payloads in sent.items() if RUNS[name]["strategy"] == strategy
+                for b in payloads for k in b}
+        want = own_keys(strategy)
+        assert keys == want, (
+            f"{strategy}: documented, never sent: {sorted(want - keys)}; "
+            f"sent, not documented: {sorted(keys - want)}")
 
 
 def test_the_shape_check_sees_a_wrong_field():
     assert P.broadcast_problems({"o": 1, "d": 1}) == []
     assert P.broadcast_problems({"T": 3}) == ["'T' is not in BROADCAST_FIELDS"]
-    assert P.broadcast_problems({"E": [7]}) == ["'E' = [7] is not [id, age >= 0]"]
-    assert P.broadcast_problems({"r": [[1, 2, 0]]}) != []
+    # the built-ins' own keys are theirs, not core's
+    assert P.broadcast_problems({"E": [1, 2]}) == ["'E' is not in BROADCAST_FIELDS"]
+    leader, distributed = strategies.resolve("leader"), strategies.resolve("distributed")
+    assert leader.broadcast_problems({"E": [7]}) == ["'E' = [7] is not [id, age >= 0]"]
+    assert distributed.broadcast_problems({"r": [[1, 2, 0]]}) != []
+    assert distributed.broadcast_problems({"r": [[1, 1, 0]], "m": 0}) == []
 
 
 # -- repository paths in the docs ---------------------------------------------------

@@ -7,8 +7,9 @@ from __future__ import annotations
 
 from subcdm.core import strategies
 from subcdm.core.messages import RobotSetup
-from subcdm.core.params import STRATEGIES  # noqa: F401  (the built-in names make_controller takes)
 from subcdm.core.seeding import stream
+
+STRATEGIES = strategies.BUILTIN   # the built-in names (this distribution's entry points)
 
 
 def make_controller(strategy: str, robot_id: int, params, root_seed: int,
@@ -30,7 +31,7 @@ def controller_of(plan, robot_id: int, life: int = 0):
     """Robot ``robot_id``'s controller in a run (core/run_plan.py: its
     initial opinion and leader); ``life`` as for make_controller."""
     cfg = plan.cfg
-    params = strategies.resolve(cfg.strategy).params_of(cfg.strategy_params.get(cfg.strategy))
+    params = strategies.run_params(cfg)
     return make_controller(cfg.strategy, robot_id, cfg.controller, cfg.seed,
                            plan.opinions[robot_id], plan.leader_id, life=life,
                            strategy_params=params, robots=cfg.robots)

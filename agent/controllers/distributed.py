@@ -11,11 +11,47 @@ ticks of one bout are one observation.
 """
 from __future__ import annotations
 
+from collections import Counter
+from dataclasses import dataclass, field
+
 from subcdm.agent.controllers.base import Controller, make_output, make_telemetry
 from subcdm.agent.controllers.dmvd import DISSEMINATE, ground_colour
 from subcdm.agent.controllers.walk import exp_ticks
 from subcdm.core.messages import Output
 from subcdm.core.params import ROLE_DM, ROLE_RELAY
+
+
+def _count(x) -> bool:
+    return type(x) is int and x >= 0
+
+
+def _bit(x) -> bool:
+    return type(x) is int and x in (0, 1)
+
+
+# The config section [distributed] (CONFIG_SECTION below); ``metadata``: a
+# key's constraint (core/config.py reads "choices", "probability" and "min").
+@dataclass(frozen=True)
+class DistributedParams:
+    role_mean_s: float = 20.0        # tau_role
+    p_step: float = field(default=0.1, metadata={"probability": True})   # p_i = p_step * s_i
+    relay_slots: int = 3
+    relay_max_age_s: float = 5.0     # entries older than this are dropped
+    gamma: float = field(default=0.01, metadata={"probability": True})
+    alpha_step: float = field(default=0.05, metadata={"probability": True})
+    # "per-tick" (the default, as the authors' code does): alpha_i moves once
+    # per tick per disseminating member heard (a bout reaches a neighbour as
+    # ~20 identical ticks); "per-observation" (this project's first reading of
+    # the text): once per opinion observed, i.e. per neighbour's bout heard.
+    # The text is ambiguous; the code made the paper's figures, and the
+    # verdicts over all claims favour it (README, "Model notes").
+    alpha_update: str = field(default="per-tick",
+                              metadata={"choices": ("per-observation", "per-tick")})
+    alpha_hold_s: float = 50.0       # code: s_i rises after 500 ticks below; 0: at once
+    s_max: int = 10
+    virtual_opinion: bool = False    # code: non-members compare with a virtual opinion
+    # > 0: every s_i held at this value
+    fixed_s: int = field(default=0, metadata={"min": 0})
 
 
 class Confidence:
@@ -128,9 +164,52 @@ class RelayTable:
 
 
 class DistributedController(Controller):
-    def __init__(self, robot_id, params, rng, opinion):
+    # ---- the strategy's hooks (docs/api.md, "On the class"), as a plugin has them
+    Params = DistributedParams
+    CONFIG_SECTION = "distributed"    # its keys are [distributed]
+    DEFAULT = True                    # the strategy of a config that names none
+    PROFILES = {"reference-code": {"role_mean_s": 10.0, "relay_slots": 5,
+                                   "alpha_update": "per-tick", "alpha_hold_s": 50.0,
+                                   "virtual_opinion": True, "s_max": 10}}
+    # key -> (shape, check of the value as JSON gives it back, meaning)
+    BROADCAST_FIELDS = {
+        "m": ("0 or 1", _bit, "1 if the sender is a decision-making member, 0 a relay"),
+        "r": ("[[id, 0 or 1, age >= 0], ...]",
+              lambda r: type(r) is list and all(type(e) is list and len(e) == 3 and _count(e[0])
+                                                and _bit(e[1]) and _count(e[2]) for e in r),
+              "a relay's table, [[id, opinion, age], ...]"),
+    }
+    RERUN_LAYERS = ("s-distribution", "alpha")   # s_i mean/min/max, alpha, "s_i up" events
+
+    @staticmethod
+    def config_problem(p):
+        """(key, what is wrong) of values that only clash together, or None."""
+        if p.fixed_s > p.s_max:
+            return "fixed_s", f"{p.fixed_s} is more than [distributed] s_max = {p.s_max}"
+        return None
+
+    @staticmethod
+    def summary(p, last, leader_changes) -> dict:
+        """The result's own keys, from the last tick's telemetry."""
+        counts = Counter(t.s for t in last)
+        return {"s_distribution": {str(k): counts[k] for k in sorted(counts)},
+                "final_s": round(sum(t.s for t in last) / len(last), 3) if last else None}
+
+    @staticmethod
+    def fixed_s(p) -> int:
+        """The run's fixed s (0: adaptive), for reports."""
+        return p.fixed_s
+
+    @classmethod
+    def from_setup(cls, setup):
+        return cls(setup.robot_id, setup.params, setup.rng, setup.opinion,
+                   setup.strategy_params)
+
+    def __init__(self, robot_id, params, rng, opinion, own=None):
         super().__init__(robot_id, params, rng, opinion)
-        p = params.distributed
+        # its own Params (setup.strategy_params); built directly (tests), the
+        # run's [distributed] section
+        p = own if own is not None else params.distributed
         self.dp = p
         self.member = False
         self.role_remaining = 0

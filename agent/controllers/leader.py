@@ -9,11 +9,51 @@ replaced by an election (``LeaderController``).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 from subcdm.agent.controllers.base import Controller, disseminated, make_output, make_telemetry
 from subcdm.agent.controllers.dmvd import DISSEMINATE, ground_colour
 from subcdm.agent.controllers.walk import exp_ticks
 from subcdm.core.messages import Output
 from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
+from subcdm.core.protocol import S_MAX
+
+
+def _count(x) -> bool:
+    return type(x) is int and x >= 0
+
+
+# The config section [leader] (CONFIG_SECTION below): every key with its
+# default; ``metadata`` holds a key's constraint beside it (core/config.py
+# reads "choices", "probability" and "min").
+@dataclass(frozen=True)
+class LeaderParams:
+    role_mean_s: float = 20.0        # tau_role
+    hop_timeout_s: float = 5.0       # route cleared after this long unsupported
+    # the leader's own hop count: 0 in the paper, 1 in the authors' code; its
+    # direct neighbours are at hop 1 either way (the code stores hop 1 in the
+    # leader and in them), so S_DM = {h <= s} is the same set
+    leader_hop: int = field(default=0, metadata={"min": 0})
+    # authors' code: the leader takes opinions into its evaluation only while
+    # it disseminates itself (the paper: from disseminating neighbours)
+    collect_while_disseminating: bool = False
+    max_hops: int = 30
+    n_op: int = 10
+    r_op: float = field(default=0.8, metadata={"probability": True})
+    tau_op_s: float = 10.0
+    k: int = 2
+    s_time_limit_s: float = 150.0
+    max_opinions: int = 20           # distinct opinions the leader keeps
+    s_max: int = 30
+    # > 0: hold s at this value (no evaluation steps)
+    fixed_s: int = field(default=0, metadata={"min": 0})
+    # Leader election (after Vasudevan, Kurose and Towsley 2004; value = id):
+    # "off": a random initial leader and no election (the paper's baseline);
+    # "fixed": the same initial leader, and an election in a component that
+    # lost it (the robustness scenarios); "start": no leader at first, elected.
+    election: str = field(default="off", metadata={"choices": ("off", "fixed", "start")})
+    election_timeout_s: float = 20.0  # no heartbeat of the leader for this long -> election
+    election_settle_s: float = 5.0    # a candidate unopposed this long leads
 
 
 class LeaderEvaluation:
@@ -96,14 +136,71 @@ class LeaderController(Controller):
     leader follows it.
     """
 
+    # ---- the strategy's hooks (docs/api.md, "On the class"): what the
+    # config, the wire check, the run plan, the detectors, the Rerun view and
+    # the result read from this class, the same hooks a plugin has
+    Params = LeaderParams
+    CONFIG_SECTION = "leader"         # its keys are [leader] (not [strategy.<name>])
+    PROFILES = {"reference-code": {"role_mean_s": 5.0, "leader_hop": 1, "r_op": 0.75,
+                                   "n_op": 11, "collect_while_disseminating": True}}
+    # key -> (shape, check of the value as JSON gives it back, meaning)
+    BROADCAST_FIELDS = {
+        "L": ("a robot id", _count, "the id of the leader whose heartbeat the sender has"),
+        "b": ("an integer >= 0", _count,
+              "age (ticks) of the freshest heartbeat of that leader the sender has"),
+        "h": ("an integer >= 0", _count, "the sender's hop count to that leader (0: the leader)"),
+        "a": ("an integer >= 0", _count,
+              "age (ticks) of the leader's information behind the route"),
+        "s": ("an integer >= 1", lambda s: type(s) is int and 1 <= s <= S_MAX,
+              "the subset parameter s the sender knows"),
+        "E": ("[id, age >= 0]", lambda e: type(e) is list and len(e) == 2 and all(map(_count, e)),
+              "election: [id, age] of the best candidate the sender knows (the highest id) "
+              "and the age (ticks) of that news"),
+    }
+    TRACKS_LEADERS = True             # the run monitor counts leader changes
+    RERUN_LAYERS = ("leader-s",)      # the leader's s: plot, and "s a -> b" events
+
+    @staticmethod
+    def config_problem(p):
+        """(key, what is wrong) of values that only clash together, or None."""
+        if p.fixed_s > p.s_max:
+            return "fixed_s", f"{p.fixed_s} is more than [leader] s_max = {p.s_max}"
+        return None
+
+    @staticmethod
+    def has_initial_leader(p) -> bool:
+        """A designated initial leader (drawn from the seed, or leader_id), but
+        for an election from the start."""
+        return p.election != "start"
+
+    @staticmethod
+    def waits_for_final(p) -> bool:
+        """Under decision.steady = "leader-final" the run ends one steady
+        window after the leader's own final decision: only while s adapts."""
+        return not p.fixed_s
+
+    @staticmethod
+    def summary(p, last, leader_changes) -> dict:
+        """The result's own keys, from the last tick's telemetry."""
+        leaders = [t for t in last if t.role == ROLE_LEADER]
+        return {"final_s": leaders[0].s if leaders else max((t.s for t in last), default=None),
+                "leader_changes": leader_changes}
+
+    @staticmethod
+    def fixed_s(p) -> int:
+        """The run's fixed s (0: adaptive), for reports."""
+        return p.fixed_s
+
     @classmethod
     def from_setup(cls, setup):
         return cls(setup.robot_id, setup.params, setup.rng, setup.opinion,
-                   setup.robot_id == setup.leader_id)
+                   setup.robot_id == setup.leader_id, setup.strategy_params)
 
-    def __init__(self, robot_id, params, rng, opinion, is_leader: bool):
+    def __init__(self, robot_id, params, rng, opinion, is_leader: bool, own=None):
         super().__init__(robot_id, params, rng, opinion)
-        p = params.leader
+        # its own Params (setup.strategy_params); built directly (tests), the
+        # run's [leader] section
+        p = own if own is not None else params.leader
         self.lp = p
         self.timeout = p.hop_timeout_s * self.tick_rate
         self.leader_id = None

@@ -41,6 +41,7 @@ import math
 import re
 from typing import Optional
 
+from subcdm.core import strategies
 from subcdm.core.config import SECTIONS, TOP_LEVEL, Config, ConfigError, build, read_toml
 
 SPECIAL = ("scenario", "fixed_s")
@@ -106,7 +107,7 @@ def _check_count(n: int, what: str) -> None:
 
 def _coerce(key: str, value):
     """A value typed like the key's default (so 1 and 1.0 give the same run key)."""
-    default = default_of("leader.fixed_s" if key == "fixed_s" else key)
+    default = default_of(fixed_s_keys()[0] if key == "fixed_s" and fixed_s_keys() else key)
     if isinstance(default, bool) or isinstance(value, bool):
         return value
     if isinstance(default, float) and isinstance(value, int):
@@ -343,9 +344,9 @@ def config_for(task: dict):
     point = dict(task["point"])
     scenario = point.pop("scenario", None)
     fixed_s = point.pop("fixed_s", None)
-    if fixed_s is not None:
-        point.setdefault("leader.fixed_s", fixed_s)
-        point.setdefault("distributed.fixed_s", fixed_s)
+    if fixed_s is not None:     # every strategy section with a fixed_s key
+        for key in fixed_s_keys():
+            point.setdefault(key, fixed_s)
     profile = point.pop("profile", None)
     cfg = build({"profile": profile}, "sweep") if profile else Config()
     if scenario:
@@ -375,16 +376,35 @@ def validate(tasks: list, this_host: bool = True):
     return sorted(strategies)
 
 
+def fixed_s_keys() -> list:
+    """``<section>.fixed_s`` of every strategy section that has one (the
+    ``fixed_s`` sweep key sets them all)."""
+    return [f"{name}.fixed_s" for name in strategies.section_names()
+            if "fixed_s" in {f.name for f in dataclasses.fields(strategies.section_params(name))}]
+
+
 def fixed_s_of(row: dict) -> int:
-    """The run's fixed s (0 = adaptive), from its config or its settings."""
-    ctrl = (row.get("config") or {}).get("controller") or {}
+    """The run's fixed s (0 = adaptive): the strategy's ``fixed_s`` hook on
+    its params as the row's config holds them, else its settings."""
+    config = row.get("config") or {}
     strategy = row.get("strategy")
-    if strategy in ("leader", "distributed"):
-        v = (ctrl.get(strategy) or {}).get("fixed_s")
-        if v is not None:
-            return int(v)
+    section = None
+    try:
+        found = strategies.resolve(strategy) if strategy else None
+    except strategies.StrategyError:      # a plugin not installed here
+        found = None
+    of = getattr(found.cls, "fixed_s", None) if found is not None else None
+    if found is not None:
+        section = found.section
+        values = ((config.get("controller") or {}).get(section) if section
+                  else (config.get("strategy_params") or {}).get(strategy))
+        if of is not None and found.params is not None and values is not None:
+            try:
+                return int(of(found.params(**values)))
+            except TypeError:              # keys of another version: the settings decide
+                pass
     point = row.get("point") or {}
-    for k in (f"{strategy}.fixed_s", "fixed_s"):
+    for k in (f"{section or strategy}.fixed_s", "fixed_s"):
         if point.get(k) is not None:
             return int(point[k])
     return 0

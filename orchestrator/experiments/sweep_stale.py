@@ -22,12 +22,15 @@ import json
 from subcdm.core.config import ConfigError, to_dict
 from subcdm.orchestrator.experiments.sweep_spec import canonical, config_for, flatten
 
-# built-in strategy -> controller sections it does not read
-UNREAD = {
-    "swarm": ("controller.leader.", "controller.distributed."),
-    "leader": ("controller.distributed.",),
-    "distributed": ("controller.leader.",),
-}
+def unread(strategy) -> tuple:
+    """The controller sections a strategy does not read: every strategy's
+    config section (core/strategies.py) but its own CONFIG_SECTION."""
+    from subcdm.core import strategies
+    try:
+        own = strategies.resolve(strategy).section if strategy else None
+    except strategies.StrategyError:      # a plugin not installed here
+        own = None
+    return tuple(f"controller.{s}." for s in strategies.section_names() if s != own)
 
 
 def _flat(config: dict) -> dict:
@@ -52,7 +55,7 @@ def differences(row: dict, task: dict, cache: dict = None) -> dict:
         return {}
     now = resolved(task, {} if cache is None else cache)
     old = _flat(recorded)
-    skip = UNREAD.get(row.get("strategy") or now.get("strategy"), ())
+    skip = unread(row.get("strategy") or now.get("strategy"))
     if (row.get("engine") or task.get("engine")) == "in-process":
         skip = skip + ("emulator.",)
     return {k: (old[k], now[k]) for k in sorted(old.keys() & now.keys())

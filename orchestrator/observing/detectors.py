@@ -11,16 +11,15 @@ The primary detector ends the run.
 """
 from __future__ import annotations
 
-from collections import Counter
 from itertools import compress
 from statistics import median
 
+from subcdm.core import strategies
 from subcdm.core.params import DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_LEADER
 from subcdm.core.run_plan import leader_of
 
 _IS_DM = frozenset(DM_ROLES).__contains__
 
-PRIMARY = {"swarm": "subset", "distributed": "subset", "leader": "subset"}
 
 
 class HoldDetector:
@@ -69,12 +68,18 @@ class RunMonitor:
         self.subset = HoldDetector(d.threshold, hold, d.min_subset)
         self.leader_decision = None
         self.leader_tick = None
-        self.primary = PRIMARY.get(cfg.strategy, "subset")   # plugins: the subset rule
-        # see DecisionParams.steady: a leader-based run with an evaluation
-        # ends one steady window after its leader's final decision
+        self.primary = "subset"       # every strategy's decision: the subset rule
+        # the strategy's own hooks (core/strategies.py, docs/api.md)
+        self.own = strategies.run_params(cfg)
+        self.summary_of = strategies.hook(cfg.strategy, "summary")
+        # see DecisionParams.steady: a strategy whose waits_for_final hook says
+        # so (leader-based, with an evaluation) ends one steady window after
+        # its leader's final decision
         self.window = max(1, int(round(d.steady_window_s)))
-        self.after_leader = (cfg.strategy == "leader" and d.steady == "leader-final"
-                             and not cfg.controller.leader.fixed_s)
+        waits = strategies.hook(cfg.strategy, "waits_for_final")
+        self.after_leader = (d.steady == "leader-final" and waits is not None
+                             and bool(waits(self.own)))
+        self.tracks_leaders = bool(strategies.hook(cfg.strategy, "TRACKS_LEADERS", False))
         self.min_ticks = int(round(d.min_time_s * self.tick_rate))
         self.dm_per_s = []
         self.white_dm_per_s = []
@@ -84,7 +89,7 @@ class RunMonitor:
         self.last = None
         # robots leading (a leader that is down still counts), from the
         # initial one: a leader down at tick 0 that comes up is no change
-        first = leader_of(cfg) if cfg.strategy == "leader" else None
+        first = leader_of(cfg) if self.tracks_leaders else None
         self.leaders = frozenset() if first is None else frozenset({first})
         self.leader_changes = 0      # robots that took the lead after the start
         self.ticks = 0
@@ -115,7 +120,7 @@ class RunMonitor:
                     self.leader_decision, self.leader_tick = t.final, tick
                     self.events.append((tick, f"leader decided {t.final}"))
                     break
-        if self.cfg.strategy == "leader":
+        if self.tracks_leaders:
             self._follow_leaders(tick, roles)
         if tick % self.tick_rate == 0:
             self.dm_per_s.append(len(dm_ops))
@@ -211,14 +216,8 @@ class RunMonitor:
             },
         }
         last = self.last or []
-        if cfg.strategy == "leader":
-            leaders = [t for t in last if t.role == ROLE_LEADER]
-            out["final_s"] = leaders[0].s if leaders else max((t.s for t in last), default=None)
-            out["leader_changes"] = self.leader_changes
-        elif cfg.strategy == "distributed":
-            counts = Counter(t.s for t in last)
-            out["s_distribution"] = {str(k): counts[k] for k in sorted(counts)}
-            out["final_s"] = round(sum(t.s for t in last) / len(last), 3) if last else None
+        if self.summary_of is not None:      # the strategy's own keys (final_s, ...)
+            out.update(self.summary_of(self.own, last, self.leader_changes))
         else:
             out["final_s"] = None
         return out

@@ -57,6 +57,7 @@ import time
 
 import numpy as np
 
+from subcdm.core import strategies
 from subcdm.core.params import (DM_ROLES, ROLE_DM, ROLE_DOWN, ROLE_IDLE, ROLE_LEADER, ROLE_NAMES,
                           ROLE_RELAY)
 from subcdm.core.seeding import derive_seed
@@ -100,6 +101,17 @@ ROLE_DOT_LUT = np.array([ROLE_DOT[k] for k in range(len(ROLE_NAMES))], dtype=np.
 IS_DM = np.isin(np.arange(len(ROLE_NAMES)), DM_ROLES)
 
 
+def layers_of(cfg):
+    """The strategy's RERUN_LAYERS (core/strategies.py) and its params (the
+    "s-distribution" layer reads their s_max)."""
+    layers = frozenset(strategies.hook(cfg.strategy, "RERUN_LAYERS", ()))
+    own = strategies.run_params(cfg)
+    if "s-distribution" in layers and not isinstance(getattr(own, "s_max", None), int):
+        raise ValueError(f"strategy {cfg.strategy!r}: the Rerun layer 's-distribution' needs "
+                         f"an int s_max in its Params")
+    return layers, own
+
+
 def blueprint(cfg):
     """Arena (and the event log under it) beside the plots."""
     import rerun.blueprint as rrb
@@ -121,16 +133,20 @@ def blueprint(cfg):
              plot("plots/white_share", "white opinion share", axis_y=y(1.0),
                   plot_legend=rrb.Corner2D.LeftBottom),
              plot("plots/robots_down", "robots down")]
-    if cfg.strategy == "leader":
-        plots.insert(2, plot("plots/s", "s (leader)"))
-    elif cfg.strategy == "distributed":
-        s_max = cfg.controller.distributed.s_max
-        plots.insert(2, plot("plots/s", "s_i: mean, min, max", axis_y=y(s_max),
-                             plot_legend=rrb.Corner2D.LeftBottom))
-        plots.insert(3, plot("plots/s_distribution", "robots at each s_i", axis_y=y(n),
-                             plot_legend=rrb.Corner2D.RightTop))
-        plots.insert(4, plot("plots/alpha", "mean alpha", axis_y=y(1.0),
-                             plot_legend=rrb.Corner2D.LeftBottom))
+    layers, own = layers_of(cfg)
+    at = 2
+    if "leader-s" in layers:
+        plots.insert(at, plot("plots/s", "s (leader)"))
+        at += 1
+    if "s-distribution" in layers:
+        plots.insert(at, plot("plots/s", "s_i: mean, min, max", axis_y=y(own.s_max),
+                              plot_legend=rrb.Corner2D.LeftBottom))
+        plots.insert(at + 1, plot("plots/s_distribution", "robots at each s_i", axis_y=y(n),
+                                  plot_legend=rrb.Corner2D.RightTop))
+        at += 2
+    if "alpha" in layers:
+        plots.insert(at, plot("plots/alpha", "mean alpha", axis_y=y(1.0),
+                              plot_legend=rrb.Corner2D.LeftBottom))
     arena = rrb.Spatial2DView(origin="arena", name=f"arena {size:g} x {size:g} m",
                               visual_bounds=rrb.VisualBounds2D(x_range=(-0.1, size + 0.1),
                                                                y_range=(-0.1, size + 0.1)))
@@ -166,8 +182,9 @@ class RerunLogger:
         self.size = cfg.arena.size
         self.rate = cfg.tick_rate
         self.n = cfg.robots
-        self.s_max = cfg.controller.distributed.s_max
-        self.distributed = cfg.strategy == "distributed"
+        self.layers, own = layers_of(cfg)
+        self.s_max = own.s_max if "s-distribution" in self.layers else 0
+        self.alpha = "alpha" in self.layers
         self.monitor = None
         self.events_seen = 0
         self.prev_roles = None
@@ -219,13 +236,15 @@ class RerunLogger:
             "plots/white_share/all": ("white share among all robots", (120, 120, 255)),
             "plots/robots_down": ("robots down", (90, 90, 90)),
         }
-        if cfg.strategy == "leader":
+        if "leader-s" in self.layers:
             series["plots/s"] = ("s (leader)", (235, 0, 0))
-        elif cfg.strategy == "distributed":
+        if "s-distribution" in self.layers:
             rec.log("plots/s", rr.SeriesLines(names=["mean s_i", "min s_i", "max s_i"],
                                               colors=[(235, 0, 0), (250, 150, 150), (140, 0, 0)]),
                     static=True)
+        if self.alpha:
             series["plots/alpha"] = ("mean alpha", (0, 120, 200))
+        if "s-distribution" in self.layers:
             k = self.s_max
             cmap = [(int(40 + 200 * i / max(1, k - 1)), int(180 - 150 * i / max(1, k - 1)),
                      int(220 - 180 * i / max(1, k - 1))) for i in range(k)]
@@ -263,7 +282,7 @@ class RerunLogger:
             self.a_ops = np.empty((b, n), dtype=np.int8)
             self.a_roles = np.empty((b, n), dtype=np.int8)
             self.a_s = np.empty((b, n), dtype=np.int32)
-            self.a_alpha = np.empty((b, n), dtype=np.float64) if self.distributed else None
+            self.a_alpha = np.empty((b, n), dtype=np.float64) if self.alpha else None
         self.k = 0
         self.b_events, self.b_links = [], []
 
@@ -281,7 +300,7 @@ class RerunLogger:
         self.a_ops[i] = cols[0]
         self.a_roles[i] = cols[1]
         self.a_s[i] = cols[2]
-        if self.distributed:
+        if self.alpha:
             self.a_alpha[i] = cols[3]         # None (no alpha) -> nan
         self.k = i + 1
         if self.links:
@@ -362,14 +381,13 @@ class RerunLogger:
         self._scalars("plots/robots_down", ticks, down.sum(axis=1))
         n_live = live.sum(axis=1)
         any_live = n_live > 0
-        strategy = self.cfg.strategy
-        if strategy == "leader":
+        layers = self.layers
+        if "leader-s" in layers:
             is_leader = roles == ROLE_LEADER
             lead_s = np.where(is_leader.any(axis=1), (s * is_leader).max(axis=1),
                               (s * live).max(axis=1))
             self._scalars("plots/s", ticks, lead_s)
-        elif strategy == "distributed":
-            alpha = self.a_alpha[:k]
+        if "s-distribution" in layers:
             # mean, min and max s_i as one entity of three series
             self._scalars("plots/s", ticks, np.stack((
                 (s * live).sum(axis=1) / np.maximum(n_live, 1),
@@ -379,6 +397,8 @@ class RerunLogger:
             counts = ((s[:, :, None] == bins) & live[:, :, None]).sum(axis=1)   # (k, s_max)
             rec.send_columns("plots/s_distribution", indexes=times, columns=rr.Scalars.columns(
                 scalars=counts.reshape(-1).astype(np.float64)).partition(np.full(k, self.s_max)))
+        if self.alpha:
+            alpha = self.a_alpha[:k]
             ok = live & ~np.isnan(alpha)
             n_ok = ok.sum(axis=1)
             self._scalars("plots/alpha", ticks,
@@ -416,8 +436,7 @@ class RerunLogger:
                 out.append((t, f"robots down: {_ids(np.flatnonzero(went[j]))}", "WARN"))
             if back[j].any():
                 out.append((t, f"robots back up: {_ids(np.flatnonzero(back[j]))}", "WARN"))
-        strategy = self.cfg.strategy
-        if strategy == "leader":
+        if "leader-s" in self.layers:
             is_leader = R == ROLE_LEADER
             leader = np.where(is_leader.any(axis=1), is_leader.argmax(axis=1), -1)
             if first:
@@ -433,7 +452,7 @@ class RerunLogger:
                 else:
                     out.append((t, f"s {lead_s[j]} -> {lead_s[j + 1]} (leader {lid})", "INFO"))
             self.prev_leader = int(leader[-1]) if leader[-1] >= 0 else None
-        elif strategy == "distributed":
+        if "s-distribution" in self.layers:
             up = (S[1:] > S[:-1]) & ~D[1:] & ~D[:-1]
             for j in np.flatnonzero(up.any(axis=1)).tolist():
                 ids = np.flatnonzero(up[j]).tolist()
