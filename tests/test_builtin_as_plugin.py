@@ -28,7 +28,7 @@ import pytest
 from subcdm.core import strategies
 from subcdm.core.config import check, to_dict
 from subcdm.orchestrator.experiments.sweep_runner import run_task
-from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
+from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of, holds_s
 from subcdm.orchestrator.reports import rows as R
 from subcdm.orchestrator.running.inprocess import InProcessEngine
 
@@ -135,6 +135,8 @@ def test_a_copy_gives_the_same_report_rows(copies, point):
         assert R.ratio_rows([copy]) == ([copy] if not want else [])
         assert R.ratio_rows([builtin]) == ([builtin] if not want else [])
         assert R.accuracy([copy]) == R.accuracy([builtin])
+        # the fixed-s figure takes a strategy's runs by its fixed_s hook, not its name
+        assert holds_s(ref) == holds_s(name) == (name != "swarm")
 
 
 BLUEPRINT = re.compile(r"^/(view|container)/[0-9a-f-]{36}")

@@ -383,6 +383,16 @@ def fixed_s_keys() -> list:
             if "fixed_s" in {f.name for f in dataclasses.fields(strategies.section_params(name))}]
 
 
+def holds_s(strategy) -> bool:
+    """The strategy has a fixed-s mode (its class's ``fixed_s`` hook), so its
+    fixed-s runs go into the report's fixed-s figure; False if it cannot be
+    loaded here."""
+    try:
+        return bool(strategy) and strategies.hook(strategy, "fixed_s") is not None
+    except strategies.StrategyError:
+        return False
+
+
 def fixed_s_of(row: dict) -> int:
     """The run's fixed s (0 = adaptive): the strategy's ``fixed_s`` hook on
     its params as the row's config holds them, else its settings."""

@@ -32,7 +32,7 @@ import numpy as np
 
 from subcdm.orchestrator.observing.coverage import MORAN_WEIGHTS
 from subcdm.orchestrator.observing.moran import moran_i
-from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
+from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of, holds_s
 from subcdm.orchestrator.experiments.sweep_store import black_white_ratio
 from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, by, common_blacks,
                                        decision_time, pct, scenario_of, strategies_in)
@@ -126,8 +126,9 @@ def padded(series, length):
 
 def fig_dm_over_time(rows, path):
     plt = _plt()
-    fixed = [r for r in rows if fixed_s_of(r) > 0 and r["strategy"] in ("leader", "distributed")]
-    strategies = [s for s in ("leader", "distributed") if any(r["strategy"] == s for r in fixed)]
+    fixed = [r for r in rows if fixed_s_of(r) > 0 and holds_s(r["strategy"])]
+    # the strategies with a fixed-s mode (their fixed_s hook), in the report's order
+    strategies = strategies_in(fixed)
     fig, axes = plt.subplots(1, len(strategies), figsize=(5.2 * len(strategies), 3.8),
                              squeeze=False, sharey=True)
     cmap = plt.get_cmap("viridis")
@@ -145,7 +146,7 @@ def fig_dm_over_time(rows, path):
             ax.plot(t, np.nanmedian(m, 0), color=c, label=f"s = {sv} ({len(runs)} run{'' if len(runs) == 1 else 's'})", lw=1.2)
             ax.fill_between(t, np.nanpercentile(m, 25, 0), np.nanpercentile(m, 75, 0),
                             color=c, alpha=0.15, lw=0)
-        ax.set_title(f"{STRATEGY_LABEL[strat]}: DM robots over time, fixed s", fontsize=10)
+        ax.set_title(f"{STRATEGY_LABEL.get(strat, strat)}: DM robots over time, fixed s", fontsize=10)
         ax.set_xlabel("time (s)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)

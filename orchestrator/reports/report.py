@@ -8,7 +8,7 @@ import json
 import math
 import os
 
-from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
+from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of, holds_s
 from subcdm.orchestrator.experiments.sweep_store import black_white_ratio
 from subcdm.orchestrator.observing.coverage import MORAN_WEIGHTS
 from subcdm.orchestrator.reports.figures import (fig_accuracy, fig_bands, fig_coverage, fig_disturbance,
@@ -189,7 +189,7 @@ def write_report(paths, out_dir: str, only=None) -> dict:
              ylabel="DM robots at steady state", title="DM robots")
         emit("convergence_time_vs_ratio.png", fig_bands, rr, field="decision_time_s",
              ylabel="convergence (decision) time (s)", title="Convergence time")
-    if any(fixed_s_of(r) > 0 and r["strategy"] in ("leader", "distributed") for r in rows):
+    if any(fixed_s_of(r) > 0 and holds_s(r["strategy"]) for r in rows):
         emit("dm_over_time_per_s.png", fig_dm_over_time, rows)
     cov = [r for r in rows if occupancy(r) is not None]
     if cov:
