@@ -367,8 +367,8 @@ def check(cfg: Config, source: str = "command line") -> Config:
             f"(at most {fits}: random placement without overlap)")
     # a strategy section's rules on values that clash together (its owner's
     # config_problem hook; e.g. fixed_s above s_max)
-    for section, (_, owner) in strategies._sections().items():
-        problem_of = getattr(strategies.builtin_classes()[owner], "config_problem", None)
+    for section, owner in strategies.section_owners().items():
+        problem_of = getattr(owner, "config_problem", None)
         problem = problem_of(cfg.controller.sections[section]) if problem_of else None
         if problem:
             raise ConfigError(f"'{section}.{problem[0]}' in {source}: {problem[1]}")
@@ -376,9 +376,10 @@ def check(cfg: Config, source: str = "command line") -> Config:
     try:
         found = strategies.resolve(cfg.strategy)
         own = strategies.run_params(cfg)
-        problem_of = getattr(found.cls, "config_problem", None)
-        problem = problem_of(own) if problem_of and own is not None and found.section is None \
-            else None
+        problem_of = getattr(found.cls, "config_problem", None)   # a plugin's own section
+        problem = None
+        if problem_of is not None and own is not None and found.section is None:
+            problem = problem_of(own)
         if problem:
             raise ConfigError(f"'strategy.{cfg.strategy}.{problem[0]}' in {source}: {problem[1]}")
         strategies.check(cfg.strategy, cfg.controller, own, cfg.robots)

@@ -200,6 +200,11 @@ def default_name() -> str:
     return found[0]
 
 
+def section_owners() -> dict:
+    """Config section -> the built-in class that owns it."""
+    return {section: builtin_classes()[owner] for section, (_, owner) in _sections().items()}
+
+
 def section_names() -> tuple:
     return tuple(_sections())
 

@@ -152,6 +152,13 @@ def test_unknown_key_names_key_and_file(tmp_path, text, key):
     ("[leader]\nr_op = 80\n", "leader.r_op"),
     ('[leader]\nk = "two"\n', "leader.k"),
     ("[distributed]\ngamma = nan\n", "distributed.gamma"),
+    # the built-ins' constraints sit beside their Params' fields (issue 29)
+    ('[leader]\nelection = "sometimes"\n', "leader.election"),
+    ('[distributed]\nalpha_update = "per-bout"\n', "distributed.alpha_update"),
+    ("[distributed]\np_step = 1.5\n", "distributed.p_step"),
+    ("[leader]\nfixed_s = -1\n", "leader.fixed_s"),
+    ("[leader]\nn_op = 0\n", "leader.n_op"),
+    ("[leader]\nfixed_s = 31\n", "leader.fixed_s"),
     ("leader = 3\n", "leader"),
     ("robots = 10\nleader_id = 10\n", "leader_id"),
 ])

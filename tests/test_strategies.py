@@ -218,3 +218,76 @@ def test_the_built_ins_resolve_without_installed_entry_points(monkeypatch):
         assert strategies.resolve(name).cls.__name__ == ref.split(":")[1]
     with pytest.raises(strategies.StrategyError, match="unknown strategy 'random-subset'"):
         strategies.resolve("random-subset")
+
+
+BEACON = """\
+from dataclasses import dataclass
+from subcdm.strategy import Output, RandomWalk, Telemetry, ROLE_IDLE, ROLE_LEADER
+
+@dataclass(frozen=True)
+class BeaconParams:
+    lead: bool = True
+    level: int = 1
+    top: int = 5
+
+class Beacon:
+    \"\"\"A user's leader-based variant (not a copy of a built-in): its own
+    [strategy.<name>] section, an initial leader, leader changes counted, its
+    own summary key and fixed s, and the leader's s drawn, all by the hooks.\"\"\"
+    Params = BeaconParams
+    TRACKS_LEADERS = True
+    RERUN_LAYERS = ("leader-s",)
+
+    @staticmethod
+    def config_problem(p):
+        return ("level", f"{p.level} is more than top = {p.top}") if p.level > p.top else None
+
+    @staticmethod
+    def has_initial_leader(p):
+        return p.lead
+
+    @staticmethod
+    def summary(p, last, leader_changes):
+        return {"final_s": p.level, "leaders": sum(t.role == ROLE_LEADER for t in last),
+                "leader_changes": leader_changes}
+
+    @staticmethod
+    def fixed_s(p):
+        return p.level
+
+    def __init__(self, setup):
+        self.leads = setup.robot_id == setup.leader_id
+        self.level = setup.strategy_params.level
+        self.walk = RandomWalk(setup.params.walk, setup.rng, setup.params.tick_rate)
+
+    def step(self, sense, inbox):
+        role = ROLE_LEADER if self.leads else ROLE_IDLE
+        return Output(self.walk.step(sense.proximity), None,
+                      Telemetry(0, role, self.level, None, None))
+"""
+
+
+def test_a_plugin_has_every_hook_a_builtin_has(tmp_path, monkeypatch):
+    """Issue 29: what a built-in owns, a plugin owns the same way: its own
+    section and rule, an initial leader (the config's leader_id or the
+    seed's), the leader-change count, summary keys, fixed s, Rerun layer."""
+    from subcdm.core.run_plan import leader_of
+    from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
+    (tmp_path / "beacon_plugin.py").write_text(BEACON)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    name = "beacon_plugin:Beacon"
+    base = {"strategy": {"name": name}, "robots": 10, "seed": 3, "max_time": 5.0}
+    cfg = build(base)
+    assert leader_of(cfg) == leader_of(build(dict(base, strategy={"name": "leader"})))
+    assert leader_of(build(dict(base, leader_id=4))) == 4
+    off = build(dict(base, strategy={"name": name, name: {"lead": False}}))
+    assert leader_of(off) is None                   # its hook says no
+    result = InProcessEngine(build(dict(base, leader_id=4,
+                                        strategy={"name": name, name: {"level": 3}}))).run()
+    assert (result["final_s"], result["leaders"], result["leader_changes"]) == (3, 1, 0)
+    assert fixed_s_of(result) == 3
+    with pytest.raises(ConfigError, match=r"'strategy.beacon_plugin:Beacon.level'.*more than top"):
+        build(dict(base, strategy={"name": name, name: {"level": 6}}))
+    # a strategy without the hooks: no leader, no leader count, final_s None
+    plain = InProcessEngine(build(dict(base, strategy="swarm"))).run()
+    assert plain["final_s"] is None and "leader_changes" not in plain
