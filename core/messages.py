@@ -31,11 +31,15 @@ class Received(NamedTuple):
 
 
 class Telemetry(NamedTuple):
+    """What every robot reports each tick (the trace hash and the wire carry
+    these five fields as they are). ``s``, ``alpha`` and ``final`` are the
+    strategy's own extras: what they mean is what its hooks read them as
+    (core/strategies.py: ``summary``, ``RERUN_LAYERS``, ``waits_for_final``)."""
     opinion: int                 # 0 black, 1 white
     role: int                    # subcdm.core.params.ROLE_*
-    s: int                       # subset parameter (s or s_i), 0 if none
-    alpha: Optional[float]       # convergence confidence (distributed)
-    final: Optional[int] = None  # leader's final decision, if any
+    s: int                       # the strategy's integer (a subset parameter), 0 if none
+    alpha: Optional[float]       # the strategy's number (a confidence), or None
+    final: Optional[int] = None  # a robot's own final decision (0/1), if any
 
 
 class Output(NamedTuple):
