@@ -18,9 +18,10 @@ from subcdm.core.constraints import (constraint_of, count, integer, non_negative
                                      positive, probability, robot_id, sections, signed,
                                      strategy_name, undeclared)
 from subcdm.core.geometry import placement_capacity
-from subcdm.core.params import (REFERENCE_CODE, STRATEGIES, ArenaParams, BodyParams, CommParams,
-                         ControllerParams, DistributedParams, DmvdParams, NoiseParams,
-                         LeaderParams, WalkParams)
+from subcdm.core.params import (REFERENCE_CODE, ArenaParams, BodyParams, CommParams,
+                         ControllerParams, DmvdParams, NoiseParams, WalkParams)
+
+STRATEGIES = strategies.BUILTIN   # the built-in names (the subcdm distribution's entry points)
 
 PROFILES = ("paper", "reference-code")
 
@@ -92,7 +93,8 @@ class FaultParams:
 @dataclass(frozen=True)
 class Config:
     profile: str = one_of("paper", PROFILES)
-    strategy: str = strategy_name("distributed")
+    # the built-in whose class says DEFAULT = True
+    strategy: str = strategy_name(strategies.default_name())
     robots: int = integer(100)
     seed: int = count(7)
     black: float = probability(0.44)
@@ -119,12 +121,12 @@ class Config:
         return int(round(self.max_time * self.tick_rate))
 
 
-# TOML section -> (path of attributes from Config, dataclass)
+# TOML section -> (path of attributes from Config, dataclass); after the
+# shared ones, every built-in strategy's own (its class's CONFIG_SECTION and
+# Params: core/strategies.py), a path under controller's sections
 SECTIONS = {
     "walk": (("controller", "walk"), WalkParams),
     "dmvd": (("controller", "dmvd"), DmvdParams),
-    "leader": (("controller", "leader"), LeaderParams),
-    "distributed": (("controller", "distributed"), DistributedParams),
     "arena": (("arena",), ArenaParams),
     "body": (("body",), BodyParams),
     "comm": (("comm",), CommParams),
@@ -133,6 +135,8 @@ SECTIONS = {
     "emulator": (("emulator",), EmulatorParams),
     "faults": (("faults",), FaultParams),
 }
+SECTIONS.update({name: (("controller", name), strategies.section_params(name))
+                 for name in strategies.section_names()})
 TOP_LEVEL = ("profile", "strategy", "robots", "seed", "black", "max_time", "leader_id",
              "tick_rate")
 # keys that changed section: a file with the old name gets told the new one
@@ -240,6 +244,10 @@ def _strategy_section(name: str, values, current: dict, source: str) -> dict:
 def _apply(cfg: Config, path: tuple, changes: dict) -> Config:
     if not path:
         return dataclasses.replace(cfg, **changes)
+    if isinstance(cfg, ControllerParams) and path[0] in cfg.sections:   # a strategy's section
+        sections = dict(cfg.sections)
+        sections[path[0]] = _apply(sections[path[0]], path[1:], changes)
+        return dataclasses.replace(cfg, sections=sections)
     inner = getattr(cfg, path[0])
     return dataclasses.replace(cfg, **{path[0]: _apply(inner, path[1:], changes)})
 
@@ -335,16 +343,24 @@ def check(cfg: Config, source: str = "command line") -> Config:
             f"'robots' in {source}: {cfg.robots} robots of [body] diameter = "
             f"{cfg.body.diameter} m cannot be placed in an [arena] size = {a.size} m arena "
             f"(at most {fits}: random placement without overlap)")
-    for section in ("leader", "distributed"):
-        p = getattr(cfg.controller, section)
-        if p.fixed_s > p.s_max:
-            raise ConfigError(f"'{section}.fixed_s' in {source}: {p.fixed_s} is more than "
-                              f"[{section}] s_max = {p.s_max}")
+    # a strategy section's rules on values that clash together (its owner's
+    # config_problem hook; e.g. fixed_s above s_max)
+    for section, owner in strategies.section_owners().items():
+        problem_of = getattr(owner, "config_problem", None)
+        problem = problem_of(cfg.controller.sections[section]) if problem_of else None
+        if problem:
+            raise ConfigError(f"'{section}.{problem[0]}' in {source}: {problem[1]}")
     # the strategy itself: built and stepped once on synthetic ticks (cached)
     try:
         found = strategies.resolve(cfg.strategy)
-        strategies.check(cfg.strategy, cfg.controller,
-                         found.params_of(cfg.strategy_params.get(cfg.strategy)), cfg.robots)
+        own = strategies.run_params(cfg)
+        problem_of = getattr(found.cls, "config_problem", None)   # a plugin's own section
+        problem = None
+        if problem_of is not None and own is not None and found.section is None:
+            problem = problem_of(own)
+        if problem:
+            raise ConfigError(f"'strategy.{cfg.strategy}.{problem[0]}' in {source}: {problem[1]}")
+        strategies.check(cfg.strategy, cfg.controller, own, cfg.robots)
     except strategies.StrategyError as exc:
         raise ConfigError(f"'strategy' in {source}: {exc}") from None
     return cfg
@@ -369,10 +385,12 @@ def read_toml(path: str, what: str = "config file") -> dict:
 
 def defaults(profile: str = "paper") -> Config:
     """The profile's defaults: the paper's values, or those of the authors'
-    code (core/params.py REFERENCE_CODE)."""
+    code (core/params.py REFERENCE_CODE for the shared sections, each
+    strategy's own PROFILES hook for its section)."""
     cfg = Config(profile=profile)
     if profile == "reference-code":
-        for section, values in REFERENCE_CODE.items():
+        for section, values in {**REFERENCE_CODE,
+                                **strategies.section_profiles(profile)}.items():
             cfg = _apply(cfg, SECTIONS[section][0], values)
     return cfg
 
@@ -460,6 +478,8 @@ def load(path: Optional[str] = None, overrides: Optional[dict] = None) -> Config
 
 def to_dict(cfg: Config) -> dict:
     d = dataclasses.asdict(cfg)
+    # the strategies' sections sit beside walk and dmvd, as they always did
+    d["controller"].update(d["controller"].pop("sections"))
     if not d["strategy_params"]:
         del d["strategy_params"]   # a built-in strategy's config as before plugins
     return d

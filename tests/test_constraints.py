@@ -10,6 +10,8 @@ import math
 
 import pytest
 
+from subcdm.core import strategies
+
 from subcdm.core import config as C
 from subcdm.core.constraints import KEY, Constraint, constraint_of, integer, undeclared
 from subcdm.core.config import CONSTRAINTS, SECTIONS, TOP_LEVEL, Config, ConfigError, build
@@ -36,6 +38,9 @@ KIND_OF = {bool: {"bool"}, int: {"int"}, float: {"float"}, str: {"str", "strateg
 
 def test_every_field_of_the_config_declares_a_constraint_of_its_type():
     classes = sections_of(Config)
+    # the strategies' own sections (ControllerParams.sections: their classes' Params)
+    classes += [c for c in (strategies.section_params(n) for n in strategies.section_names())
+                if c not in classes]
     # every section the config reads is among them (and nothing is read unseen)
     assert {cls for _, cls in SECTIONS.values()} <= set(classes)
     numeric = 0
