@@ -69,6 +69,11 @@ class Membership:
         self.reports = []         # robots no longer expected out of the schedule, to send
         self.reported = set()     # of those, the ones not seen back since
         self.back = []            # every return of a reported robot, for the final status
+        # robots a return tick is waiting for now (expected()), and of those the
+        # ones whose new life's token came and went during the wait: their loss
+        # is the return's, said once with what happened (not a second report)
+        self.awaiting = set()
+        self.died_returning = {}  # robot -> the tick its returning life's token went
         self.tick = 0
 
     def _report(self, item: dict):
@@ -93,8 +98,14 @@ class Membership:
                 if rid not in self.down:
                     self.gone.add(rid)
                 # down by the schedule at this tick or the next (a crash's
-                # SIGKILL may land while this tick is still being prepared): no loss
-                if not self._scheduled_down(rid, (int(self.tick), int(self.tick) + 1)):
+                # SIGKILL may land while this tick is still being prepared): no
+                # loss; a return tick waiting for it: the return's loss (expected);
+                # already reported and not back: a stale token, no second loss
+                if rid in self.awaiting:
+                    self.died_returning[rid] = int(self.tick)
+                elif rid in self.reported:
+                    pass
+                elif not self._scheduled_down(rid, (int(self.tick), int(self.tick) + 1)):
                     self._report({"id": rid, "tick": int(self.tick), "returning": False,
                                   "reason": "its Zenoh link ended out of the fault schedule"})
             else:
@@ -109,19 +120,27 @@ class Membership:
         """``down``: the robots down at ``tick`` (its frame's). Call with the lock held."""
         self.tick, self.down = tick, frozenset(down)
         want = [r for r in range(self.n) if r not in self.gone and r not in self.down]
+        self.awaiting = {r for r in want if tick > 0 and self._scheduled_down(r, (tick - 1,))}
+        self.died_returning = {}
         end = time.monotonic() + deadline_s
-        while not stop() and not all(self._ready(r, tick) for r in want):
-            left = end - time.monotonic()
-            if left <= 0:
-                break
-            self.cond.wait(left)
+        try:
+            while not stop() and not all(self._ready(r, tick) for r in want):
+                left = end - time.monotonic()
+                if left <= 0:
+                    break
+                self.cond.wait(left)
+        finally:
+            self.awaiting = set()
         if stop():
             return frozenset(r for r in want if self._ready(r, tick))
         for r in want:
             if not self._ready(r, tick):
                 self.gone.add(r)
                 returning = tick > 0 and self._scheduled_down(r, (tick - 1,))
-                if r in self.alive:
+                if r in self.died_returning:
+                    why = (f"its new process reached the router, then its link ended "
+                           f"(liveliness) before it was back, at tick {self.died_returning[r]}")
+                elif r in self.alive:
                     why = (f"its crashed process (SIGKILL at tick {self._crash_of(r, tick) - 1}) "
                            f"was never seen leave (liveliness): its respawn cannot be told "
                            f"from it")
