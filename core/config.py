@@ -215,9 +215,19 @@ def _strategy_section(name: str, values, current: dict, source: str) -> dict:
     if not isinstance(values, dict):
         raise ConfigError(f"'strategy.{name}' in {source}: expected a table {where}")
     try:
-        params = strategies.resolve(name).params
+        found = strategies.resolve(name)
     except strategies.StrategyError as exc:
         raise ConfigError(f"{where} in {source}: {exc}") from None
+    params = found.params
+    if found.section is not None:
+        # its Params are read from that section (strategies.run_params): keys
+        # here would be kept in the config and never reach a robot
+        if values:
+            k = next(iter(values))
+            raise ConfigError(f"unknown key 'strategy.{name}.{k}' in {source}: strategy "
+                              f"{name!r} reads the [{found.section}] section "
+                              f"(its key is '{found.section}.{k}')")
+        return {}
     if params is None:
         if values:
             raise ConfigError(f"unknown key 'strategy.{name}.{next(iter(values))}' in {source}: "
@@ -354,12 +364,17 @@ def check(cfg: Config, source: str = "command line") -> Config:
     try:
         found = strategies.resolve(cfg.strategy)
         own = strategies.run_params(cfg)
-        problem_of = getattr(found.cls, "config_problem", None)   # a plugin's own section
+        # a plugin's own rule: on its [strategy.<name>] section, or on the
+        # built-in's section it reads (a variant may be stricter than the
+        # section's owner, checked above)
+        problem_of = getattr(found.cls, "config_problem", None)
         problem = None
-        if problem_of is not None and own is not None and found.section is None:
+        owner = strategies.section_owners().get(found.section)
+        if problem_of is not None and own is not None and found.cls is not owner:
             problem = problem_of(own)
         if problem:
-            raise ConfigError(f"'strategy.{cfg.strategy}.{problem[0]}' in {source}: {problem[1]}")
+            key = found.section if found.section is not None else f"strategy.{cfg.strategy}"
+            raise ConfigError(f"'{key}.{problem[0]}' in {source}: {problem[1]}")
         strategies.check(cfg.strategy, cfg.controller, own, cfg.robots)
     except strategies.StrategyError as exc:
         raise ConfigError(f"'strategy' in {source}: {exc}") from None

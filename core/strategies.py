@@ -119,8 +119,26 @@ def registered() -> dict:
     per process: the robot-process zygote reads them before it forks)."""
     global _entry_points
     if _entry_points is None:
-        _entry_points = {ep.name: ep for ep in metadata.entry_points(group=GROUP)}
+        found, clash = {}, {}
+        for ep in metadata.entry_points(group=GROUP):
+            held = found.get(ep.name)
+            if ep.name in BUILTIN_REFS and _dist_of(ep) != DISTRIBUTION:
+                continue           # a built-in's name is this project's, whoever else claims it
+            if held is not None and held.value != ep.value:
+                clash.setdefault(ep.name, [held]).append(ep)
+            found[ep.name] = held or ep
+        _ambiguous.clear()
+        _ambiguous.update(clash)
+        _entry_points = found
     return _entry_points
+
+
+_ambiguous = {}               # name -> its EntryPoints, when two distributions claim it
+
+
+def _dist_of(ep) -> str:
+    dist = getattr(ep, "dist", None)
+    return (dist.metadata["Name"] or "").lower() if dist is not None else ""
 
 
 # The Rerun layers a strategy may ask for (RERUN_LAYERS; drawn by
@@ -196,6 +214,11 @@ def resolve(name: str) -> Strategy:
         cls = _load_ref(name, name)
     else:
         ep = registered().get(name)
+        if name in _ambiguous:      # which one is installed last is no answer
+            raise StrategyError(f"strategy {name!r} is registered by more than one installed "
+                                f"distribution ({GROUP}): " + ", ".join(
+                                    f"{_dist_of(e) or '?'} ({e.value})" for e in _ambiguous[name])
+                                + "; uninstall one, or give module:Class")
         ref = ep.value if ep is not None else BUILTIN_REFS.get(name)
         if ref is None:
             raise StrategyError(f"unknown strategy {name!r}: not one of {', '.join(names())} "
@@ -231,6 +254,10 @@ def resolve(name: str) -> Strategy:
         raise StrategyError(f"strategy {name!r}: {cls.__name__}.RERUN_LAYERS must be a tuple "
                             f"of {', '.join(RERUN_LAYERS)} (not both leader-s and "
                             f"s-distribution); got {layers!r}")
+    if "s-distribution" in layers and not (params is not None and isinstance(
+            getattr(params(), "s_max", None), int)):     # its plot's axis and histogram
+        raise StrategyError(f"strategy {name!r}: {cls.__name__}.RERUN_LAYERS has "
+                            f"'s-distribution', which needs an int s_max in its Params")
     got = Strategy(name, cls, params, _shapes_of(name, cls), section)
     _resolved[name] = got
     return got

@@ -4,7 +4,7 @@ Every list-valued setting is an axis (as in Mesa's batch runner); the runs are
 the Cartesian product of the axes times the repetitions. A setting is any
 config key (``black``, ``strategy``, ``robots``, ``leader.fixed_s``, ...), plus
 ``scenario`` (a built-in name or a TOML file) and ``fixed_s`` (sets both
-``leader.fixed_s`` and ``distributed.fixed_s``). Values come from a sweep TOML
+``leader.fixed_s`` and ``distributed.fixed_s``, and a plugin's own). Values come from a sweep TOML
 (the layout of a config file, where any value may be a list, or a range
 string "0.34:0.48:0.02", stop inclusive) and/or from flags
 (``--black 0.34:0.48:0.02``, ``--strategy leader,distributed,swarm``,
@@ -337,7 +337,7 @@ def config_for(task: dict):
     scenario = point.pop("scenario", None)
     fixed_s = point.pop("fixed_s", None)
     if fixed_s is not None:     # every strategy section with a fixed_s key
-        for key in fixed_s_keys():
+        for key in fixed_s_keys(strategy_of(point)):
             if key not in point:
                 point[key] = fixed_s
                 sources[key] = sources.get("fixed_s", "sweep")
@@ -373,11 +373,20 @@ def validate(tasks: list, this_host: bool = True):
     return sorted(strategies)
 
 
-def fixed_s_keys() -> list:
+def fixed_s_keys(strategy: Optional[str] = None) -> list:
     """``<section>.fixed_s`` of every strategy section that has one (the
-    ``fixed_s`` sweep key sets them all)."""
-    return [f"{name}.fixed_s" for name in strategies.section_names()
+    ``fixed_s`` sweep key sets them all), and ``strategy.<name>.fixed_s`` of
+    ``strategy``, a plugin whose own Params have a fixed_s (as a built-in's)."""
+    keys = [f"{name}.fixed_s" for name in strategies.section_names()
             if "fixed_s" in {f.name for f in dataclasses.fields(strategies.section_params(name))}]
+    try:
+        found = strategies.resolve(strategy) if strategy else None
+    except strategies.StrategyError:       # named in the config check's error
+        found = None
+    if (found is not None and found.section is None and found.params is not None
+            and "fixed_s" in {f.name for f in dataclasses.fields(found.params)}):
+        keys.append(f"strategy.{strategy}.fixed_s")
+    return keys
 
 
 def holds_s(strategy) -> bool:
@@ -403,8 +412,11 @@ def fixed_s_of(row: dict) -> int:
     of = getattr(found.cls, "fixed_s", None) if found is not None else None
     if found is not None:
         section = found.section
+        # a plugin's section left out of the config (to_dict drops an empty
+        # strategy_params) ran on its Params' defaults, not the point's fixed_s
         values = ((config.get("controller") or {}).get(section) if section
-                  else (config.get("strategy_params") or {}).get(strategy))
+                  else (config.get("strategy_params") or {}).get(strategy,
+                                                                 {} if config else None))
         if of is not None and found.params is not None and values is not None:
             try:
                 return int(of(found.params(**values)))
