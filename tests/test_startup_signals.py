@@ -39,11 +39,11 @@ def argv_of(entry, command, out):
     tail = COMMANDS[command] + ["--out", str(out / ("s.jsonl" if command == "sweep" else "r"))]
     if entry == "script":
         return [str(SCRIPT)] + tail
-    return [sys.executable, "-m", "subcdm.orchestrator"] + tail
+    return [sys.executable, "-m", "subcdm"] + tail     # the documented entry (docs/reliability.md)
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("entry", ["script", "python -m orchestrator"])
+@pytest.mark.parametrize("entry", ["script", "python -m subcdm"])
 @pytest.mark.parametrize("command", sorted(COMMANDS))
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_a_signal_at_the_first_instant_a_handler_is_up_is_exit_130(tmp_path, entry, command,
