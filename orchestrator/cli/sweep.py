@@ -79,7 +79,7 @@ def register(sub):
     p.add_argument("--profile", help="paper,reference-code")
     p.add_argument("--scenario", help="built-in scenario names or TOML files, comma separated")
     p.add_argument("--fixed-s", dest="fixed_s",
-                   help="fixed s (sets leader.fixed_s and distributed.fixed_s; 0 adaptive), e.g. 1:10")
+                   help="fixed s (sets each strategy's fixed_s: leader.fixed_s, distributed.fixed_s, a plugin's own; 0 adaptive), e.g. 1:10")
     p.add_argument("--leader-id", dest="leader_id")
     p.add_argument("--set", action="append", metavar="KEY=VALUES",
                    help="any config key, e.g. --set comm.drop=0,0.5 (repeatable)")
