@@ -94,6 +94,9 @@ class Cli:
             buf.append(chunk)
 
     def err(self):
+        if self.proc.poll() is not None:      # the last lines may still be in the pipe
+            for t in self.readers:
+                t.join(10)
         return b"".join(self.err_chunks).decode(errors="replace")
 
     def subcdm_pid(self):

@@ -51,10 +51,19 @@ class CliRun:
         for chunk in iter(lambda: fh.read1(4096), b""):
             buf.append(chunk)
 
+    def _drained(self):
+        # once the run has exited, what it wrote last may still be in the pipe:
+        # its reader ends at EOF (seen once under load: the last line missing)
+        if self.proc.poll() is not None:
+            for t in self.readers:
+                t.join(10)
+
     def err(self) -> str:
+        self._drained()
         return b"".join(self.stderr).decode(errors="replace")
 
     def out(self) -> str:
+        self._drained()
         return b"".join(self.stdout).decode(errors="replace")
 
     def wait_running(self, timeout=60.0):
