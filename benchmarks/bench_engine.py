@@ -108,9 +108,53 @@ def _timed(fn, bucket: dict, name: str):
     return wrapper
 
 
-def instrument(engine, bucket: dict) -> None:
+def prefix_of(tree: str) -> str:
+    """How ``tree`` names its modules: "subcdm." since ce7797e (one installed
+    package, core/ is subcdm.core), "" before (bare core, orchestrator)."""
+    with open(os.path.join(tree, "pyproject.toml")) as fh:
+        return "subcdm." if "package-dir" in fh.read() else ""
+
+
+def _map_subpackages(tree: str) -> None:
+    """subcdm.<folder> from ``tree``'s <folder>/ (pyproject's package-dir),
+    ahead of this venv's editable install, which maps them to its own tree."""
+    from importlib.machinery import PathFinder
+
+    class TreeFinder:
+        @staticmethod
+        def find_spec(fullname, path=None, target=None):
+            top, _, sub = fullname.partition(".")
+            if (top == "subcdm" and sub and "." not in sub
+                    and os.path.isfile(os.path.join(tree, sub, "__init__.py"))
+                    and not os.path.exists(os.path.join(tree, "subcdm", sub))):
+                return PathFinder.find_spec(fullname, [tree])
+            return None
+
+    sys.meta_path.insert(0, TreeFinder)
+
+
+def engine_modules(prefix: str, tree: str):
+    """(config module, engine module) of ``tree``. An old tree's bare names
+    must not resolve to this venv's editable subcdm: each module's file is
+    checked to lie in ``tree``, so a baseline never silently measures the
+    current code."""
+    import importlib
+    if prefix:
+        _map_subpackages(tree)
+    if not prefix:
+        # the venv's entry points name this tree's built-ins (subcdm.agent...):
+        # an old tree falls back to its own (strategies.BUILTIN_REFS)
+        importlib.import_module("core.strategies")._entry_points = {}
+    mods = (importlib.import_module(prefix + "core.config"),
+            importlib.import_module(prefix + "orchestrator.running.inprocess"))
+    for mod in mods:
+        if not os.path.abspath(mod.__file__).startswith(os.path.abspath(tree) + os.sep):
+            raise SystemExit(f"{mod.__name__} came from {mod.__file__}, not from {tree}")
+    return mods
+
+
+def instrument(engine, bucket: dict, eng_mod) -> None:
     """Time the engine's phases without changing what it computes."""
-    import subcdm.orchestrator.running.inprocess as eng_mod
     for name in PHASES:
         bucket[name] = 0.0
     w = engine.world
@@ -130,8 +174,8 @@ def instrument(engine, bucket: dict) -> None:
 def run_child(spec: dict) -> dict:
     if spec.get("pin") is not None:
         os.sched_setaffinity(0, {spec["pin"]})
-    from subcdm.core.config import load
-    from subcdm.orchestrator.running.inprocess import InProcessEngine
+    config_module, engine_module = engine_modules(spec.get("prefix", "subcdm."), os.getcwd())
+    load, InProcessEngine = config_module.load, engine_module.InProcessEngine
 
     robots, seconds = spec["robots"], spec["seconds"]
     cfg = load(None, {
@@ -146,7 +190,7 @@ def run_child(spec: dict) -> dict:
     ticks = cfg.max_ticks
     bucket = {}
     if spec.get("profile"):
-        instrument(engine, bucket)
+        instrument(engine, bucket, engine_module)
     profiler = None
     if spec.get("cprofile"):
         import cProfile
@@ -154,7 +198,6 @@ def run_child(spec: dict) -> dict:
     step = engine.step
     # InProcessEngine.run() steps under quiet_gc(); so does the benchmark (a
     # baseline tree without it steps under the default collector)
-    import subcdm.orchestrator.running.inprocess as engine_module
     quiet_gc = getattr(engine_module, "quiet_gc", contextlib.nullcontext)
     threshold = getattr(engine_module, "gc_threshold", None)
     with (quiet_gc(threshold(spec["robots"])) if threshold else quiet_gc()):
@@ -197,6 +240,7 @@ def run_one(spec: dict, tree: str = ROOT) -> dict:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = "1"
     env["PYTHONPATH"] = os.pathsep.join([tree] + [p for p in [env.get("PYTHONPATH")] if p])
+    spec = dict(spec, prefix=prefix_of(tree))
     proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", json.dumps(spec)],
                           capture_output=True, text=True, env=env, cwd=tree)
     if proc.returncode != 0:
@@ -213,6 +257,7 @@ def count_instructions(spec: dict, tree: str = ROOT):
         env[var] = "1"
     env["PYTHONPATH"] = os.pathsep.join([tree] + [p for p in [env.get("PYTHONPATH")] if p])
     env["PYTHONHASHSEED"] = "0"    # dict and set layouts vary the counts a little otherwise
+    spec = dict(spec, prefix=prefix_of(tree))
     proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
                            sys.executable, os.path.abspath(__file__), "--child", json.dumps(spec)],
                           capture_output=True, text=True, env=env, cwd=tree)
@@ -354,7 +399,10 @@ def main(argv=None) -> int:
                 print_row(row, args.profile)
             if args.baseline:
                 gain = cell["after"]["rtf_median"] / cell["before"]["rtf_median"]
-                print(f"{'':>6} {'':>7} {'':<11} speed-up x{gain:.2f} (median RTF after / before)")
+                gain_cpu = cell["after"]["rtf_cpu_median"] / cell["before"]["rtf_cpu_median"]
+                same = cell["after"]["trace_sha256"] == cell["before"]["trace_sha256"]
+                print(f"{'':>6} {'':>7} {'':<11} speed-up x{gain:.2f} (median RTF after / before),"
+                      f" x{gain_cpu:.2f} in CPU time; traces {'equal' if same else 'DIFFER'}")
             if args.cprofile:
                 prof = run_one(dict(spec, profile=False, cprofile=args.cprofile))
                 print(prof["cprofile"])
