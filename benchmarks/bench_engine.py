@@ -346,6 +346,12 @@ def main(argv=None) -> int:
     p.add_argument("--warm", type=float, default=2.0,
                    help="with --instructions: simulated seconds run before the counted window")
     p.add_argument("--json", metavar="PATH", help="also write all measurements as JSON")
+    p.add_argument("--doc", metavar="PATH",
+                   help="with --baseline: also count instructions (--warm, --instr-seconds) for "
+                        "the same cells and replace the table between PATH's bench_engine "
+                        "markers with this run's (docs/speed.md)")
+    p.add_argument("--instr-seconds", type=float, default=1.0,
+                   help="with --doc: simulated seconds counted under callgrind per cell")
     p.add_argument("--child", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
 
@@ -406,12 +412,78 @@ def main(argv=None) -> int:
             if args.cprofile:
                 prof = run_one(dict(spec, profile=False, cprofile=args.cprofile))
                 print(prof["cprofile"])
-    print(f"load average {os.getloadavg()[0]:.2f} at end")
+    load_end = os.getloadavg()
+    print(f"load average {load_end[0]:.2f} at end")
+    counts = []
+    if args.doc:
+        if not args.baseline:
+            raise SystemExit("--doc needs --baseline (the table compares two trees)")
+        counts = run_instructions(argparse.Namespace(**dict(vars(args), seconds=args.instr_seconds)),
+                                  trees)
+        write_doc(args, argv, info, load_end, rows, counts)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"machine": info, "args": {k: v for k, v in vars(args).items()
-                                                 if k != "child"}, "rows": rows}, fh, indent=1)
+                                                 if k != "child"}, "rows": rows,
+                       "instructions": counts}, fh, indent=1)
     return 0
+
+
+DOC_BEGIN = "<!-- bench_engine: begin (written by benchmarks/bench_engine.py --doc) -->"
+DOC_END = "<!-- bench_engine: end -->"
+
+
+def doc_table(args, argv, info, load_end, rows, counts) -> str:
+    """The in-process engine's table of one --doc run, as Markdown."""
+    when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    cmd = "python benchmarks/bench_engine.py " + " ".join(
+        a if a != os.path.abspath(args.baseline) else "DIR" for a in (argv or sys.argv[1:]))
+    lines = [
+        f"Measured {when} on {info['cpu']}, {info['cores']} cores, python {info['python']}, "
+        f"numpy {info['numpy']}, pymunk {info['pymunk']}; load average "
+        f"{info['loadavg'][0]:.1f} at start, {load_end[0]:.1f} at the end of the timed part "
+        f"(a shared machine). Before = `{os.path.basename(os.path.abspath(args.baseline))}`, "
+        f"after = this tree; their repetitions alternate, so both see the same load. "
+        f"RTF: simulated s / wall s, median of {args.reps} ({args.seconds:g} simulated s each); "
+        f"CPU: simulated s / CPU s of the run's process; instructions: callgrind, simulated s "
+        f"{args.warm:g}-{args.warm + args.instr_seconds:g}, the same in every repetition.",
+        "",
+        f"Command: `{cmd}`",
+        "",
+        "| robots | strategy | RTF before | RTF after | after/before (wall) | after/before (CPU) "
+        "| M instr/tick before | M instr/tick after | instr after/before | traces |",
+        "|---|---|---|---|---|---|---|---|---|---|"]
+    by = {(r["robots"], r["strategy"], r["code"]): r for r in rows}
+    ins = {(r["robots"], r["strategy"], r["code"]): r for r in counts}
+    for n in args.robots:
+        for strategy in args.strategies:
+            b, a = by[(n, strategy, "before")], by[(n, strategy, "after")]
+            ib, ia = ins.get((n, strategy, "before")), ins.get((n, strategy, "after"))
+            same = (b["trace_sha256"] == a["trace_sha256"]
+                    and (ib is None or ib["trace_sha256"] == ia["trace_sha256"]))
+            instr = ("| - | - | - " if ib is None else
+                     f"| {ib['instructions_per_tick'] / 1e6:.2f} | {ia['instructions_per_tick'] / 1e6:.2f} "
+                     f"| x{ia['instructions_per_tick'] / ib['instructions_per_tick']:.3f} ")
+            lines.append(
+                f"| {n} | {strategy} | {b['rtf_median']:.1f}x ({b['rtf_min']:.1f}-{b['rtf_max']:.1f}) "
+                f"| {a['rtf_median']:.1f}x ({a['rtf_min']:.1f}-{a['rtf_max']:.1f}) "
+                f"| x{a['rtf_median'] / b['rtf_median']:.2f} "
+                f"| x{a['rtf_cpu_median'] / b['rtf_cpu_median']:.2f} {instr}"
+                f"| {'equal' if same else 'DIFFER'} |")
+    return "\n".join(lines)
+
+
+def write_doc(args, argv, info, load_end, rows, counts) -> None:
+    with open(args.doc) as fh:
+        text = fh.read()
+    if DOC_BEGIN not in text or DOC_END not in text:
+        raise SystemExit(f"{args.doc}: no bench_engine markers ({DOC_BEGIN} ... {DOC_END})")
+    head, rest = text.split(DOC_BEGIN, 1)
+    _, tail = rest.split(DOC_END, 1)
+    with open(args.doc, "w") as fh:
+        fh.write(head + DOC_BEGIN + "\n" + doc_table(args, argv, info, load_end, rows, counts)
+                 + "\n" + DOC_END + tail)
+    print(f"wrote the table to {args.doc}")
 
 
 def summarise(reps: list, n: int, size: float, strategy: str, label: str, tree: str) -> dict:
