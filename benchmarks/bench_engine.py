@@ -285,14 +285,21 @@ def run_instructions(args, trees) -> list:
     print(header)
     print("-" * len(header))
     rows = []
+    # the counts do not depend on load, so cells may run side by side
+    from concurrent.futures import ThreadPoolExecutor
+    pool = ThreadPoolExecutor(max(1, getattr(args, "instr_jobs", 1)))
+    pending = {}
     for n in args.robots:
-        size = arena_size(n, args.fixed_arena)
         for strategy in args.strategies:
             spec = {"robots": n, "strategy": strategy, "seconds": args.seconds,
-                    "seed": args.seed, "black": args.black, "arena": size}
+                    "seed": args.seed, "black": args.black, "arena": arena_size(n, args.fixed_arena)}
+            for label, tree in trees:
+                pending[(n, strategy, label)] = pool.submit(instructions_per_tick, spec, args.warm, tree)
+    for n in args.robots:
+        for strategy in args.strategies:
             cell = {}
             for label, tree in trees:
-                r = instructions_per_tick(spec, args.warm, tree)
+                r = pending[(n, strategy, label)].result()
                 r.update(robots=n, strategy=strategy, code=label or "current", tree=tree)
                 rows.append(r)
                 cell[label] = r["instructions_per_tick"]
@@ -350,6 +357,8 @@ def main(argv=None) -> int:
                    help="with --baseline: also count instructions (--warm, --instr-seconds) for "
                         "the same cells and replace the table between PATH's bench_engine "
                         "markers with this run's (docs/speed.md)")
+    p.add_argument("--instr-jobs", type=int, default=1,
+                   help="callgrind runs side by side (instruction counts do not depend on load)")
     p.add_argument("--instr-seconds", type=float, default=1.0,
                    help="with --doc: simulated seconds counted under callgrind per cell")
     p.add_argument("--child", help=argparse.SUPPRESS)

@@ -73,39 +73,44 @@ def quiet_gc(threshold: int = 10000):
 _BITS = frozenset((0, 1))
 _ROLES = frozenset(P.ROLES)
 _FINALS = frozenset((None, 0, 1))
+_S_RANGE = frozenset(range(P.S_MAX + 1))
 _OUTPUT, _TELEMETRY, _INT, _DICT, _TWO = {Output}, {Telemetry}, {int}, {dict}, {2}
+_NO_COLUMNS = ((), (), ())
 
 
-def outputs_look_valid(outs, keys) -> bool:
-    """The cheap part of the contract over one tick's outputs (None: a robot
-    down), in C-level passes (4-7 % of a 100-robot tick, measured): Output and Telemetry types,
-    opinion 0/1, a known role, 0 <= s <= S_MAX (ints), alpha and final in
-    range, two finite wheel speeds, broadcasts dicts of known ``keys``.
-    False sends the tick to the full check."""
-    if None in outs:
-        outs = [o for o in outs if o is not None]
-        if not outs:
-            return True
+def checked_columns(outs, keys):
+    """The outputs of the robots that are up, transposed (commands,
+    broadcasts, telemetries), if they all pass the cheap part of the
+    contract, in C-level passes (4-8 % of a tick): Output and Telemetry
+    types, opinion 0/1, a known role, 0 <= s <= S_MAX (ints), alpha and
+    final in range, two finite wheel speeds, broadcasts dicts of known
+    ``keys``. None (anything else, a None among them too) sends the tick to
+    the full check. The engine reuses the transposition."""
+    if not outs:
+        return _NO_COLUMNS
     try:
         if set(map(type, outs)) != _OUTPUT:
-            return False
-        commands, broadcasts, tels = zip(*outs)
+            return None
+        columns = commands, broadcasts, tels = tuple(zip(*outs))
         if set(map(type, tels)) != _TELEMETRY:
-            return False
+            return None
         ops, roles, ss, alphas, finals = zip(*tels)
+        # (the types first: a set holds 1 and 1.0 as one value)
         if (not set(ops) <= _BITS or not set(roles) <= _ROLES or not set(finals) <= _FINALS
-                or set(map(type, ss)) != _INT or min(ss) < 0 or max(ss) > P.S_MAX):
-            return False
+                or set(map(type, ss)) != _INT or not set(ss) <= _S_RANGE):
+            return None
         if set(map(len, commands)) != _TWO or not math.isfinite(sum(chain.from_iterable(commands))):
-            return False
+            return None
         alpha = set(alphas)
         alpha.discard(None)
         if alpha and not math.isfinite(sum(alpha)):
-            return False
+            return None
         sent = list(filter(None, broadcasts))       # the non-empty ones
-        return set(map(type, sent)) <= _DICT and set(chain.from_iterable(sent)) <= keys
+        if set(map(type, sent)) <= _DICT and set(chain.from_iterable(sent)) <= keys:
+            return columns
+        return None
     except (TypeError, ValueError):
-        return False
+        return None
 
 
 class InProcessEngine:
@@ -131,6 +136,7 @@ class InProcessEngine:
         self.strategy = strategies.resolve(cfg.strategy)
         self._keys = frozenset(self.strategy.shapes)
         self._outs = ()             # the tick's outputs, for naming a robot that broke it
+        self._down = frozenset()    # the robots down at the tick (their outputs are None)
         self.error = None
 
     def step(self) -> bool:
@@ -163,8 +169,9 @@ class InProcessEngine:
 
     def _contract_breach(self):
         """StrategyFailure for the first robot whose output of this tick breaks the contract."""
+        down = self._down
         for rid, out in zip(self.ids, self._outs):
-            if out is None:
+            if rid in down:
                 continue
             problem = strategies.output_problem(out, self.strategy)
             if problem:
@@ -181,21 +188,24 @@ class InProcessEngine:
             for rid, life in respawns:
                 self.controllers[rid] = controller_of(self.plan, rid, life=life)
         get = self.gate.deliver(tick).get
+        self._down = down
         if down:
             outs = [None if rid in down else ctrl.step(sense, get(rid, ()))
                     for rid, ctrl, sense in zip(self.ids, self.controllers, senses)]
-            self._check(outs)
+            self._outs = outs
+            # a None from a robot that is up breaks the contract like any other
+            self._check([o for rid, o in zip(self.ids, outs) if rid not in down])
             wheels = [o and o[0] for o in outs]
             tx = {rid: o[1] for rid, o in zip(self.ids, outs) if o and o[1] is not None}
             reported = [o and o[2] for o in outs]
         else:
-            # the common case as one comprehension and one C-level transposition
-            # of the outputs: the loop's own overhead is a visible share of a
-            # tick with 100 robots
+            # the common case as one comprehension and the check's C-level
+            # transposition of the outputs: the loop's own overhead is a
+            # visible share of a tick with 100 robots
             outs = [ctrl.step(sense, get(rid, ()))
                     for rid, ctrl, sense in zip(self.ids, self.controllers, senses)]
-            self._check(outs)
-            wheels, broadcasts, reported = (list(c) for c in zip(*outs)) if outs else ([], [], [])
+            self._outs = outs
+            wheels, broadcasts, reported = map(list, self._check(outs))
             tx = {rid: b for rid, b in zip(self.ids, broadcasts) if b is not None}
         # the world's neighbour pairs of this tick spare the gate its own search
         self.gate.send(tick, poses, tx, down, self.stepper.neighbours(),
@@ -204,12 +214,16 @@ class InProcessEngine:
         self.tick += 1
         return self.observer.observe(tick, poses, telemetry)
 
-    def _check(self, outs):
-        self._outs = outs
-        if not outputs_look_valid(outs, self._keys):
+    def _check(self, up):
+        """The transposed outputs ``up`` of the robots that are up; a
+        StrategyFailure for the first robot that broke the contract."""
+        columns = checked_columns(up, self._keys)
+        if columns is None:
             culprit = self._contract_breach()
             if culprit is not None:
                 raise culprit
+            columns = tuple(zip(*up)) if up else _NO_COLUMNS
+        return columns
 
     def run(self) -> dict:
         """The run's result; a strategy error ends it "failed" with ``error``."""
