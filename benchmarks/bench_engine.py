@@ -108,9 +108,53 @@ def _timed(fn, bucket: dict, name: str):
     return wrapper
 
 
-def instrument(engine, bucket: dict) -> None:
+def prefix_of(tree: str) -> str:
+    """How ``tree`` names its modules: "subcdm." since ce7797e (one installed
+    package, core/ is subcdm.core), "" before (bare core, orchestrator)."""
+    with open(os.path.join(tree, "pyproject.toml")) as fh:
+        return "subcdm." if "package-dir" in fh.read() else ""
+
+
+def _map_subpackages(tree: str) -> None:
+    """subcdm.<folder> from ``tree``'s <folder>/ (pyproject's package-dir),
+    ahead of this venv's editable install, which maps them to its own tree."""
+    from importlib.machinery import PathFinder
+
+    class TreeFinder:
+        @staticmethod
+        def find_spec(fullname, path=None, target=None):
+            top, _, sub = fullname.partition(".")
+            if (top == "subcdm" and sub and "." not in sub
+                    and os.path.isfile(os.path.join(tree, sub, "__init__.py"))
+                    and not os.path.exists(os.path.join(tree, "subcdm", sub))):
+                return PathFinder.find_spec(fullname, [tree])
+            return None
+
+    sys.meta_path.insert(0, TreeFinder)
+
+
+def engine_modules(prefix: str, tree: str):
+    """(config module, engine module) of ``tree``. An old tree's bare names
+    must not resolve to this venv's editable subcdm: each module's file is
+    checked to lie in ``tree``, so a baseline never silently measures the
+    current code."""
+    import importlib
+    if prefix:
+        _map_subpackages(tree)
+    if not prefix:
+        # the venv's entry points name this tree's built-ins (subcdm.agent...):
+        # an old tree falls back to its own (strategies.BUILTIN_REFS)
+        importlib.import_module("core.strategies")._entry_points = {}
+    mods = (importlib.import_module(prefix + "core.config"),
+            importlib.import_module(prefix + "orchestrator.running.inprocess"))
+    for mod in mods:
+        if not os.path.abspath(mod.__file__).startswith(os.path.abspath(tree) + os.sep):
+            raise SystemExit(f"{mod.__name__} came from {mod.__file__}, not from {tree}")
+    return mods
+
+
+def instrument(engine, bucket: dict, eng_mod) -> None:
     """Time the engine's phases without changing what it computes."""
-    import subcdm.orchestrator.running.inprocess as eng_mod
     for name in PHASES:
         bucket[name] = 0.0
     w = engine.world
@@ -130,8 +174,8 @@ def instrument(engine, bucket: dict) -> None:
 def run_child(spec: dict) -> dict:
     if spec.get("pin") is not None:
         os.sched_setaffinity(0, {spec["pin"]})
-    from subcdm.core.config import load
-    from subcdm.orchestrator.running.inprocess import InProcessEngine
+    config_module, engine_module = engine_modules(spec.get("prefix", "subcdm."), os.getcwd())
+    load, InProcessEngine = config_module.load, engine_module.InProcessEngine
 
     robots, seconds = spec["robots"], spec["seconds"]
     cfg = load(None, {
@@ -146,7 +190,7 @@ def run_child(spec: dict) -> dict:
     ticks = cfg.max_ticks
     bucket = {}
     if spec.get("profile"):
-        instrument(engine, bucket)
+        instrument(engine, bucket, engine_module)
     profiler = None
     if spec.get("cprofile"):
         import cProfile
@@ -154,7 +198,6 @@ def run_child(spec: dict) -> dict:
     step = engine.step
     # InProcessEngine.run() steps under quiet_gc(); so does the benchmark (a
     # baseline tree without it steps under the default collector)
-    import subcdm.orchestrator.running.inprocess as engine_module
     quiet_gc = getattr(engine_module, "quiet_gc", contextlib.nullcontext)
     threshold = getattr(engine_module, "gc_threshold", None)
     with (quiet_gc(threshold(spec["robots"])) if threshold else quiet_gc()):
@@ -197,6 +240,7 @@ def run_one(spec: dict, tree: str = ROOT) -> dict:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = "1"
     env["PYTHONPATH"] = os.pathsep.join([tree] + [p for p in [env.get("PYTHONPATH")] if p])
+    spec = dict(spec, prefix=prefix_of(tree))
     proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", json.dumps(spec)],
                           capture_output=True, text=True, env=env, cwd=tree)
     if proc.returncode != 0:
@@ -213,6 +257,7 @@ def count_instructions(spec: dict, tree: str = ROOT):
         env[var] = "1"
     env["PYTHONPATH"] = os.pathsep.join([tree] + [p for p in [env.get("PYTHONPATH")] if p])
     env["PYTHONHASHSEED"] = "0"    # dict and set layouts vary the counts a little otherwise
+    spec = dict(spec, prefix=prefix_of(tree))
     proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
                            sys.executable, os.path.abspath(__file__), "--child", json.dumps(spec)],
                           capture_output=True, text=True, env=env, cwd=tree)
@@ -240,14 +285,21 @@ def run_instructions(args, trees) -> list:
     print(header)
     print("-" * len(header))
     rows = []
+    # the counts do not depend on load, so cells may run side by side
+    from concurrent.futures import ThreadPoolExecutor
+    pool = ThreadPoolExecutor(max(1, getattr(args, "instr_jobs", 1)))
+    pending = {}
     for n in args.robots:
-        size = arena_size(n, args.fixed_arena)
         for strategy in args.strategies:
             spec = {"robots": n, "strategy": strategy, "seconds": args.seconds,
-                    "seed": args.seed, "black": args.black, "arena": size}
+                    "seed": args.seed, "black": args.black, "arena": arena_size(n, args.fixed_arena)}
+            for label, tree in trees:
+                pending[(n, strategy, label)] = pool.submit(instructions_per_tick, spec, args.warm, tree)
+    for n in args.robots:
+        for strategy in args.strategies:
             cell = {}
             for label, tree in trees:
-                r = instructions_per_tick(spec, args.warm, tree)
+                r = pending[(n, strategy, label)].result()
                 r.update(robots=n, strategy=strategy, code=label or "current", tree=tree)
                 rows.append(r)
                 cell[label] = r["instructions_per_tick"]
@@ -301,6 +353,14 @@ def main(argv=None) -> int:
     p.add_argument("--warm", type=float, default=2.0,
                    help="with --instructions: simulated seconds run before the counted window")
     p.add_argument("--json", metavar="PATH", help="also write all measurements as JSON")
+    p.add_argument("--doc", metavar="PATH",
+                   help="with --baseline: also count instructions (--warm, --instr-seconds) for "
+                        "the same cells and replace the table between PATH's bench_engine "
+                        "markers with this run's (docs/speed.md)")
+    p.add_argument("--instr-jobs", type=int, default=1,
+                   help="callgrind runs side by side (instruction counts do not depend on load)")
+    p.add_argument("--instr-seconds", type=float, default=1.0,
+                   help="with --doc: simulated seconds counted under callgrind per cell")
     p.add_argument("--child", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
 
@@ -354,16 +414,85 @@ def main(argv=None) -> int:
                 print_row(row, args.profile)
             if args.baseline:
                 gain = cell["after"]["rtf_median"] / cell["before"]["rtf_median"]
-                print(f"{'':>6} {'':>7} {'':<11} speed-up x{gain:.2f} (median RTF after / before)")
+                gain_cpu = cell["after"]["rtf_cpu_median"] / cell["before"]["rtf_cpu_median"]
+                same = cell["after"]["trace_sha256"] == cell["before"]["trace_sha256"]
+                print(f"{'':>6} {'':>7} {'':<11} speed-up x{gain:.2f} (median RTF after / before),"
+                      f" x{gain_cpu:.2f} in CPU time; traces {'equal' if same else 'DIFFER'}")
             if args.cprofile:
                 prof = run_one(dict(spec, profile=False, cprofile=args.cprofile))
                 print(prof["cprofile"])
-    print(f"load average {os.getloadavg()[0]:.2f} at end")
+    load_end = os.getloadavg()
+    print(f"load average {load_end[0]:.2f} at end")
+    counts = []
+    if args.doc:
+        if not args.baseline:
+            raise SystemExit("--doc needs --baseline (the table compares two trees)")
+        counts = run_instructions(argparse.Namespace(**dict(vars(args), seconds=args.instr_seconds)),
+                                  trees)
+        write_doc(args, argv, info, load_end, rows, counts)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"machine": info, "args": {k: v for k, v in vars(args).items()
-                                                 if k != "child"}, "rows": rows}, fh, indent=1)
+                                                 if k != "child"}, "rows": rows,
+                       "instructions": counts}, fh, indent=1)
     return 0
+
+
+DOC_BEGIN = "<!-- bench_engine: begin (written by benchmarks/bench_engine.py --doc) -->"
+DOC_END = "<!-- bench_engine: end -->"
+
+
+def doc_table(args, argv, info, load_end, rows, counts) -> str:
+    """The in-process engine's table of one --doc run, as Markdown."""
+    when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    cmd = "python benchmarks/bench_engine.py " + " ".join(
+        a if a != os.path.abspath(args.baseline) else "DIR" for a in (argv or sys.argv[1:]))
+    lines = [
+        f"Measured {when} on {info['cpu']}, {info['cores']} cores, python {info['python']}, "
+        f"numpy {info['numpy']}, pymunk {info['pymunk']}; load average "
+        f"{info['loadavg'][0]:.1f} at start, {load_end[0]:.1f} at the end of the timed part "
+        f"(a shared machine). Before = `{os.path.basename(os.path.abspath(args.baseline))}`, "
+        f"after = this tree; their repetitions alternate, so both see the same load. "
+        f"RTF: simulated s / wall s, median of {args.reps} ({args.seconds:g} simulated s each); "
+        f"CPU: simulated s / CPU s of the run's process; instructions: callgrind, simulated s "
+        f"{args.warm:g}-{args.warm + args.instr_seconds:g}, the same in every repetition.",
+        "",
+        f"Command: `{cmd}`",
+        "",
+        "| robots | strategy | RTF before | RTF after | after/before (wall) | after/before (CPU) "
+        "| M instr/tick before | M instr/tick after | instr after/before | traces |",
+        "|---|---|---|---|---|---|---|---|---|---|"]
+    by = {(r["robots"], r["strategy"], r["code"]): r for r in rows}
+    ins = {(r["robots"], r["strategy"], r["code"]): r for r in counts}
+    for n in args.robots:
+        for strategy in args.strategies:
+            b, a = by[(n, strategy, "before")], by[(n, strategy, "after")]
+            ib, ia = ins.get((n, strategy, "before")), ins.get((n, strategy, "after"))
+            same = (b["trace_sha256"] == a["trace_sha256"]
+                    and (ib is None or ib["trace_sha256"] == ia["trace_sha256"]))
+            instr = ("| - | - | - " if ib is None else
+                     f"| {ib['instructions_per_tick'] / 1e6:.2f} | {ia['instructions_per_tick'] / 1e6:.2f} "
+                     f"| x{ia['instructions_per_tick'] / ib['instructions_per_tick']:.3f} ")
+            lines.append(
+                f"| {n} | {strategy} | {b['rtf_median']:.1f}x ({b['rtf_min']:.1f}-{b['rtf_max']:.1f}) "
+                f"| {a['rtf_median']:.1f}x ({a['rtf_min']:.1f}-{a['rtf_max']:.1f}) "
+                f"| x{a['rtf_median'] / b['rtf_median']:.2f} "
+                f"| x{a['rtf_cpu_median'] / b['rtf_cpu_median']:.2f} {instr}"
+                f"| {'equal' if same else 'DIFFER'} |")
+    return "\n".join(lines)
+
+
+def write_doc(args, argv, info, load_end, rows, counts) -> None:
+    with open(args.doc) as fh:
+        text = fh.read()
+    if DOC_BEGIN not in text or DOC_END not in text:
+        raise SystemExit(f"{args.doc}: no bench_engine markers ({DOC_BEGIN} ... {DOC_END})")
+    head, rest = text.split(DOC_BEGIN, 1)
+    _, tail = rest.split(DOC_END, 1)
+    with open(args.doc, "w") as fh:
+        fh.write(head + DOC_BEGIN + "\n" + doc_table(args, argv, info, load_end, rows, counts)
+                 + "\n" + DOC_END + tail)
+    print(f"wrote the table to {args.doc}")
 
 
 def summarise(reps: list, n: int, size: float, strategy: str, label: str, tree: str) -> dict:
