@@ -141,6 +141,7 @@ def refused_run(run, start_timeout, *needles):
     return elapsed
 
 
+@pytest.mark.slow   # (fast tier under 3 min: the slow tier runs it in CI)
 @pytest.mark.timeout(60)
 def test_an_unreachable_router_is_a_one_line_error_within_the_start_timeout(cli, tmp_path):
     port = free_port()            # bound and released: nothing listens there

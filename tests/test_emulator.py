@@ -380,6 +380,7 @@ class Garbage:
             self.session.close()
 
 
+@pytest.mark.slow   # (fast tier under 3 min: the slow tier runs it in CI)
 def test_garbage_on_every_key_is_dropped_counted_and_changes_nothing(tmp_path):
     cfg = cfg_for("distributed", max_time=60.0)
     clean = InProcessEngine(cfg).run()

@@ -185,6 +185,7 @@ def _crash_cfg(seed=5, crash_at_s=10.0, max_time=20.0):
     return build({"faults": {"crash_at_s": crash_at_s}}, base=cfg)
 
 
+@pytest.mark.slow   # (fast tier under 3 min: the slow tier runs it in CI)
 def test_a_respawn_that_never_rejoins_fails_the_run_and_names_the_robot():
     """The crash scenario's respawned robot is killed again before its return
     tick (a real SIGKILL: its process never rejoins): the run is not

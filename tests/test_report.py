@@ -71,6 +71,7 @@ def assert_png(path):
     assert os.path.getsize(path) > 5000
 
 
+@pytest.mark.slow   # (fast tier under 3 min: the slow tier runs it in CI)
 def test_report_writes_every_figure_and_the_table(tmp_path):
     src = str(tmp_path / "r.jsonl")
     rows = fake_results(src)
@@ -105,6 +106,7 @@ def test_report_only_what_the_rows_hold(tmp_path):
     assert main(["report", src, "--out", str(tmp_path / "x"), "--figures", "nosuch"]) == 2
 
 
+@pytest.mark.slow   # (fast tier under 3 min: the slow tier runs it in CI)
 def test_another_decision_method_is_compared_apart_not_mixed_in(tmp_path):
     """Runs of dmvd.method = "dmmd" beside the DMVD ones: the verdicts and
     figures stay those of the DMVD runs (fidelity.md as without them), and
@@ -328,6 +330,7 @@ def committed():
             "fidelity": fidelity_text(sel, sources)}
 
 
+@pytest.mark.slow   # (fast tier under 3 min: the slow tier runs it in CI)
 def test_docs_sweep_paper_is_the_committed_sweeps(committed):
     """docs/sweep/paper/report.md and fidelity.md are what `subcdm report`
     computes from the stores checked in under docs/sweep/ (issue 30)."""
@@ -336,6 +339,7 @@ def test_docs_sweep_paper_is_the_committed_sweeps(committed):
             assert fh.read() == committed[name], f"docs/sweep/paper/{name}.md is stale"
 
 
+@pytest.mark.slow   # (fast tier under 3 min: the slow tier runs it in CI)
 def test_readme_fidelity_table_is_the_committed_sweeps(committed):
     """The README's fidelity table is what `subcdm report` computes from the sweeps
     checked in under docs/sweep/ (issue 9): regenerated here, compared line by line."""

@@ -25,6 +25,7 @@ def _checker():
     return mod
 
 
+@pytest.mark.slow   # (fast tier under 3 min: the slow tier runs it in CI)
 def test_cheapest_committed_rows_rerun_to_their_hashes_and_a_cut_run_does_not():
     """The 2 cheapest groups' rows (real runs, 100 robots) match; the control:
     the first of them cut to half its simulated time (a real rerun, whose
