@@ -37,15 +37,24 @@ def main():
     # sweep's black 0.40 and 0.44 are the disturbance sweep's baseline) counts once
     default = load_rows([os.path.join(SWEEP, f"{n}.jsonl.gz") for n in STORES])
     option = load_rows([os.path.join(SWEEP, "per-observation", f"{n}.jsonl.gz") for n in STORES])
-    mine = [r for r in default if r["strategy"] == "distributed"]
-    assert mine and all(alpha_of(r) == ("per-tick", 50.0) for r in mine)
     assert option and all(r["strategy"] == "distributed" and
                           alpha_of(r) == ("per-observation", 0.0) for r in option)
 
-    def cells(rs):
-        return sorted((r.get("scenario") or "", r["black"], r.get("fixed_s") or 0, r["seed"],
-                       bool(r.get("coverage"))) for r in rs)
-    assert cells(mine) == cells(option)  # the same cells and seeds, or the comparison is unfair
+    def cell(r):
+        return (r.get("scenario") or "", r["black"], r.get("fixed_s") or 0, r["seed"],
+                bool(r.get("coverage")))
+    # both columns on the cells and seeds the per-observation rows were run at
+    # (the default stores have grown since, to the paper's 100 repetitions of
+    # the ratio sweep and more disturbance cells: issue 30), every strategy's
+    # rows alike, so the comparison is of the alpha reading alone
+    # (a cell where the default stores have no distributed row, e.g. the
+    # leader-based fixed-s tail, is every strategy's alike and kept)
+    ran = {cell(r) for r in option}
+    compared = {cell(r)[:3] + cell(r)[4:] for r in default if r["strategy"] == "distributed"}
+    default = [r for r in default if cell(r) in ran or cell(r)[:3] + cell(r)[4:] not in compared]
+    mine = [r for r in default if r["strategy"] == "distributed"]
+    assert mine and all(alpha_of(r) == ("per-tick", 50.0) for r in mine)
+    assert sorted(map(cell, mine)) == sorted(map(cell, option))  # the same cells and seeds
     others = [r for r in default if r["strategy"] != "distributed"]
     rows = ([dict(r, profile=DEFAULT) for r in default]
             + [dict(r, profile=OPTION) for r in others + option])

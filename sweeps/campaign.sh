@@ -30,7 +30,7 @@ step() {
 }
 
 # the paper profile: the ratio sweep, robustness (R1-R3), R4, fixed s
-step sweeps/paper-ratio.toml --reps 20 --out docs/sweep/ratio.jsonl
+step sweeps/paper-ratio.toml --reps 100 --out docs/sweep/ratio.jsonl
 step sweeps/disturbances.toml --out docs/sweep/robustness.jsonl
 step sweeps/moran.toml --out docs/sweep/moran.jsonl
 step sweeps/fixed-s.toml --reps 20 --out docs/sweep/fixed-s.jsonl
@@ -51,6 +51,15 @@ step sweeps/paper-ratio.toml --reps 20 --profile reference-code \
 # its fixed-s claims (issue 17): the same two sweeps as the paper profile's
 step sweeps/fixed-s.toml --reps 20 --profile reference-code --out docs/sweep/fixed-s-reference.jsonl
 step sweeps/fixed-s-tail.toml --profile reference-code --out docs/sweep/fixed-s-reference.jsonl
+# issue 30, the paper's scale: the disturbance cells whose verdicts sit near
+# their thresholds (R1's leader-based accuracy, R3) to 40 pairs per black
+# (repetitions 21-40: the same seeds as every other cell's first 20 and then
+# new ones), and every disturbance at two more floors, 0.36 and 0.46
+step sweeps/disturbances.toml --reps 40 --strategy leader \
+    --scenario baseline,noise-10,noise-20,faulty-robots --out docs/sweep/robustness.jsonl
+step sweeps/disturbances.toml --reps 40 --strategy distributed \
+    --scenario baseline,faulty-robots --out docs/sweep/robustness.jsonl
+step sweeps/disturbances.toml --black 0.36,0.46 --out docs/sweep/robustness.jsonl
 # issue 30: every paper run that reached the 1500 s cap, rerun at 3000 s paired by
 # seed (docs/sweep/long-cap.jsonl; niced, one run at a time)
 sweeps/long-cap.sh
