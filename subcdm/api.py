@@ -192,7 +192,10 @@ def _finish(result: dict, out: Optional[str], name: Optional[str],
     return Result.of(result, path)
 
 
-def simulate(strategy: str = "distributed", black: float = 0.44, seed: int = 7, *,
+# strategy, black and seed default to None, "not given": a config= file's
+# values then stand (the Config's own defaults are distributed, 0.44 and 7)
+def simulate(strategy: Optional[str] = None, black: Optional[float] = None,
+             seed: Optional[int] = None, *,
              out: Optional[str] = None, name: Optional[str] = None,
              trace: Optional[str] = None, observers: Sequence = (), **settings: Any) -> Result:
     """One run in the in-process engine (``subcdm simulate``). ``settings``:
@@ -208,7 +211,8 @@ def simulate(strategy: str = "distributed", black: float = 0.44, seed: int = 7, 
     return _finish(result, out, name, settings.get("scenario"))
 
 
-def run(strategy: str = "distributed", black: float = 0.44, seed: int = 7, *,
+def run(strategy: Optional[str] = None, black: Optional[float] = None,
+        seed: Optional[int] = None, *,
         out: Optional[str] = None, name: Optional[str] = None, trace: Optional[str] = None,
         connect: Optional[str] = None, secure: bool = True, log_dir: Optional[str] = None,
         observers: Sequence = (), **settings: Any) -> Result:

@@ -136,3 +136,18 @@ def test_sweep_frame_means_are_the_reports_and_failed_is_the_failed_rows(tmp_pat
                          reps=2, jobs=1, out=str(tmp_path / "s.jsonl"),
                          **{f"strategy.{faulty}.fail_tick": 50})
     assert len(again) == 4 and len(again.failed) == 4
+
+
+def test_a_config_files_strategy_black_and_seed_stand(tmp_path):
+    """``simulate(config=FILE)`` runs the file's strategy, black fraction and
+    seed (they were overwritten by the keywords' defaults, silently: the file
+    said leader and a distributed run came back); a keyword given still wins,
+    and with neither the Config's defaults (distributed, 0.44, 7) hold."""
+    f = tmp_path / "run.toml"
+    f.write_text('strategy = "leader"\nblack = 0.40\nseed = 11\nrobots = 8\nmax_time = 3\n')
+    r = subcdm.simulate(config=str(f))
+    assert (r.strategy, r.config.black, r.config.seed, r.config.robots) == ("leader", 0.40, 11, 8)
+    r = subcdm.simulate(config=str(f), strategy="swarm", seed=12)
+    assert (r.strategy, r.config.black, r.config.seed) == ("swarm", 0.40, 12)
+    c = subcdm.config(robots=8)
+    assert (c.strategy, c.black, c.seed) == ("distributed", 0.44, 7)
