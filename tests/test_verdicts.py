@@ -5,8 +5,10 @@ return structured verdicts (orchestrator/reports/verdict.py): these tests read
 statuses and numbers, never the prose. Synthetic rows, seeded; the statistics
 are the report's own (orchestrator/reports/stats.py)."""
 import math
+import re
 
 import numpy as np
+
 import pytest
 
 from subcdm.orchestrator.reports import robustness
@@ -477,6 +479,20 @@ def test_reruns_under_a_longer_cap_are_judged_apart():
     section = md.split("## The time cap")[1].splitlines()
     line = next(x for x in section if x.startswith("| Accuracy |"))
     assert [c.strip() for c in line.strip("|").split("|")][1:3] == [FAILS, HOLDS]
+    # a capped run without its rerun is counted; a fixed-s run at its cap is
+    # not (its claims read the DM count at 100 s, never the decision)
+    for r in kept:
+        if r["decision"] is not None:
+            r["sim_time_s"] = r["decision_time_s"] + 50.0
+    fixed = [row("leader", 0.44, seed, fixed_s=5, time_s=None) for seed in SEEDS]
+
+    def not_rerun(rows, reruns):
+        md = fidelity_markdown(ratio_rows(kept), rows, ["x"], reruns)
+        found = re.search(r"reached the cap and were not rerun: (\d+)", md)
+        return int(found.group(1)) if found else 0
+    assert not_rerun(kept, reruns) == 0
+    assert not_rerun(kept + fixed, reruns) == 0
+    assert not_rerun(kept + fixed, reruns[:-1]) == 1
 
 
 def test_the_summary_sentence_is_generated(tmp_path):

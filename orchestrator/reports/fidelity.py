@@ -650,8 +650,12 @@ def cap_section(ratio_rows, all_rows, reruns, profiles, per_profile, longer) -> 
     decided = [r for _, r in capped if r.get("decision") is not None]
     right = sum(1 for r in decided if r.get("correct") is True)
     rerun_keys = {_identity(r) for r in reruns}
+    # runs with s held fixed are left out: their claims read the DM count at
+    # 100 s, never the decision, so their cap decides nothing (counted, they
+    # made the 3000 s column look incomplete: 131 of the paper profile's 131)
     left = {p: sum(1 for r in _by_profile(list(base.values()), p)
-                   if _capped(r) and _identity(r) not in rerun_keys) for p in profiles}
+                   if _capped(r) and not fixed_s_of(r) and _identity(r) not in rerun_keys)
+            for p in profiles}
     shown = [p for p in profiles if p in longer]
     out = ["## The time cap: every verdict under both caps", "",
            f"A run undecided at its cap counts as not correct, and its decision time is the cap. "
@@ -666,7 +670,10 @@ def cap_section(ratio_rows, all_rows, reruns, profiles, per_profile, longer) -> 
            "verdict differs says so); here each verdict with the capped runs replaced by their "
            "reruns."
            + "".join(f" Runs of the `{p}` profile that reached the cap and were not rerun: "
-                     f"{n}." for p, n in left.items() if n), "",
+                     f"{n} (their verdicts count them undecided under both caps)."
+                     for p, n in left.items() if n)
+           + " Runs with s held fixed are not rerun: their claims read the DM count at 100 s, "
+             "not the decision.", "",
            "| claim | " + " | ".join(f"`{p}`, {cap0} s | `{p}`, {cap1} s (reruns)" for p in shown)
            + " |", "|---|" + "---|---|" * len(shown)]
     for i, v in enumerate(per_profile[profiles[0]]):
