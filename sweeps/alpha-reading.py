@@ -40,9 +40,10 @@ def main():
     assert option and all(r["strategy"] == "distributed" and
                           alpha_of(r) == ("per-observation", 0.0) for r in option)
 
-    def cell(r):
+    def cell(r):   # (the Moran sweep's runs differ from the ratio sweep's by min_time_s)
         return (r.get("scenario") or "", r["black"], r.get("fixed_s") or 0, r["seed"],
-                bool(r.get("coverage")))
+                bool(r.get("coverage")),
+                ((r.get("config") or {}).get("decision") or {}).get("min_time_s") or 0)
     # both columns on the cells and seeds the per-observation rows were run at
     # (the default stores have grown since, to the paper's 100 repetitions of
     # the ratio sweep and more disturbance cells: issue 30), every strategy's

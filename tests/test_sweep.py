@@ -380,3 +380,22 @@ def test_a_strategy_axis_of_a_strategy_not_in_the_sweep_is_an_error(monkeypatch)
     spec = load_spec(None, {"strategy": "leader,swarm", f"strategy.{QUORUM}.k": "2:4"})
     with pytest.raises(ConfigError, match=f"strategy.{QUORUM}.k.*not one of"):
         expand(spec)
+
+
+def test_the_csv_beside_a_store_summarises_every_run_in_it(tmp_path):
+    """Two sweeps grow one store: the CSV beside it (the default) lists the
+    runs of both (it listed the last sweep's alone: a committed store of 1320
+    runs had a summary of 160); an explicit --csv lists that sweep's runs."""
+    out = str(tmp_path / "s.jsonl")
+    base = {"robots": "6", "max_time": "2", "black": "0.4"}
+    run_sweep(load_spec(None, dict(base, strategy="swarm"), {"reps": 2}), out, jobs=1, quiet=True)
+    mine = str(tmp_path / "mine.csv")
+    run_sweep(load_spec(None, dict(base, strategy="distributed"), {"reps": 1}), out, mine,
+              jobs=1, quiet=True)
+    run_sweep(load_spec(None, dict(base, strategy="distributed"), {"reps": 1}), out, jobs=1,
+              quiet=True)
+    with open(tmp_path / "s.csv") as fh:
+        assert sorted(r["strategy"] for r in csv.DictReader(fh)) == ["distributed", "swarm",
+                                                                     "swarm"]
+    with open(mine) as fh:
+        assert [r["strategy"] for r in csv.DictReader(fh)] == ["distributed"]

@@ -102,7 +102,8 @@ def register(sub):
                         "chooses the pool whatever the variable says)")
     p.add_argument("--out", default=os.path.join("results", "sweep.jsonl"),
                    help="results JSONL, appended run by run (default results/sweep.jsonl)")
-    p.add_argument("--csv", help="summary CSV (default: the JSONL's path with .csv)")
+    p.add_argument("--csv", help="summary CSV of this sweep's runs (default: the JSONL's path "
+                                 "with .csv, a summary of every run in the store)")
     p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)

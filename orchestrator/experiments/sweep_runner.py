@@ -114,16 +114,21 @@ def run_sweep(spec: SweepSpec, out: str, csv_path: Optional[str] = None,
         raise StoreError(f"--out {out}: a compressed store is an archive, read only "
                          f"(gunzip it to resume it)")
     check_writable(out)
+    # the CSV beside the store (the default) summarises the whole store, which
+    # several sweeps may have grown (it held the last sweep's rows alone, so a
+    # store of 1320 runs had a summary of 160); --csv PATH: this sweep's rows
+    whole_store = not csv_path
     csv_path = csv_path or os.path.splitext(out)[0] + ".csv"
     check_writable(csv_path, "--csv")
     lock = lock_store(out)
     try:
-        return _run_locked(spec, out, csv_path, jobs, quiet, stream or sys.stderr, cluster)
+        return _run_locked(spec, out, csv_path, jobs, quiet, stream or sys.stderr, cluster,
+                           whole_store)
     finally:
         lock.release()
 
 
-def _run_locked(spec, out, csv_path, jobs, quiet, stream, cluster) -> dict:
+def _run_locked(spec, out, csv_path, jobs, quiet, stream, cluster, whole_store=False) -> dict:
     tasks = expand(spec)
     strategies = validate(tasks, this_host=cluster is None)
     existing = read_rows(out, repair=True)
@@ -192,7 +197,7 @@ def _run_locked(spec, out, csv_path, jobs, quiet, stream, cluster) -> dict:
     rows = [r for r in read_rows(out) if r.get("status") == "complete"]
     mine = [r for r in rows if r.get("key") in wanted]
     try:
-        write_csv(mine, csv_path)
+        write_csv(rows if whole_store else mine, csv_path)
     except StoreError as exc:
         store_error = f"{store_error}; {exc}" if store_error else str(exc)
     summary = {"runs": len(tasks), "done": len({r['key'] for r in mine}),
