@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Issue 30, censoring: every paper-profile run of the ratio and disturbance
-# stores that ran to the 1500 s cap, rerun with a 3000 s cap, paired by seed
+# Issue 30, censoring: every run of the ratio and disturbance stores (both
+# profiles) that ran to the 1500 s cap, rerun with a 3000 s cap, paired by seed
 # (the same cell and seed as the stored run), into docs/sweep/long-cap.jsonl.
 # The leader-based ratio cell at black 0.48 is rerun whole (its first 20 seeds): its 15
 # runs that decided before 1500 s are the control that the cap changes
@@ -18,16 +18,21 @@ run sweeps/paper-ratio.toml --strategy leader --black 0.48 --reps 20
 # every other paper run that reached the cap and has no rerun yet, found from
 # the stores' rows (sweeps/capped.py: one cell and its seeds per line)
 PY="${PY:-.venv/bin/python}"
-rerun_capped() {  # STORE SWEEP_FILE
-  local store="$1" spec="$2" line
+rerun_capped() {  # STORE SWEEP_FILE [PROFILE]
+  local store="$1" spec="$2" profile="${3:-paper}" line
   [[ -f "$store" ]] || store="$store.gz"
-  "$PY" sweeps/capped.py "$store" --reruns "$OUT" > "$OUT.todo"
+  "$PY" sweeps/capped.py "$store" --profile "$profile" --reruns "$OUT" > "$OUT.todo"
   while read -r line; do
     # shellcheck disable=SC2086  # the line is sweep arguments
-    [[ -n "$line" ]] && run "$spec" $line
+    # (the paper profile is the default: naming it would put it in the run's point,
+    # and the rerun would no longer pair with the stored run)
+    if [[ "$profile" == paper ]]; then [[ -n "$line" ]] && run "$spec" $line
+    else [[ -n "$line" ]] && run "$spec" --profile "$profile" $line; fi
   done < "$OUT.todo"
   rm -f "$OUT.todo"
 }
 rerun_capped docs/sweep/robustness.jsonl sweeps/disturbances.toml
 rerun_capped docs/sweep/ratio.jsonl sweeps/paper-ratio.toml
+rerun_capped docs/sweep/robustness-reference.jsonl sweeps/disturbances.toml reference-code
+rerun_capped docs/sweep/ratio-reference.jsonl sweeps/paper-ratio.toml reference-code
 echo "== $(date -u +%H:%M:%S) done" >&2
