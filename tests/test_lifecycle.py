@@ -131,12 +131,20 @@ def stopped_within(run, limit, reaped=True):
         run.proc.wait(max(0.1, limit + 2.0 - (time.monotonic() - t0)))
     except subprocess.TimeoutExpired:
         pass
+
+    def ended(pid):
+        state = state_of(pid)
+        return state is None or (state == "Z" and not reaped)
+    # a process in its exit path has no command line any more (its memory is
+    # being freed), so wait_gone no longer sees it, yet it is still R for a
+    # moment: wait for each one to end, within the same limit
+    wait_until(lambda: all(map(ended, run.pids)), max(0.1, limit + 2.0 - (time.monotonic() - t0)))
     elapsed = time.monotonic() - t0
     assert run.proc.poll() is not None, "subcdm run did not exit"
     assert not left, f"processes of the run left: {left}"
     for pid in run.pids:
         state = state_of(pid)
-        assert state is None or (state == "Z" and not reaped), f"pid {pid} left, state {state}"
+        assert ended(pid), f"pid {pid} left, state {state}"
     return elapsed
 
 
