@@ -50,9 +50,12 @@ def main():
     # rows alike, so the comparison is of the alpha reading alone
     # (a cell where the default stores have no distributed row, e.g. the
     # leader-based fixed-s tail, is every strategy's alike and kept)
+    def group(r):  # the cell without its seed
+        c = cell(r)
+        return c[:3] + c[4:]
     ran = {cell(r) for r in option}
-    compared = {cell(r)[:3] + cell(r)[4:] for r in default if r["strategy"] == "distributed"}
-    default = [r for r in default if cell(r) in ran or cell(r)[:3] + cell(r)[4:] not in compared]
+    compared = {group(r) for r in default if r["strategy"] == "distributed"}
+    default = [r for r in default if cell(r) in ran or group(r) not in compared]
     mine = [r for r in default if r["strategy"] == "distributed"]
     assert mine and all(alpha_of(r) == ("per-tick", 50.0) for r in mine)
     assert sorted(map(cell, mine)) == sorted(map(cell, option))  # the same cells and seeds

@@ -6,8 +6,9 @@ under a longer one yet, as `subcdm sweep` arguments, one cell per line:
 
 sweeps/long-cap.sh reruns each line with its sweep file and a 3000 s cap
 (issue 30), so the store's capped runs are found from the rows themselves,
-not listed by hand. Only the paper profile's DMVD runs (the verdicts' rows);
-a run counts as capped as fidelity.md counts it (`fidelity._capped`).
+not listed by hand. Only DMVD runs of one profile (``--profile``, the paper's
+by default: the verdicts' rows); a run counts as capped as fidelity.md counts
+it (`fidelity._capped`).
 """
 from __future__ import annotations
 
@@ -17,7 +18,6 @@ import sys
 
 from subcdm.orchestrator.reports.fidelity import _capped, _identity
 from subcdm.orchestrator.reports.rows import load_rows, method_of, profile_of, scenario_of
-from subcdm.orchestrator.reports.verdict import cap_of
 
 
 def main(argv=None) -> int:
@@ -43,9 +43,9 @@ def main(argv=None) -> int:
         # a disturbance row names its scenario (the sweep file has that axis);
         # a ratio row names none and its sweep file has no such axis
         scenario = scenario_of(r) if r.get("scenario") is not None else None
-        key = (point.get("strategy"), scenario, point.get("black"), cap_of(r))
+        key = (point.get("strategy"), scenario, point.get("black"))
         cells.setdefault(key, []).append(r["seed"])
-    for (strategy, scenario, black, _), seeds in sorted(cells.items(), key=str):
+    for (strategy, scenario, black), seeds in sorted(cells.items(), key=str):
         line = f"--strategy {strategy} --black {black:g}"
         if scenario is not None:
             line += f" --scenario {scenario}"

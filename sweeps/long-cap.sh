@@ -19,15 +19,15 @@ run sweeps/paper-ratio.toml --strategy leader --black 0.48 --reps 20
 # the stores' rows (sweeps/capped.py: one cell and its seeds per line)
 PY="${PY:-.venv/bin/python}"
 rerun_capped() {  # STORE SWEEP_FILE [PROFILE]
-  local store="$1" spec="$2" profile="${3:-paper}" line
+  local store="$1" spec="$2" profile="${3:-paper}" line named=()
   [[ -f "$store" ]] || store="$store.gz"
+  # the paper profile is the default and goes unnamed: named, it would be part
+  # of the run's point, and the rerun would no longer pair with the stored run
+  [[ "$profile" == paper ]] || named=(--profile "$profile")
   "$PY" sweeps/capped.py "$store" --profile "$profile" --reruns "$OUT" > "$OUT.todo"
   while read -r line; do
     # shellcheck disable=SC2086  # the line is sweep arguments
-    # (the paper profile is the default: naming it would put it in the run's point,
-    # and the rerun would no longer pair with the stored run)
-    if [[ "$profile" == paper ]]; then [[ -n "$line" ]] && run "$spec" $line
-    else [[ -n "$line" ]] && run "$spec" --profile "$profile" $line; fi
+    run "$spec" "${named[@]}" $line
   done < "$OUT.todo"
   rm -f "$OUT.todo"
 }

@@ -142,9 +142,8 @@ def stopped_within(run, limit, reaped=True):
     elapsed = time.monotonic() - t0
     assert run.proc.poll() is not None, "subcdm run did not exit"
     assert not left, f"processes of the run left: {left}"
-    for pid in run.pids:
-        state = state_of(pid)
-        assert ended(pid), f"pid {pid} left, state {state}"
+    left_pids = {pid: state_of(pid) for pid in run.pids if not ended(pid)}
+    assert not left_pids, f"processes left (pid: state): {left_pids}"
     return elapsed
 
 

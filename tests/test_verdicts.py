@@ -8,7 +8,6 @@ import math
 import re
 
 import numpy as np
-
 import pytest
 
 from subcdm.orchestrator.reports import robustness
