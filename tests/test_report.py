@@ -349,8 +349,9 @@ def test_readme_fidelity_table_is_the_committed_sweeps(committed):
     table = claims_table(committed["fidelity"])
     with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
         assert readme_table(fh.read()) == table
-    # at 20 repetitions per ratio point every baseline claim of the paper profile is measured,
-    # none only indicative, and the summary sentence above the table is the generated one
+    # at the committed 100 repetitions per ratio point every baseline claim of the
+    # paper profile is measured, none only indicative, and the summary sentence above
+    # the table is the generated one
     rows = [r for r in committed["sel"]["verdict_rows"] if profile_of(r) == "paper"]
     for v in evaluate(ratio_rows(rows), rows)[:7]:
         assert v.status != NOT_MEASURED and not v.indicative, (v.key, v.text)
