@@ -264,6 +264,7 @@ def test_r1_noise_verdict_can_fail():
     wrong = robustness.claim_noise(noise_rows(wrong_from=0.1))
     assert wrong.status == FAILS and wrong.part("leader/pooled/accuracy").status == FAILS
     assert wrong.part("leader/0.40/accuracy").hi < 0
+    assert wrong.part("leader/0.40/accuracy").status == FAILS      # per fraction, too
     # wrong only at 30-40 % (beyond moderate): still holds
     assert robustness.claim_noise(noise_rows(wrong_from=0.3)).status == HOLDS
     # one seed of 20 wrong from 10 % noise on (-5 points): not significantly
@@ -342,6 +343,16 @@ def test_r3_faulty_robots_verdict_can_fail():
         assert bad.part("distributed/fault-rate").effect == pytest.approx(rel, abs=0.02)
         # the leader-based part is judged as before
         assert bad.part("leader/dm").status == HOLDS
+    # the fault rate is the one measured (robot-time down), not an assumed 10 %:
+    # at 20 % down a -20 % drop is about the fault rate, a -5 % one is not
+    v = robustness.claim_faults(fault_rows(leader_rel=-0.6, dist_rel=-0.2, down=0.2))
+    assert v.numbers["fault_rate"] == pytest.approx(0.2)
+    assert v.part("distributed/fault-rate").status == HOLDS
+    small = robustness.claim_faults(fault_rows(leader_rel=-0.6, dist_rel=-0.05, down=0.2))
+    assert small.part("distributed/fault-rate").status == FAILS
+    # the leader-based count does not drop under faults (it grows): its part fails
+    up = robustness.claim_faults(fault_rows(leader_rel=+0.1))
+    assert up.status == FAILS and up.part("leader/dm").status == FAILS
     # a drop too noisy to tell: not shown, never holds
     rng = np.random.default_rng(4)
     noisy = fault_rows()
@@ -405,6 +416,8 @@ def test_r4_spatial_verdict_can_fail():
         r["config"] = dict(r["config"], decision={"min_time_s": 500.0})
     v = robustness.claim_spatial(rows + swapped)
     assert v.status == FAILS and "(fixed coverage window)" in v.measured
+    # whichever order the rows come in (the runs of one seed share a key)
+    assert robustness.claim_spatial(swapped + rows).status == FAILS
 
 
 def test_r4_a_checkerboard_or_a_clustered_distributed_map_is_not_even():
@@ -417,6 +430,26 @@ def test_r4_a_checkerboard_or_a_clustered_distributed_map_is_not_even():
     like = robustness.claim_spatial(spatial_rows(clustered))
     assert like.status == FAILS and like.part("40/distributed-even").status == FAILS
     assert like.part("40/leader-clusters").status == HOLDS
+    # "clustered" is absolute too: a leader-based map less clustered than the whole
+    # swarm's (its map with noise added) is not, though it is above the distributed one;
+    # nor is one above it in 2 runs of 20 only (not significant)
+    def leader_and_swarm(pair):
+        rng = np.random.default_rng(11)
+        rows = []
+        for seed in SEEDS:
+            leader, swarm = pair(rng, seed, clustered(rng))
+            rows += [row("leader", 0.44, seed, counts=leader), row("swarm", 0.44, seed, counts=swarm),
+                     row("distributed", 0.44, seed, counts=rng.poisson(2.0, (40, 40)).astype(float))]
+        return robustness.claim_spatial(rows)
+    below = leader_and_swarm(lambda rng, seed, m: (m + rng.poisson(1.0, m.shape), m))
+    assert below.part("40/leader-vs-distributed").status == HOLDS
+    assert below.status == FAILS and all(below.part(f"{g}/leader-clusters").status == FAILS
+                                         for g in (40, 20, 10, 8))
+    assert below.part("40/leader-clusters").effect < 0
+    two = leader_and_swarm(lambda rng, seed, m: (m, m.copy() if seed > 1 else
+                                                 rng.poisson(2.0, m.shape).astype(float)))
+    assert two.part("40/leader-clusters").effect > 0
+    assert two.part("40/leader-clusters").status == NOT_SHOWN and two.status != HOLDS
     # the rule at its edges: margin 0.1
     P = type("P", (), {})
     near = P(); near.lo, near.hi = -0.05, 0.05
@@ -439,6 +472,9 @@ def test_a_verdict_refuses_rows_it_cannot_judge_together():
         evaluate(rows + dmmd, rows + dmmd)
     with pytest.raises(MixedRows, match="decision methods"):
         claim_accuracy(rows + dmmd)
+    # each list of one method, the two together of two (no single claim sees both)
+    with pytest.raises(MixedRows, match="decision methods"):
+        evaluate(rows, dmmd)
     other = [dict(r, key=r["key"] + "-p", profile="reference-code") for r in rows]
     with pytest.raises(MixedRows, match="profiles \\(paper, reference-code\\)"):
         evaluate(rows + other, rows + other)
