@@ -275,6 +275,28 @@ def test_r1_noise_verdict_can_fail():
     assert few.part("leader/pooled/accuracy").effect == pytest.approx(-0.05)
 
 
+def test_r1_pooled_accuracy_is_the_accuracy_claims_non_inferiority():
+    """A small significant loss within the 10-point margin is non-inferior, as in
+    the accuracy claim (the audit of issue 30: R1's pooled part failed on any
+    significant loss, so the committed 155/160 against 200/200, -3.1 points
+    [-7.1, -0.5], was listed as failing under a margin of 10)."""
+    rows = []
+    for black in (0.40, 0.44):
+        rows += [row("leader", black, seed) for seed in range(100)]
+        for lv, sc in ((0.1, "noise-10"), (0.2, "noise-20")):
+            rows += [row("leader", black, seed, scenario=sc, noise=lv,
+                         correct=not (lv == 0.1 and seed < 3)) for seed in range(40)]
+    v = robustness.claim_noise(rows)
+    pooled = v.part("leader/pooled/accuracy")
+    assert pooled.effect == pytest.approx(-0.0375) and pooled.hi < 0     # significant
+    assert pooled.lo > -robustness.ACCURACY_MARGIN and pooled.status == HOLDS
+    for black in ("0.40", "0.44"):                 # 77/80 against 100/100: not below
+        assert v.part(f"leader/{black}/accuracy").status == HOLDS
+    # beyond the margin it still fails, and straddling it is not shown
+    assert robustness.claim_noise(noise_rows(wrong_from=0.1)).part(
+        "leader/pooled/accuracy").status == FAILS
+
+
 def comm_rows(leader_change=-15.0, dist_change=12.0, slower=150.0, leader_wrong=8):
     rng = np.random.default_rng(8)
     rows = []

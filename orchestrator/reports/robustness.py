@@ -238,9 +238,10 @@ def claim_noise(rows):
                           text + (", significantly below the baseline" if hi < 0 else ""),
                           d, lo, hi, len(low))
         # pooled over the black fractions: non-inferior with the margin (the
-        # test of the accuracy claim; against 20 baseline runs per fraction
-        # one wrong run of 40 already fails it: 39/40 against 20/20 has a
-        # lower bound of -12.9 points)
+        # test of the accuracy claim: inferior only wholly beyond the margin,
+        # so a small significant loss within it is non-inferior; against 20
+        # baseline runs per fraction one wrong run of 40 already leaves it
+        # not shown: 39/40 against 20/20 has a lower bound of -12.9 points)
         acc = _low_noise_accuracy(sr) if s != "swarm" else None
         if acc:
             low, base, d, lo, hi = acc
@@ -250,7 +251,8 @@ def claim_noise(rows):
                     f"{100 * ACCURACY_MARGIN:.0f})")
             measured.append(text)
             parts.add(f"{s}/pooled/accuracy",
-                      FAILS if hi < 0 else NOT_SHOWN if lo <= -ACCURACY_MARGIN else HOLDS,
+                      FAILS if hi < -ACCURACY_MARGIN else NOT_SHOWN if lo <= -ACCURACY_MARGIN
+                      else HOLDS,
                       text, d, lo, hi, len(low))
     return parts.verdict("R1", "; ".join(measured) + f" (noise levels "
                          f"{', '.join(f'{v:g}' for v in levels)})", detail,
