@@ -581,6 +581,29 @@ def test_one_run_stored_by_two_sweeps_counts_once(tmp_path):
     assert sorted(r["key"] for r in rows) == ["a", "c"]
 
 
+def test_two_stores_with_one_run_key_and_two_traces_are_refused(tmp_path):
+    """A run key records the sweep point, seed and engine, not a base config's
+    settings: the per-observation alpha store (docs/sweep/per-observation/) has
+    the keys of the default ratio store's distributed runs. Loaded together,
+    "last wins" silently put 160 per-observation runs in place of default ones
+    (the audit of issue 30); different results under one key are refused, naming
+    both files. One file's repeated key (a resumed sweep) still counts once."""
+    import json
+    a = dict(row("distributed", 0.44, 1), key="k1", trace_sha256="t-default")
+    b = dict(row("distributed", 0.44, 1), key="k1", trace_sha256="t-other", correct=False)
+    c = dict(row("distributed", 0.44, 2), key="k2", trace_sha256="t2")
+    for name, rs in (("one.jsonl", [a, c]), ("two.jsonl", [b]), ("same.jsonl", [dict(a)])):
+        (tmp_path / name).write_text("".join(json.dumps(r) + "\n" for r in rs))
+    with pytest.raises(ValueError, match="two.jsonl: run k1 is also in .*one.jsonl"):
+        load_rows([str(tmp_path / "one.jsonl"), str(tmp_path / "two.jsonl")])
+    # the same run in two files (the same trace) counts once, as before
+    rows = load_rows([str(tmp_path / "one.jsonl"), str(tmp_path / "same.jsonl")])
+    assert sorted(r["key"] for r in rows) == ["k1", "k2"]
+    # within one file the last complete row of a key wins (a resumed sweep)
+    (tmp_path / "resumed.jsonl").write_text(json.dumps(a) + "\n" + json.dumps(b) + "\n")
+    assert [r["trace_sha256"] for r in load_rows(str(tmp_path / "resumed.jsonl"))] == ["t-other"]
+
+
 def test_runs_kept_going_to_a_minimum_time_are_no_baseline():
     """The Moran's I runs (decision.min_time_s = 500) share seeds with every
     other sweep, but run on past their decision: they must not stand in for

@@ -46,19 +46,29 @@ def _same_run(row):
 
 
 def load_rows(paths) -> list:
-    """Complete rows of the given JSONL files; a run key seen twice counts
-    once (last wins), and so does a run stored by two sweeps (the row with
-    coverage wins)."""
+    """Complete rows of the given JSONL files; a run key seen twice in a file
+    counts once (last wins: a resumed sweep), and so does a run stored by two
+    sweeps (the row with coverage wins). A key two files give different traces
+    is a ValueError: the key records the point, seed and engine, not a base
+    config's settings (the per-observation alpha store has the default ratio
+    store's keys), so "last wins" would silently mix two settings' runs."""
     if isinstance(paths, str):
         paths = [paths]
-    by_key = {}
+    by_key, origin = {}, {}
     for path in paths:
         if not os.path.exists(path):
             raise FileNotFoundError(f"no such results file: {path}")
         for i, row in enumerate(read_rows(path)):
             if row.get("status") != "complete":
                 continue
-            by_key[row.get("key") or f"{path}:{i}"] = row
+            key = row.get("key") or f"{path}:{i}"
+            seen = by_key.get(key)
+            if (seen is not None and origin[key] != path and row.get("trace_sha256")
+                    and seen.get("trace_sha256") and row["trace_sha256"] != seen["trace_sha256"]):
+                raise ValueError(f"{path}: run {key} is also in {origin[key]} with another "
+                                 "trace (the stores differ in a setting the run key does not "
+                                 "record, e.g. a config file's): report them apart")
+            by_key[key], origin[key] = row, path
     by_run = {}
     for key, row in by_key.items():
         ident = _same_run(row) if row.get("trace_sha256") else key
