@@ -60,6 +60,10 @@ step sweeps/disturbances.toml --reps 40 --strategy leader \
 step sweeps/disturbances.toml --reps 40 --strategy distributed \
     --scenario baseline,faulty-robots --out docs/sweep/robustness.jsonl
 step sweeps/disturbances.toml --black 0.36,0.46 --out docs/sweep/robustness.jsonl
+# R2's leader-based decision-quality part held by one run at 20 pairs per black
+# (35/40 against 40/40, -12.5 points [-26.1, -1.3]): to 40 pairs as well
+step sweeps/disturbances.toml --reps 40 --strategy leader --scenario comm-reduced \
+    --black 0.40,0.44 --out docs/sweep/robustness.jsonl
 # issue 30: every paper run that reached the 1500 s cap, rerun at 3000 s paired by
 # seed (docs/sweep/long-cap.jsonl; niced, one run at a time)
 sweeps/long-cap.sh

@@ -16,8 +16,8 @@ from subcdm.orchestrator.reports.fidelity import (ACCURACY_MARGIN, claim_accurac
                                            evaluate, fidelity_markdown, with_reruns)
 from subcdm.orchestrator.reports.rows import load_rows, ratio_rows
 from subcdm.orchestrator.reports.stats import Paired, newcombe
-from subcdm.orchestrator.reports.verdict import (FAILS, HOLDS, NOT_MEASURED, NOT_SHOWN, MixedRows,
-                                          split_reruns)
+from subcdm.orchestrator.reports.verdict import (FAILS, HOLDS, NAN, NOT_MEASURED, NOT_SHOWN,
+                                          MixedRows, split_reruns)
 
 SEEDS = range(20)
 
@@ -297,7 +297,8 @@ def test_r1_pooled_accuracy_is_the_accuracy_claims_non_inferiority():
         "leader/pooled/accuracy").status == FAILS
 
 
-def comm_rows(leader_change=-15.0, dist_change=12.0, slower=150.0, leader_wrong=8):
+def comm_rows(leader_change=-15.0, dist_change=12.0, slower=150.0, leader_wrong=8,
+              base_wrong=0):
     rng = np.random.default_rng(8)
     rows = []
     for black in (0.40, 0.44):
@@ -305,7 +306,8 @@ def comm_rows(leader_change=-15.0, dist_change=12.0, slower=150.0, leader_wrong=
             for s in ("leader", "distributed", "swarm"):
                 base = 45 + rng.normal(0, 6)
                 t = 400 + rng.normal(0, 50)
-                rows.append(row(s, black, seed, dm=base, time_s=t))
+                rows.append(row(s, black, seed, dm=base, time_s=t,
+                                correct=not (s == "leader" and seed < base_wrong)))
                 change = {"leader": leader_change, "distributed": dist_change}.get(s, 0.0)
                 for sc in ("comm-period-10", "comm-reduced"):
                     rows.append(row(s, black, seed, scenario=sc, comm={"drop": 0.5, "period": 5},
@@ -323,14 +325,48 @@ def test_r2_reduced_communication_verdict_can_fail():
     assert shrink.status == FAILS and shrink.part("distributed/comm-period-10/dm").status == FAILS
     faster = robustness.claim_comm(comm_rows(slower=-100))
     assert faster.status == FAILS and faster.part("leader/comm-reduced/time").status == FAILS
-    # the leader's accuracy does not drop: its quality part fails
+    # the leader's accuracy does not drop (40/40 against 40/40): no drop is shown,
+    # so the claim does not hold as shown, but an equal accuracy in 40 pairs does
+    # not contradict a drop (its interval reaches -9 points)
     quality = robustness.claim_comm(comm_rows(leader_wrong=0))
-    assert quality.status == FAILS and quality.part("leader/comm-reduced/correct").status == FAILS
+    part = quality.part("leader/comm-reduced/correct")
+    assert part.status == NOT_SHOWN and part.effect == 0 and part.lo < 0 < part.hi
+    assert quality.status == NOT_SHOWN
+    # it rises significantly (24/40 correct at baseline, 40/40 disturbed): that
+    # contradicts it
+    better = robustness.claim_comm(comm_rows(leader_wrong=0, base_wrong=8))
+    part = better.part("leader/comm-reduced/correct")
+    assert part.effect == pytest.approx(0.4) and part.lo > 0
+    assert part.status == FAILS and better.status == FAILS
     # the missing control of issue 30: the leader-based subset grows instead of shrinking
     grows = robustness.claim_comm(comm_rows(leader_change=+8.0))
     assert grows.status == FAILS
     assert grows.part("leader/comm-period-10/dm").status == FAILS
     assert grows.part("distributed/comm-period-10/dm").status == HOLDS
+
+
+def test_a_part_of_the_wrong_sign_fails_only_when_significant():
+    """Parts.direction: the claimed sign and significant holds; significantly
+    the other way (interval wholly across 0, or a trend's claimed one-sided p
+    above 1 - ALPHA) does not hold; the wrong sign within the noise, or no
+    effect, is not shown (issue 30's audit: it does not contradict the claim)."""
+    from subcdm.orchestrator.reports.verdict import Parts
+    cases = [  # (effect, significant, want_up, lo, hi, p) -> status
+        ((+0.2, True, True, 0.1, 0.3, NAN), HOLDS),
+        ((+0.2, False, True, -0.1, 0.5, NAN), NOT_SHOWN),
+        ((-0.1, False, True, -0.3, 0.1, NAN), NOT_SHOWN),     # wrong sign, noise
+        ((0.0, False, True, -0.09, 0.09, NAN), NOT_SHOWN),    # no effect
+        ((-0.2, False, True, -0.3, -0.1, NAN), FAILS),        # significantly the other way
+        ((+0.2, False, False, 0.1, 0.3, NAN), FAILS),         # a claimed drop that rises
+        ((-0.2, True, False, -0.3, -0.1, NAN), HOLDS),
+        ((+0.3, True, True, NAN, NAN, 0.01), HOLDS),          # trends: no interval
+        ((-0.05, False, True, NAN, NAN, 0.7), NOT_SHOWN),
+        ((-0.3, False, True, NAN, NAN, 0.99), FAILS),
+    ]
+    for (effect, sig, up, lo, hi, p), want in cases:
+        parts = Parts()
+        parts.direction("x", effect, sig, up, "x", lo=lo, hi=hi, p=p, n=40)
+        assert parts.items[0].status == want, (effect, sig, up, lo, hi, p)
 
 
 def fault_rows(leader_rel=-0.4, dist_rel=-0.1, down=0.1):

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 from subcdm.orchestrator.reports.rows import method_of, profile_of, scenario_of
+from subcdm.orchestrator.reports.stats import ALPHA
 
 HOLDS, NOT_SHOWN, FAILS, NOT_MEASURED = "holds", "not shown", "does not hold", "not measured"
 STATUSES = (HOLDS, NOT_SHOWN, FAILS, NOT_MEASURED)
@@ -72,12 +73,23 @@ class Parts:
         self.items.append(Part(key, status, text, float(effect), float(lo), float(hi), int(n),
                                float(p)))
 
-    def direction(self, key, effect, significant, want_up, text, **kw):
-        """The claimed sign and significant: holds; the claimed sign only: not
-        shown; the other sign (or none): does not hold."""
+    def direction(self, key, effect, significant, want_up, text, lo=NAN, hi=NAN, p=NAN, **kw):
+        """The claimed sign and significant: holds. Significantly the other way:
+        does not hold, i.e. the 95 % interval ``lo``-``hi`` wholly on the other
+        side of 0, or, for a part without an interval (a trend), the claimed
+        direction's one-sided ``p`` above 1 - ALPHA (the other tail below
+        ALPHA). Anything else, the claimed sign without significance, no effect
+        or the other sign within the noise, is not shown: a point estimate of
+        the wrong sign whose interval reaches the claimed side does not
+        contradict the claim (issue 30's audit: "does not hold when they
+        contradict it")."""
         right = effect > 0 if want_up else effect < 0
-        self.add(key, HOLDS if right and significant else NOT_SHOWN if right else FAILS, text,
-                 effect=effect, **kw)
+        if not (math.isnan(lo) or math.isnan(hi)):
+            against = hi < 0 if want_up else lo > 0
+        else:
+            against = not math.isnan(p) and p > 1.0 - ALPHA
+        status = HOLDS if right and significant else FAILS if against else NOT_SHOWN
+        self.add(key, status, text, effect=effect, lo=lo, hi=hi, p=p, **kw)
 
     def verdict(self, key, measured="-", detail=None, indicative="", holds_text=None,
                 numbers=None) -> Verdict:
