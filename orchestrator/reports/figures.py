@@ -4,7 +4,7 @@ with orchestrator/reports/report.py).
 Figures (each written only when the rows hold what it needs):
 - ``accuracy_vs_ratio.png``: share of correct decisions vs the black-to-white
   ratio, per strategy (a run without a decision counts as not correct), with a
-  95 % Wilson interval;
+  95 % Wilson interval, and below it the shares of wrong and of undecided runs apart;
 - ``dm_robots_vs_ratio.png``: DM robots at steady state, median with 25-75 and
   5-95 percentile bands;
 - ``convergence_time_vs_ratio.png``: decision time of the runs that decided,
@@ -82,25 +82,39 @@ def _ratio_axis(ax, blacks):
 
 
 def fig_accuracy(rows, path):
+    """Correct share above; below it the wrong and the undecided shares apart
+    (issue 30: a run undecided at the cap is not a wrong decision)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True,
+                                  gridspec_kw={"height_ratios": (3, 2)})
     blacks = sorted({r["black"] for r in rows})
     for s in arms_in(rows):
         g = by([r for r in rows if arm_of(r) == s], "black")
-        xs, ys, lo, hi = [], [], [], []
+        xs, ys, lo, hi, wrong, undecided = [], [], [], [], [], []
         for b in blacks:
             if (b,) not in g:
                 continue
-            a, k, n = accuracy(g[(b,)])
+            cell = g[(b,)]
+            a, k, n = accuracy(cell)
             w = wilson(k, n)
             xs.append(black_white_ratio(b)); ys.append(a); lo.append(w[0]); hi.append(w[1])
+            u = sum(1 for r in cell if r.get("decision") is None)
+            undecided.append(u / n if n else math.nan)
+            wrong.append((n - k - u) / n if n else math.nan)
         ax.plot(xs, ys, "o-", color=colour_of(s), label=label_of(s))
         ax.fill_between(xs, lo, hi, color=colour_of(s), alpha=0.15, lw=0)
-    _ratio_axis(ax, blacks)
+        ax2.plot(xs, wrong, "x-", color=colour_of(s), label=f"{label_of(s)}: wrong")
+        ax2.plot(xs, undecided, "s--", color=colour_of(s), mfc="none",
+                 label=f"{label_of(s)}: undecided at the cap")
+    _ratio_axis(ax2, blacks)
+    ax.grid(alpha=0.3)
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel("accuracy (share of runs correct)")
     ax.set_title("Accuracy (band: 95 % Wilson interval)", fontsize=10)
     ax.legend(fontsize=8)
+    ax2.set_ylim(bottom=-0.01)
+    ax2.set_ylabel("share of runs")
+    ax2.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
