@@ -527,6 +527,12 @@ def print_row(row: dict, profile: bool) -> None:
         total = sum(phases.values())
         parts = "  ".join(f"{k} {v:.3f} ({100 * v / total:.0f}%)" for k, v in phases.items())
         print(f"{'':>6}   CPU ms/tick: {parts}", flush=True)
+        rest = total - phases.get("controllers+loop", 0.0)
+        if rest > 0:
+            # Amdahl: what any faster controller (compiled, batched) can give at
+            # most while the world, the gate and the observer stay as they are
+            print(f"{'':>6}   at most x{total / rest:.2f} with controllers that cost nothing "
+                  f"(the rest: {rest:.3f} ms/tick)", flush=True)
 
 if __name__ == "__main__":
     sys.exit(main())
