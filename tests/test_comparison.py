@@ -43,10 +43,17 @@ def test_every_arm_has_its_own_colour_and_label_in_the_figures(monkeypatch, tmp_
     for fig_fn, kw in ((figures.fig_accuracy, {}),
                        (figures.fig_bands, {"field": "dm_robots_steady", "ylabel": "y",
                                             "title": "t"})):
-        lines = drawn(fig_fn, rows, monkeypatch, tmp_path, **kw)
+        drawn_lines = drawn(fig_fn, rows, monkeypatch, tmp_path, **kw)
+        # the accuracy figure's lower panel: each arm's wrong and undecided shares
+        # apart, in the arm's own colour
+        lines = [(l, c) for l, c in drawn_lines if ": " not in l]
         labels = [l for l, _ in lines]
         assert labels == ["leader-based", "quorum k=2", "quorum k=3"], labels
         by_label = dict(lines)
+        if fig_fn is figures.fig_accuracy:
+            shares = [(l, c) for l, c in drawn_lines if ": " in l]
+            assert shares == [(f"{arm}: {what}", by_label[arm]) for arm in labels
+                              for what in ("wrong", "undecided at the cap")], shares
         # three colours, the built-in's its own, the plugin's points none of the built-ins'
         assert len(set(by_label.values())) == 3
         assert by_label["leader-based"] == matplotlib.colors.to_hex("tab:blue")
@@ -99,3 +106,21 @@ def test_an_undecided_run_counts_at_its_cap_in_the_paired_time(undecided):
     p = pair_summary(paired(a, b))
     assert p["decision_time_diff"].startswith("1000")     # the 1500 s cap minus 500 s
     assert (p["only_first"], p["only_second"], p["neither"]) == (0, 1, 0)
+
+
+def test_the_accuracy_figure_shows_wrong_and_undecided_runs_apart(monkeypatch, tmp_path):
+    """Issue 30: a run undecided at the cap is not a wrong one; the accuracy
+    figure's lower panel gives each share apart, per black fraction."""
+    rows = [row("leader", 0.40, 0, correct=False), row("leader", 0.40, 1, time_s=None),
+            row("leader", 0.40, 2), row("leader", 0.40, 3)]
+    rows += [row("leader", 0.44, s) for s in range(4)]
+    kept = []
+    monkeypatch.setattr(plt, "close", lambda fig=None: kept.append(fig))
+    figures.fig_accuracy(rows, str(tmp_path / "a.png"))
+    [fig] = kept
+    ys = {l.get_label(): list(l.get_ydata()) for ax in fig.axes for l in ax.get_lines()
+          if not l.get_label().startswith("_")}
+    matplotlib.pyplot.close("all")
+    assert ys["leader-based"] == [0.5, 1.0]
+    assert ys["leader-based: wrong"] == [0.25, 0.0]
+    assert ys["leader-based: undecided at the cap"] == [0.25, 0.0]
