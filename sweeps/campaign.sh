@@ -64,11 +64,12 @@ step sweeps/disturbances.toml --black 0.36,0.46 --out docs/sweep/robustness.json
 # (35/40 against 40/40, -12.5 points [-26.1, -1.3]): to 40 pairs as well
 step sweeps/disturbances.toml --reps 40 --strategy leader --scenario comm-reduced \
     --black 0.40,0.44 --out docs/sweep/robustness.jsonl
-# and the same near-threshold cells to 40 pairs there too (every floor alike)
+# and the same near-threshold cells to 40 pairs there too (every floor alike);
+# their baseline runs are the ratio sweep's (the same seeds), so none is rerun
 step sweeps/disturbances.toml --reps 40 --strategy leader --black 0.36,0.46 \
-    --scenario baseline,noise-10,noise-20,faulty-robots --out docs/sweep/robustness.jsonl
+    --scenario noise-10,noise-20,faulty-robots --out docs/sweep/robustness.jsonl
 step sweeps/disturbances.toml --reps 40 --strategy distributed --black 0.36,0.46 \
-    --scenario baseline,faulty-robots --out docs/sweep/robustness.jsonl
+    --scenario faulty-robots --out docs/sweep/robustness.jsonl
 # issue 30: every paper run that reached the 1500 s cap, rerun at 3000 s paired by
 # seed (docs/sweep/long-cap.jsonl; niced, one run at a time)
 sweeps/long-cap.sh
