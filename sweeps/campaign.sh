@@ -6,7 +6,7 @@
 # (gzip -9 -k docs/sweep/NAME.jsonl), and gunzip a committed .gz before
 # resuming it. JOBS (default: the cores) is read again before every step.
 #
-#   sweeps/campaign.sh            # all of it: about 5.5 h of 2 cores (4320 runs)
+#   sweeps/campaign.sh            # all of it: 7204 runs, 58 700 CPU s (~8.2 h of 2 cores)
 #
 # The reference-code profile's robustness step is trimmed to the cells its
 # verdicts need (baseline, noise 20/40 %, both reduced-communication

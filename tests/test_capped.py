@@ -25,8 +25,11 @@ def test_it_finds_the_disturbance_runs_the_long_cap_list_named_by_hand():
         .split(","), key=int)
     assert by_cell["--strategy distributed --black 0.4 --scenario noise-40"] == ["488569669"]
     assert sum(len(v) for v in by_cell.values()) >= 33
-    # a whole-swarm run never reaches the cap in that store
-    assert not any("swarm" in c for c in by_cell)
+    # no whole-swarm run reaches the cap at the hand list's floors, 0.40 and 0.44; at
+    # the hard floor 0.46 (issue 30's two more floors) two do, under 30 and 40 % noise
+    swarm = sorted(c for c in by_cell if c.split()[1] == "swarm")
+    assert swarm == ["--strategy swarm --black 0.46 --scenario noise-30",
+                     "--strategy swarm --black 0.46 --scenario noise-40"], swarm
 
 
 def test_runs_already_rerun_are_left_out(tmp_path):
