@@ -20,7 +20,8 @@ import numpy as np
 
 from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
 from subcdm.orchestrator.experiments.sweep_store import black_white_ratio
-from subcdm.orchestrator.reports.rows import STRATEGY_LABEL as LABEL, decision_time
+from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL as LABEL, decision_time, tally,
+                                       tally_text)
 from subcdm.orchestrator.reports.stats import (ALPHA, PERMUTATIONS, Paired, linear_fit, newcombe,  # noqa: F401
                                         p_text, slope, spearman_trend, spread, wilson)
 from subcdm.orchestrator.reports.verdict import (FAILS, HOLDS, NOT_MEASURED, NOT_SHOWN, Parts,  # noqa: F401
@@ -97,19 +98,6 @@ def claim(key):
             return v
         return judged
     return wrap
-
-
-def tally(rows) -> tuple:
-    """(correct, wrong, undecided, runs): a run without a decision (at the
-    cap) is not correct, but it is not a wrong decision either."""
-    k = sum(1 for r in rows if r.get("correct") is True)
-    u = sum(1 for r in rows if r.get("decision") is None)
-    return k, len(rows) - k - u, u, len(rows)
-
-
-def tally_text(rows) -> str:
-    k, w, u, n = tally(rows)
-    return f"{k}/{n} ({w} wrong, {u} undecided)"
 
 
 @claim("accuracy")

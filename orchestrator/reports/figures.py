@@ -36,7 +36,7 @@ from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of, holds_s
 from subcdm.orchestrator.experiments.sweep_store import black_white_ratio
 from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL, accuracy, arm_of, arms_in, by,
                                        common_blacks, decision_time, label_of, pct,
-                                       scenario_of, strategies_in)
+                                       scenario_of, strategies_in, tally)
 from subcdm.orchestrator.reports.stats import wilson
 
 COLOURS = {"leader": "tab:blue", "distributed": "tab:orange", "swarm": "tab:green"}
@@ -94,13 +94,11 @@ def fig_accuracy(rows, path):
         for b in blacks:
             if (b,) not in g:
                 continue
-            cell = g[(b,)]
-            a, k, n = accuracy(cell)
+            k, nw, u, n = tally(g[(b,)])
             w = wilson(k, n)
-            xs.append(black_white_ratio(b)); ys.append(a); lo.append(w[0]); hi.append(w[1])
-            u = sum(1 for r in cell if r.get("decision") is None)
-            undecided.append(u / n if n else math.nan)
-            wrong.append((n - k - u) / n if n else math.nan)
+            xs.append(black_white_ratio(b)); ys.append(k / n); lo.append(w[0]); hi.append(w[1])
+            wrong.append(nw / n)
+            undecided.append(u / n)
         ax.plot(xs, ys, "o-", color=colour_of(s), label=label_of(s))
         ax.fill_between(xs, lo, hi, color=colour_of(s), alpha=0.15, lw=0)
         ax2.plot(xs, wrong, "x-", color=colour_of(s), label=f"{label_of(s)}: wrong")

@@ -39,7 +39,7 @@ import numpy as np
 from subcdm.orchestrator.experiments.sweep_spec import fixed_s_of
 from subcdm.orchestrator.observing.moran import moran_i
 from subcdm.orchestrator.reports.rows import (STRATEGY_LABEL as LABEL, accuracy, decision_time,
-                                       ends_at_decision, scenario_of)
+                                       ends_at_decision, scenario_of, tally_text)
 from subcdm.orchestrator.reports.stats import ALPHA, BOOTSTRAP, Paired, newcombe, p_text, spearman_trend
 from subcdm.orchestrator.reports.verdict import (FAILS, HOLDS, NOT_SHOWN, Parts, check_judgeable,
                                           not_measured)
@@ -105,12 +105,6 @@ def undecided(row):
 
 def _key(row):
     return row["black"], row["seed"]
-
-
-def _tally(rows) -> str:
-    k = sum(1 for r in rows if r.get("correct") is True)
-    u = sum(1 for r in rows if r.get("decision") is None)
-    return f"{k}/{len(rows)} ({len(rows) - k - u} wrong, {u} undecided)"
 
 
 class Cells:
@@ -211,7 +205,7 @@ def claim_noise(rows):
                 least = len(lr) if least is None else min(least, len(lr))
                 detail.append(f"| {LABEL[s]} | {black:.2f} | {lv:.2f} | {len(lr)} | "
                               f"{np.median([dm(r) for r in lr]):.1f} | "
-                              f"{np.median([decision_time(r) for r in lr]):.0f} | {_tally(lr)} |")
+                              f"{np.median([decision_time(r) for r in lr]):.0f} | {tally_text(lr)} |")
             if s == "swarm":
                 continue
             x = [noise_level(r) for r in br]
@@ -230,8 +224,8 @@ def claim_noise(rows):
             if acc:
                 # at each black fraction: not significantly below the baseline
                 low, base, d, lo, hi = acc
-                text = (f"{tag}: accuracy at noise <= {MODERATE_NOISE:.2f} {_tally(low)} against "
-                        f"{_tally(base)} at none ({100 * d:+.0f} points [{100 * lo:+.0f}, "
+                text = (f"{tag}: accuracy at noise <= {MODERATE_NOISE:.2f} {tally_text(low)} against "
+                        f"{tally_text(base)} at none ({100 * d:+.0f} points [{100 * lo:+.0f}, "
                         f"{100 * hi:+.0f}])")
                 measured.append(text)
                 parts.add(f"{s}/{black:.2f}/accuracy", FAILS if hi < 0 else HOLDS,
@@ -246,7 +240,7 @@ def claim_noise(rows):
         if acc:
             low, base, d, lo, hi = acc
             text = (f"{LABEL[s]}, pooled over the black fractions: accuracy at low and moderate "
-                    f"noise {_tally(low)} against {_tally(base)} at none, {100 * d:+.1f} points "
+                    f"noise {tally_text(low)} against {tally_text(base)} at none, {100 * d:+.1f} points "
                     f"[{100 * lo:+.1f}, {100 * hi:+.1f}] (non-inferiority margin "
                     f"{100 * ACCURACY_MARGIN:.0f})")
             measured.append(text)
@@ -284,7 +278,7 @@ def _paired_detail(cells, strategies, scenarios):
             rd, rb = cells.paired_rows(s, sc)
             detail.append(f"| {LABEL[s]} | {sc} | {pd.n} | {pd.text()} | "
                           f"{pf.text() if pf.n >= 2 else '-'} | {pt.text(' s', 0, False)} | "
-                          f"{_tally(rd)} / {_tally(rb)} |")
+                          f"{tally_text(rd)} / {tally_text(rb)} |")
     return detail
 
 
@@ -317,7 +311,7 @@ def claim_comm(rows):
                 kd, kb = sum(map(correct, rd)), sum(map(correct, rb))
                 d, lo, hi = newcombe(int(kd), len(rd), int(kb), len(rb))
                 parts.direction(f"{s}/{sc}/correct", d, hi < 0, False,
-                                f"{tag}: correct {_tally(rd)} against {_tally(rb)} "
+                                f"{tag}: correct {tally_text(rd)} against {tally_text(rb)} "
                                 f"({100 * d:+.0f} points [{100 * lo:+.0f}, {100 * hi:+.0f}])",
                                 lo=lo, hi=hi, n=len(rd))
             else:

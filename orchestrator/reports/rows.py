@@ -175,6 +175,19 @@ def accuracy(rows):
     return (k / n if n else math.nan), k, n
 
 
+def tally(rows) -> tuple:
+    """(correct, wrong, undecided, runs): a run without a decision (at the
+    cap) is not correct, but it is not a wrong decision either."""
+    k = sum(1 for r in rows if r.get("correct") is True)
+    u = sum(1 for r in rows if r.get("decision") is None)
+    return k, len(rows) - k - u, u, len(rows)
+
+
+def tally_text(rows) -> str:
+    k, w, u, n = tally(rows)
+    return f"{k}/{n} ({w} wrong, {u} undecided)"
+
+
 def by(rows, *keys):
     out = defaultdict(list)
     for r in rows:
