@@ -28,6 +28,7 @@ from proctable import descendants_of, processes_with, wait_gone, wait_until
 HERE = os.path.dirname(os.path.abspath(__file__))
 PLUGINS = os.path.join(HERE, "plugins")
 FAULTY = "faulty_strategy:Faulty"
+SLOW_START = "slow_start_strategy:SlowStart"
 SUBCDM = os.path.join(os.path.dirname(sys.executable), "subcdm")
 
 
@@ -184,11 +185,19 @@ def phase_connecting(cli, router, tmp_path):
 
 
 def phase_starting_robots(cli, router, tmp_path):
-    run = cli("--robots", "60", "--max-time", "60", "--start-timeout", "60", "--name", "phase")
+    # robot 5 takes 60 s to build its controller (tests/plugins/slow_start_strategy.py),
+    # so the run is held in start-up, the others up, until the signal: no race
+    # with a fast start-up (which once let the first ticks run before it)
+    cfg = tmp_path / "slow-start.toml"
+    cfg.write_text(f'[strategy]\nname = "{SLOW_START}"\n')
+    stamp = tmp_path / "held"
+    run = cli("--config", str(cfg), "--robots", "60", "--max-time", "60", "--start-timeout", "60",
+              "--name", "phase",
+              env=dict(os.environ, PYTHONPATH=PLUGINS, SLOW_START_STAMP=str(stamp)))
     pid = run.subcdm_pid()
-    # the first robot forked: the others are still being started
-    assert wait_until(lambda: sum(1 for a in descendants_of(pid).values()
-                                  if "subcdm.agent.zygote" in a) >= 2, 20), run.err()
+    assert wait_until(stamp.exists, 20), run.err()
+    held = int(stamp.read_text())
+    assert held in descendants_of(pid), run.err()        # a robot of this run
     return run, pid, "starting"
 
 
