@@ -158,10 +158,13 @@ class Physics:
         if len(wheels) != n:
             raise ValueError(f"expected {n} wheel commands, got {len(wheels)}")
         still = self._still
-        if None in wheels:
-            still = still | np.fromiter((w is None for w in wheels), bool, n)
-            wheels = [_STILL if w is None else w for w in wheels]
-        lr = np.fromiter(chain.from_iterable(wheels), np.float64, 2 * n).reshape(n, 2)
+        if isinstance(wheels, np.ndarray):     # (n, 2) from the compiled controllers
+            lr = wheels
+        else:
+            if None in wheels:
+                still = still | np.fromiter((w is None for w in wheels), bool, n)
+                wheels = [_STILL if w is None else w for w in wheels]
+            lr = np.fromiter(chain.from_iterable(wheels), np.float64, 2 * n).reshape(n, 2)
         cap = self.max_speed
         lr = np.minimum(cap, np.maximum(-cap, lr))
         left, right = lr[:, 0], lr[:, 1]

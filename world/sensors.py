@@ -50,15 +50,21 @@ GROUND_PATTERNS = tuple(tuple(float((c >> (3 - k)) & 1) for k in range(4)) for c
 _CODE_WEIGHTS = np.array([8, 4, 2, 1], dtype=np.intp)
 
 
-def ground_readings(poses: np.ndarray, floor, p: float, rng: np.random.Generator) -> list:
-    """``apply_noise(ground(poses, floor), p, rng)`` as a list of one tuple of
-    4 readings per robot: the same values and the same draws."""
+def ground_codes(poses: np.ndarray, floor, p: float, rng: np.random.Generator) -> np.ndarray:
+    """Each robot's readings of ``apply_noise(ground(poses, floor), p, rng)``
+    as its code (int64) into GROUND_PATTERNS: the same values and the same draws."""
     codes = floor.white_bits(_sensor_xy(poses)) @ _CODE_WEIGHTS
     if p > 0.0:
         # inverting all four readings (1.0 - x) is code 15 - code
         flip = rng.random(len(codes)) < p
         codes[flip] = 15 - codes[flip]
-    return list(map(GROUND_PATTERNS.__getitem__, codes.tolist()))
+    return codes
+
+
+def ground_readings(poses: np.ndarray, floor, p: float, rng: np.random.Generator) -> list:
+    """``apply_noise(ground(poses, floor), p, rng)`` as a list of one tuple of
+    4 readings per robot: the same values and the same draws."""
+    return list(map(GROUND_PATTERNS.__getitem__, ground_codes(poses, floor, p, rng).tolist()))
 
 
 def apply_noise(readings: np.ndarray, p: float, rng: np.random.Generator) -> np.ndarray:

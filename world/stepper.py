@@ -59,6 +59,12 @@ class WorldStepper:
         self._apply_faults(tick)
         return self.world.poses(), self.world.sense(tick), self.down
 
+    def begin_arrays(self, tick: int):
+        """``begin`` without the senses (the compiled controllers read them as
+        arrays, World.sense_arrays, drawn after this): (poses, down)."""
+        self._apply_faults(tick)
+        return self.world.poses(), self.down
+
     def begin_readings(self, tick: int):
         """``begin`` with the senses as World.readings gives them (the world
         process's frame): (poses, ground, proximity rows seeing something, down)."""

@@ -129,6 +129,19 @@ class World:
             rows[k] = row
         return g, rows, near
 
+    def sense_arrays(self):
+        """The readings of ``sense`` as arrays, for the compiled controllers
+        (orchestrator/running/native_tick.py), with the same noise draws:
+        (ground codes (N,) int64, code = 8 w0 + 4 w1 + 2 w2 + w3 with w_k = 1
+        for white, after the noise; proximity (N, 24); the sorted indices of
+        the robots whose proximity rows may see something, the others' rows
+        being zero)."""
+        poses = self._poses
+        codes = sensors.ground_codes(poses, self.floor, self.noise, self.noise_rng)
+        prox, near = sensors.proximity_rows(poses, self.radius, self.body.proximity_range,
+                                            self.arena.size, self.neighbours())
+        return codes, prox, near
+
     def sense(self, tick: int) -> list:
         """Senses of every robot at ``tick`` (perception noise drawn here)."""
         g, rows, _ = self._readings()

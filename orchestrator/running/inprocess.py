@@ -34,6 +34,7 @@ from subcdm.core import strategies
 from subcdm.core.messages import Output, Telemetry
 from subcdm.core.run_plan import RunPlan
 from subcdm.orchestrator.observing.run_observer import RunObserver
+from subcdm.orchestrator.running.native_tick import NativeTick
 from subcdm.world.rangegate import RangeGate
 from subcdm.world.stepper import WorldStepper
 
@@ -138,6 +139,8 @@ class InProcessEngine:
         self._outs = ()             # the tick's outputs, for naming a robot that broke it
         self._down = frozenset()    # the robots down at the tick (their outputs are None)
         self.error = None
+        # the compiled controllers and radio (None: every robot steps in Python)
+        self.native = NativeTick.of(self)
 
     def step(self) -> bool:
         """Run one tick; True once the run's decision is reached. A strategy
@@ -181,6 +184,8 @@ class InProcessEngine:
         return None
 
     def _step(self) -> bool:
+        if self.native is not None:
+            return self._native_step()
         tick = self.tick
         poses, senses, down = self.stepper.begin(tick)
         respawns = self.plan.respawn_at.get(tick)
@@ -210,6 +215,22 @@ class InProcessEngine:
         # the world's neighbour pairs of this tick spare the gate its own search
         self.gate.send(tick, poses, tx, down, self.stepper.neighbours(),
                        self.world.neighbour_range)
+        telemetry = self.stepper.finish(wheels, reported)
+        self.tick += 1
+        return self.observer.observe(tick, poses, telemetry)
+
+    def _native_step(self) -> bool:
+        """``_step`` with the compiled controllers and radio: the same calls
+        on the world in the same order, the same trace."""
+        tick = self.tick
+        poses, down = self.stepper.begin_arrays(tick)
+        respawns = self.plan.respawn_at.get(tick)
+        if respawns:
+            for rid, life in respawns:
+                self.controllers[rid] = controller_of(self.plan, rid, life=life)
+                self.native.load(rid, self.controllers[rid])
+        self._down = down
+        wheels, reported = self.native.step(tick, down)
         telemetry = self.stepper.finish(wheels, reported)
         self.tick += 1
         return self.observer.observe(tick, poses, telemetry)
@@ -244,5 +265,7 @@ class InProcessEngine:
             status, self.error = "failed", str(exc)
             self.observer.monitor.events.append((exc.tick, str(exc)))
             extra = {"error": self.error}
+        if self.native is not None:
+            self.native.sync()      # engine.controllers as the Python path leaves them
         return self.observer.result(engine="in-process", wall_time_s=time.perf_counter() - start,
                                     status=status, extra=extra)

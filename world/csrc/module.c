@@ -11,6 +11,8 @@
 
 #include "parts.h"
 
+static PyMethodDef *subcdm_parts[] = {subcdm_sense_methods, subcdm_bank_methods, NULL};
+
 /* Raised by world/fast.py when the built module and the Python code that
  * drives it disagree (an editable install whose C changed: pip install -e . again). */
 #define INTERFACE_VERSION 1

@@ -6,6 +6,4 @@
 extern PyMethodDef subcdm_sense_methods[];   /* sense.c: sensing, neighbour pairs, radio */
 extern PyMethodDef subcdm_bank_methods[];    /* bank.c: the built-in controllers */
 int subcdm_add_types(PyObject *m);           /* bank.c: its types */
-
-static PyMethodDef *subcdm_parts[] = {subcdm_sense_methods, subcdm_bank_methods, NULL};
 #endif

@@ -1,0 +1,90 @@
+"""The in-process engine's compiled tick: the built-in controllers of every
+robot and the radio between them in one C call per tick (world/csrc/bank.c),
+fed by the World's readings as arrays.
+
+It runs only where it gives the pure-Python path's trace bit for bit: the
+compiled module is built (world/fast.py; SUBCDM_PURE_PYTHON=1 says no), and
+the run's strategy is exactly a built-in class the bank implements (a
+plugin, or a subclass of a built-in, steps in Python). Each robot's state and
+random stream are taken from its Python controller (so their construction,
+the initial draws included, stays the Python code's) and put back by
+``sync`` (the engine calls it when the run ends), so ``engine.controllers``
+read after a run are what the Python path would have left.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from subcdm.agent.controllers import swarm, walk
+from subcdm.core import strategies
+from subcdm.core.messages import Telemetry
+from subcdm.core.params import ROLE_DM
+from subcdm.world import fast
+
+_EMPTY_I = np.zeros(0, dtype=np.int64)
+
+
+def _bank_class(native, cls):
+    """The compiled bank of a strategy class, or None (not a built-in it has)."""
+    if cls is swarm.SwarmController:
+        return native.SwarmBank
+    return None
+
+
+class NativeTick:
+    """One run's compiled controllers and radio."""
+
+    def __init__(self, bank, engine):
+        self.bank = bank
+        self.engine = engine
+        self.world = engine.world
+        self.n = len(engine.controllers)
+        self.rng = engine.gate.rng
+        self._down = np.zeros(self.n, dtype=np.uint8)
+        self._down_of = frozenset()
+
+    @classmethod
+    def of(cls, engine) -> Optional["NativeTick"]:
+        """The compiled tick for ``engine``'s run, or None for the Python path."""
+        native = fast.native()
+        if native is None:
+            return None
+        found = strategies.resolve(engine.cfg.strategy)
+        bank_cls = _bank_class(native, getattr(found, "cls", None))
+        if bank_cls is None or not engine.controllers or any(
+                type(c) is not found.cls for c in engine.controllers):
+            return None
+        comm = engine.cfg.comm
+        bank = bank_cls(list(engine.controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
+                        float(comm.range), float(comm.drop), int(comm.period), math.hypot)
+        return cls(bank, engine)
+
+    def load(self, rid: int, controller) -> None:
+        """Robot ``rid`` has a new controller (a respawn)."""
+        self.bank.load(rid, controller)
+
+    def step(self, tick: int, down: frozenset):
+        """(wheels (N, 2), reported: each robot's Telemetry, None if down)."""
+        codes, prox, near = self.world.sense_arrays()
+        a, b, d = self.world.neighbours()
+        if down is not self._down_of:
+            self._down = np.zeros(self.n, dtype=np.uint8)
+            if down:
+                self._down[list(down)] = 1
+            self._down_of = down
+        wheels, reported = self.bank.step(
+            tick, np.ascontiguousarray(codes, dtype=np.int64),
+            np.ascontiguousarray(prox, dtype=np.float64),
+            np.ascontiguousarray(near, dtype=np.int64) if len(near) else _EMPTY_I,
+            self._down, np.ascontiguousarray(a, dtype=np.int64),
+            np.ascontiguousarray(b, dtype=np.int64), np.ascontiguousarray(d, dtype=np.float64),
+            self.rng)
+        return np.frombuffer(wheels, dtype=np.float64).reshape(self.n, 2), reported
+
+    def sync(self) -> None:
+        """Every robot's state back into its Python controller."""
+        for rid, controller in enumerate(self.engine.controllers):
+            self.bank.store(rid, controller)
