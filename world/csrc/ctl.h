@@ -34,19 +34,19 @@ typedef struct {
 /* CPython's math.hypot is not libm's (it is correctly rounded by its own
  * algorithm): where the one comparison that uses it could go either way, the
  * caller asks Python's. Returns -1 for "ask", else 0/1 for hypot(sx, sy) < limit. */
-static int hypot_below_clear(double sx, double sy, double limit) {
+static inline int hypot_below_clear(double sx, double sy, double limit) {
     double h = hypot(sx, sy);
     if (fabs(h - limit) <= 1e-12 * limit) return -1;
     return h < limit;
 }
 
-static void walk_go_straight(Walk *w, const WalkP *p, MT *mt) {
+static inline void walk_go_straight(Walk *w, const WalkP *p, MT *mt) {
     w->state = STRAIGHT;
     w->remaining = exp_ticks(mt, p->straight_mean_ticks);
 }
 
 /* RandomWalk.wheels_towards */
-static void walk_towards(Walk *w, const WalkP *p, double angle, double out[2]) {
+static inline void walk_towards(Walk *w, const WalkP *p, double angle, double out[2]) {
     double a = fabs(angle);
     if (w->turn == HARD_TURN && a <= p->soft) {
         w->turn = SOFT_TURN;
@@ -78,7 +78,7 @@ static void walk_towards(Walk *w, const WalkP *p, double angle, double out[2]) {
  * hypot_below_clear); returns -1 on a Python error. 0 ok, -1 error. */
 typedef int (*HypotBelow)(double sx, double sy, double limit);
 
-static int walk_step(Walk *w, const WalkP *p, MT *mt, const double *prox, HypotBelow hb,
+static inline int walk_step(Walk *w, const WalkP *p, MT *mt, const double *prox, HypotBelow hb,
                      double out[2]) {
     double v = p->v;
     w->remaining -= 1;
@@ -147,7 +147,7 @@ typedef struct {
 } Dmvd;
 
 /* ground_colour from the 4 readings' code (8 w0 + 4 w1 + 2 w2 + w3, w = 1 white) */
-static int ground_colour(int code, MT *mt) {
+static inline int ground_colour(int code, MT *mt) {
     int white = ((code >> 3) & 1) + ((code >> 2) & 1) + ((code >> 1) & 1) + (code & 1);
     int black = 4 - white;
     if (black > 2) return 0;
@@ -155,13 +155,13 @@ static int ground_colour(int code, MT *mt) {
     return mt_random(mt) < 0.5 ? 0 : 1;
 }
 
-static void dmvd_start(Dmvd *d, const DmvdP *p, MT *mt) {
+static inline void dmvd_start(Dmvd *d, const DmvdP *p, MT *mt) {
     d->state = EXPLORE;
     d->remaining = exp_ticks(mt, p->explore_mean_ticks);
     d->t_o = d->t_e = 0;
 }
 
-static int dmvd_hear(Dmvd *d, int id, int op) {
+static inline int dmvd_hear(Dmvd *d, int id, int op) {
     for (int i = 0; i < d->nheard; i++) {
         if (d->heard_id[i] == id) { d->heard_op[i] = op; return 0; }
     }
@@ -181,7 +181,7 @@ static int dmvd_hear(Dmvd *d, int id, int op) {
     return 0;
 }
 
-static void dmvd_hear_two(Dmvd *d, int id, int op) {
+static inline void dmvd_hear_two(Dmvd *d, int id, int op) {
     int ids[3], ops[3], n = 0;
     for (int i = 0; i < d->ntwo; i++) {
         if (d->two_id[i] != id) { ids[n] = d->two_id[i]; ops[n] = d->two_op[i]; n++; }
@@ -192,12 +192,12 @@ static void dmvd_hear_two(Dmvd *d, int id, int op) {
     for (int i = 0; i < d->ntwo; i++) { d->two_id[i] = ids[from + i]; d->two_op[i] = ops[from + i]; }
 }
 
-static int cmp_int(const void *a, const void *b) {
+static inline int cmp_int(const void *a, const void *b) {
     int x = *(const int *)a, y = *(const int *)b;
     return (x > y) - (x < y);
 }
 
-static int dmvd_vote(Dmvd *d, const DmvdP *p, MT *mt) {
+static inline int dmvd_vote(Dmvd *d, const DmvdP *p, MT *mt) {
     if (p->majority) {
         int white = d->opinion;
         for (int i = 0; i < d->nheard; i++) white += d->heard_op[i];
@@ -228,7 +228,7 @@ static int dmvd_vote(Dmvd *d, const DmvdP *p, MT *mt) {
 
 /* Dmvd.step: returns 1 if it disseminates now, 0 if not, -1 out of memory.
  * ``nb_id``/``nb_op``: the n disseminating neighbours heard this tick. */
-static int dmvd_step(Dmvd *d, const DmvdP *p, MT *mt, int colour, const int *nb_id,
+static inline int dmvd_step(Dmvd *d, const DmvdP *p, MT *mt, int colour, const int *nb_id,
                      const int *nb_op, int n) {
     d->remaining -= 1;
     if (d->state == EXPLORE) {

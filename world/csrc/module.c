@@ -11,7 +11,6 @@
 
 #include "parts.h"
 
-static PyMethodDef *subcdm_parts[] = {subcdm_sense_methods, subcdm_bank_methods, NULL};
 
 /* Raised by world/fast.py when the built module and the Python code that
  * drives it disagree (an editable install whose C changed: pip install -e . again). */
@@ -32,9 +31,10 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_native", NULL, -1, 
 PyMODINIT_FUNC PyInit__native(void) {
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
-    for (PyMethodDef **part = subcdm_parts; *part != NULL; part++) {
-        if (PyModule_AddFunctions(m, *part) < 0) { Py_DECREF(m); return NULL; }
+    if (PyModule_AddFunctions(m, subcdm_sense_methods) < 0 || subcdm_add_swarm(m) < 0
+        || subcdm_add_leader(m) < 0 || subcdm_add_distributed(m) < 0) {
+        Py_DECREF(m);
+        return NULL;
     }
-    if (subcdm_add_types(m) < 0) { Py_DECREF(m); return NULL; }
     return m;
 }

@@ -16,7 +16,7 @@ typedef struct {
     int index;
 } MT;
 
-static uint32_t mt_next(MT *mt) {
+static inline uint32_t mt_next(MT *mt) {
     static const uint32_t mag01[2] = {0x0U, 0x9908b0dfU};
     uint32_t y;
     uint32_t *s = mt->state;
@@ -43,16 +43,16 @@ static uint32_t mt_next(MT *mt) {
 }
 
 /* random.random(): 53 bits from two words (genrand_res53) */
-static double mt_random(MT *mt) {
+static inline double mt_random(MT *mt) {
     uint32_t a = mt_next(mt) >> 5, b = mt_next(mt) >> 6;
     return ((double)a * 67108864.0 + (double)b) * (1.0 / 9007199254740992.0);
 }
 
 /* random.getrandbits(k) for 1 <= k <= 32 */
-static uint32_t mt_bits(MT *mt, int k) { return mt_next(mt) >> (32 - k); }
+static inline uint32_t mt_bits(MT *mt, int k) { return mt_next(mt) >> (32 - k); }
 
 /* random.randrange(n), n >= 1: _randbelow_with_getrandbits */
-static long mt_below(MT *mt, long n) {
+static inline long mt_below(MT *mt, long n) {
     int k = 0;
     for (unsigned long v = (unsigned long)n; v; v >>= 1) k++;   /* n.bit_length() */
     uint32_t r = mt_bits(mt, k);
@@ -61,16 +61,16 @@ static long mt_below(MT *mt, long n) {
 }
 
 /* random.uniform(a, b) */
-static double mt_uniform(MT *mt, double a, double b) { return a + (b - a) * mt_random(mt); }
+static inline double mt_uniform(MT *mt, double a, double b) { return a + (b - a) * mt_random(mt); }
 
 /* random.expovariate(lambd): -log(1.0 - random()) / lambd */
-static double mt_expovariate(MT *mt, double lambd) { return -log(1.0 - mt_random(mt)) / lambd; }
+static inline double mt_expovariate(MT *mt, double lambd) { return -log(1.0 - mt_random(mt)) / lambd; }
 
 /* Python's round(x) to an int: half to even, as nearbyint in the default mode */
-static long py_round(double x) { return (long)nearbyint(x); }
+static inline long py_round(double x) { return (long)nearbyint(x); }
 
 /* agent/controllers/walk.py exp_ticks: an Exp(mean) duration in whole ticks, >= 1 */
-static long exp_ticks(MT *mt, double mean_ticks) {
+static inline long exp_ticks(MT *mt, double mean_ticks) {
     if (mean_ticks <= 0) return 1;
     long t = py_round(mt_expovariate(mt, 1.0 / mean_ticks));
     return t < 1 ? 1 : t;

@@ -1,9 +1,11 @@
-/* The parts of subcdm.world._native: each .c file's method table, joined by module.c. */
+/* The parts of subcdm.world._native, joined by module.c: sense.c's method
+ * table, and each bank's type (swarm.c, leader.c, distributed.c). */
 #ifndef SUBCDM_PARTS_H
 #define SUBCDM_PARTS_H
 #include <Python.h>
 
 extern PyMethodDef subcdm_sense_methods[];   /* sense.c: sensing, neighbour pairs, radio */
-extern PyMethodDef subcdm_bank_methods[];    /* bank.c: the built-in controllers */
-int subcdm_add_types(PyObject *m);           /* bank.c: its types */
+int subcdm_add_swarm(PyObject *m);           /* swarm.c: SwarmBank */
+int subcdm_add_leader(PyObject *m);          /* leader.c: LeaderBank */
+int subcdm_add_distributed(PyObject *m);     /* distributed.c: DistributedBank */
 #endif
