@@ -129,7 +129,8 @@ class InProcessEngine:
         self.world = self.stepper.world
         self.ids = self.world.ids
         self.gate = RangeGate.of_plan(plan)
-        self.controllers = [controller_of(plan, rid) for rid in range(cfg.robots)]
+        self._controllers = [controller_of(plan, rid) for rid in range(cfg.robots)]
+        self._stale = False         # the compiled tick has moved on from them
         self.observer = RunObserver(cfg, trace_path, observers, progress)
         self.monitor, self.trace = self.observer.monitor, self.observer.trace
         self.observers = self.observer.observers   # the same list: appending adds one
@@ -141,6 +142,15 @@ class InProcessEngine:
         self.error = None
         # the compiled controllers and radio (None: every robot steps in Python)
         self.native = NativeTick.of(self)
+
+    @property
+    def controllers(self) -> list:
+        """Every robot's controller, as of the last tick stepped (with the
+        compiled tick their state is put back into them when read)."""
+        if self._stale:
+            self.native.sync()
+            self._stale = False
+        return self._controllers
 
     def step(self) -> bool:
         """Run one tick; True once the run's decision is reached. A strategy
@@ -227,9 +237,10 @@ class InProcessEngine:
         respawns = self.plan.respawn_at.get(tick)
         if respawns:
             for rid, life in respawns:
-                self.controllers[rid] = controller_of(self.plan, rid, life=life)
-                self.native.load(rid, self.controllers[rid])
+                self._controllers[rid] = controller_of(self.plan, rid, life=life)
+                self.native.load(rid, self._controllers[rid])
         self._down = down
+        self._stale = True
         wheels, reported = self.native.step(tick, down)
         telemetry = self.stepper.finish(wheels, reported)
         self.tick += 1
@@ -265,7 +276,5 @@ class InProcessEngine:
             status, self.error = "failed", str(exc)
             self.observer.monitor.events.append((exc.tick, str(exc)))
             extra = {"error": self.error}
-        if self.native is not None:
-            self.native.sync()      # engine.controllers as the Python path leaves them
         return self.observer.result(engine="in-process", wall_time_s=time.perf_counter() - start,
                                     status=status, extra=extra)

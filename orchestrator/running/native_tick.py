@@ -8,8 +8,8 @@ the run's strategy is exactly a built-in class the bank implements (a
 plugin, or a subclass of a built-in, steps in Python). Each robot's state and
 random stream are taken from its Python controller (so their construction,
 the initial draws included, stays the Python code's) and put back by
-``sync`` (the engine calls it when the run ends), so ``engine.controllers``
-read after a run are what the Python path would have left.
+``sync`` (the engine calls it when ``engine.controllers`` is read after a
+tick), so the controllers read are what the Python path would have left.
 """
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ class NativeTick:
         self.bank = bank
         self.engine = engine
         self.world = engine.world
-        self.n = len(engine.controllers)
+        self.n = len(engine._controllers)
         self.rng = engine.gate.rng
         self._down = np.zeros(self.n, dtype=np.uint8)
         self._down_of = frozenset()
@@ -54,11 +54,11 @@ class NativeTick:
             return None
         found = strategies.resolve(engine.cfg.strategy)
         bank_cls = _bank_class(native, getattr(found, "cls", None))
-        if bank_cls is None or not engine.controllers or any(
-                type(c) is not found.cls for c in engine.controllers):
+        controllers = engine._controllers
+        if bank_cls is None or not controllers or any(type(c) is not found.cls for c in controllers):
             return None
         comm = engine.cfg.comm
-        bank = bank_cls(list(engine.controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
+        bank = bank_cls(list(controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
                         float(comm.range), float(comm.drop), int(comm.period), math.hypot)
         return cls(bank, engine)
 
@@ -86,5 +86,5 @@ class NativeTick:
 
     def sync(self) -> None:
         """Every robot's state back into its Python controller."""
-        for rid, controller in enumerate(self.engine.controllers):
+        for rid, controller in enumerate(self.engine._controllers):
             self.bank.store(rid, controller)

@@ -1,0 +1,126 @@
+"""Issue 27: the compiled tick (world/csrc/, orchestrator/running/native_tick.py)
+gives the pure-Python path's runs bit for bit: the same trace hashes, and the
+same state in every robot's controller, field by field, random stream included.
+
+Each case runs twice in this process, once with SUBCDM_PURE_PYTHON=1 (the
+fallback, the Python code the compiled one must repeat), and compares.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from subcdm.core.config import build
+from subcdm.orchestrator.experiments.scenarios import apply_scenario
+from subcdm.orchestrator.running.inprocess import InProcessEngine
+from subcdm.world import fast
+
+pytestmark = pytest.mark.skipif(not fast.built(), reason="the compiled module is not built "
+                                "(no C compiler at install time): only the Python path exists")
+
+
+def engine(cfg, monkeypatch, pure: bool) -> InProcessEngine:
+    if pure:
+        monkeypatch.setenv("SUBCDM_PURE_PYTHON", "1")
+    else:
+        monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    eng = InProcessEngine(cfg)
+    assert (eng.native is None) == pure, "the path asked for is the path taken"
+    return eng
+
+
+def state(obj, seen=None) -> dict:
+    """Every field of a controller and of its parts (slots and __dict__),
+    random streams as their getstate()."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen:
+        return {"<shared>": type(obj).__name__}
+    seen.add(id(obj))
+    names = list(getattr(obj, "__dict__", {}))
+    for cls in type(obj).__mro__:
+        names += [n for n in getattr(cls, "__slots__", ()) if n not in names]
+    out = {}
+    for name in names:
+        value = getattr(obj, name)
+        if hasattr(value, "getstate") and hasattr(value, "random"):
+            out[name] = value.getstate()
+        elif dataclasses.is_dataclass(value) or isinstance(value, (int, float, str, type(None),
+                                                                    bool, tuple)):
+            out[name] = value
+        elif isinstance(value, (dict, list)):
+            out[name] = repr(value)
+        else:
+            out[name] = state(value, seen)
+    return out
+
+
+def compare(cfg, monkeypatch, ticks: int):
+    """Step both paths ``ticks`` ticks; the traces and every controller's state agree."""
+    runs = []
+    for pure in (True, False):
+        eng = engine(cfg, monkeypatch, pure)
+        for _ in range(ticks):
+            if eng.step():
+                break
+        runs.append((eng.tick, eng.trace.hexdigest(), [state(c) for c in eng.controllers]))
+    (t0, h0, s0), (t1, h1, s1) = runs
+    assert (t0, h0) == (t1, h1)
+    for rid, (a, b) in enumerate(zip(s0, s1)):
+        assert a == b, f"robot {rid}'s controller differs after {ticks} ticks"
+
+
+def swarm_cfg(**over):
+    base = {"strategy": "swarm", "robots": 40, "seed": 11, "black": 0.44, "max_time": 200.0,
+            "arena": {"size": 4.4}, "decision": {"hold_s": 1000.0}}
+    for key, value in over.items():
+        if isinstance(value, dict):
+            base.setdefault(key, {}).update(value)
+        else:
+            base[key] = value
+    return build(base)
+
+
+@pytest.mark.parametrize("name, over", [
+    ("defaults", {}),
+    ("dmmd", {"dmvd": {"method": "dmmd"}}),
+    ("two-neighbours", {"dmvd": {"voter_rule": "two-neighbours",
+                                  "quality_floor": True}}),
+    ("lossy radio", {"comm": {"drop": 0.3, "period": 3, "range": 0.7}}),
+    ("noise", {"noise": {"ground": 0.2}}),
+])
+def test_the_whole_swarm_controllers_are_the_python_ones(name, over, monkeypatch):
+    compare(swarm_cfg(**over), monkeypatch, 600)
+
+
+@pytest.mark.parametrize("scenario", ["faulty-robots", "crash"])
+def test_faults_and_respawns_step_the_same(scenario, monkeypatch):
+    compare(apply_scenario(swarm_cfg(max_time=400.0), scenario), monkeypatch, 1500)
+
+
+def test_a_plugin_or_a_subclass_steps_in_python(monkeypatch, tmp_path):
+    from subcdm.agent.controllers.swarm import SwarmController
+    mod = tmp_path / "sub_swarm.py"
+    mod.write_text("from subcdm.agent.controllers.swarm import SwarmController\n"
+                   "class Sub(SwarmController):\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    eng = InProcessEngine(swarm_cfg(strategy="sub_swarm:Sub"))
+    assert eng.native is None and type(eng.controllers[0]) is not SwarmController
+    assert InProcessEngine(swarm_cfg()).native is not None     # the control: a built-in does
+
+
+def test_the_state_comparison_sees_a_controller_left_behind(monkeypatch):
+    """The negative control of ``compare``: the compiled tick's controllers
+    before their state is put back (as they were at tick 0) differ."""
+    cfg = swarm_cfg()
+    pure = engine(cfg, monkeypatch, True)
+    for _ in range(200):
+        pure.step()
+    native = engine(cfg, monkeypatch, False)
+    for _ in range(200):
+        native.step()
+    assert native.trace.hexdigest() == pure.trace.hexdigest()
+    behind = [state(c) for c in native._controllers]          # not yet synced
+    assert behind != [state(c) for c in pure.controllers]
+    assert [state(c) for c in native.controllers] == [state(c) for c in pure.controllers]
