@@ -60,9 +60,41 @@ FAST = {"swarm/baseline", "leader/baseline", "distributed/baseline", "swarm/nois
         "leader/comm-reduced", "distributed/faulty-robots", "leader/crash", "leader/leader-loss"}
 
 
+# Each case on both paths (issue 27): the compiled tick where it is built and
+# runs the strategy (world/csrc/, orchestrator/running/native_tick.py), and
+# the pure-Python fallback (SUBCDM_PURE_PYTHON=1), which the fast tier leaves
+# to the full suite.
+@pytest.mark.parametrize("path", ["compiled", pytest.param("python", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("case", [c if c in FAST else pytest.param(c, marks=pytest.mark.slow)
                                   for c in sorted(REFERENCE)])
-def test_reference_trace_unchanged(case):
+def test_reference_trace_unchanged(case, path, monkeypatch):
+    if path == "python":
+        monkeypatch.setenv("SUBCDM_PURE_PYTHON", "1")
+    else:
+        monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
     ticks, digest = REFERENCE[case]
-    result = InProcessEngine(reference_config(case)).run()
+    engine = InProcessEngine(reference_config(case))
+    assert (engine.native is None) == (path == "python" or not native_runs(case))
+    result = engine.run()
     assert (result["ticks"], result["trace_sha256"]) == (ticks, digest)
+
+
+def native_runs(case: str) -> bool:
+    """Whether the compiled tick runs this case's strategy here."""
+    from subcdm.world import fast
+    return fast.built() and hasattr(fast.native(), BANKS[case.split("/")[0]])
+
+
+BANKS = {"swarm": "SwarmBank", "leader": "LeaderBank", "distributed": "DistributedBank"}
+
+
+def test_the_compiled_tick_is_built_where_a_compiler_is():
+    """setup.py's extension is optional (no compiler: the pure-Python path);
+    where there is one, a failed build would hide behind that fallback."""
+    import shutil
+    import sysconfig
+    from subcdm.world import fast
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    if shutil.which(cc) is None:
+        pytest.skip(f"no C compiler ({cc}): the pure-Python path is the only one")
+    assert fast.built(), "a C compiler is here, yet subcdm.world._native was not built"
