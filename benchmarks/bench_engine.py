@@ -159,6 +159,8 @@ def instrument(engine, bucket: dict, eng_mod) -> None:
         bucket[name] = 0.0
     w = engine.world
     w.sense = _timed(w.sense, bucket, "sense")
+    if hasattr(w, "sense_arrays"):      # the compiled tick's readings (its radio: "controllers")
+        w.sense_arrays = _timed(w.sense_arrays, bucket, "sense")
     w.step = _timed(w.step, bucket, "physics")
     engine.trace.record = _timed(engine.trace.record, bucket, "trace")
     engine.monitor.observe = _timed(engine.monitor.observe, bucket, "monitor")
