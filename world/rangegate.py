@@ -15,6 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from subcdm.core.params import CommParams
+from subcdm.world import fast
 from subcdm.world.spatial import pairs_within
 
 _TWO_PI = 2.0 * math.pi
@@ -55,6 +56,13 @@ def route(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommPara
     else:
         inboxes = {rid: [] for rid in ids}
     if comm.period > 1 and send_tick % comm.period:
+        return inboxes
+    nat = fast.native()
+    # the rest in C (world/csrc/sense.c), filling inboxes; NotImplemented: ids
+    # or pair arrays of a kind only the numpy code below takes
+    if nat is not None and nat.route(ids, by_index, poses, outboxes, muted, comm.range,
+                                     comm.drop, rng, pairs, pairs_range,
+                                     inboxes) is not NotImplemented:
         return inboxes
     n = len(ids)
     if None in outboxes.values():

@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from subcdm.core.params import GROUND_OFFSETS, PROXIMITY_ANGLES
-from subcdm.world.spatial import pairs_within
+from subcdm.world import fast
+from subcdm.world.spatial import native_pairs, pairs_within
 
 _GROUND = np.array(GROUND_OFFSETS)          # (4, 2) body frame
 _GROUND_OX = _GROUND[:, 0:1].copy()                            # (4, 1): ox_k for x and y
@@ -53,6 +54,12 @@ _CODE_WEIGHTS = np.array([8, 4, 2, 1], dtype=np.intp)
 def ground_readings(poses: np.ndarray, floor, p: float, rng: np.random.Generator) -> list:
     """``apply_noise(ground(poses, floor), p, rng)`` as a list of one tuple of
     4 readings per robot: the same values and the same draws."""
+    nat = fast.native()
+    if nat is not None:
+        # the same one draw per robot, before the C lookup (which inverts where flip)
+        flip = rng.random(len(poses)) < p if p > 0.0 else None
+        return nat.ground_readings(np.ascontiguousarray(poses, dtype=np.float64), floor._white_bits, floor.tile, floor.cells,
+                                   GROUND_PATTERNS, flip)
     codes = floor.white_bits(_sensor_xy(poses)) @ _CODE_WEIGHTS
     if p > 0.0:
         # inverting all four readings (1.0 - x) is code 15 - code
@@ -83,6 +90,13 @@ def proximity(poses: np.ndarray, radius: float, reach: float, size: float,
 def proximity_rows(poses: np.ndarray, radius: float, reach: float, size: float, pairs=None):
     """``proximity`` and the sorted indices of the robots that may see
     something (all other rows are zero)."""
+    nat = fast.native()
+    if nat is not None:
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        a, b, d = native_pairs(nat, poses, 2 * radius + reach) if pairs is None else pairs
+        best, near = nat.proximity_rows(poses, radius, reach, size, a, b, d)
+        return (np.frombuffer(best, dtype=np.float64).reshape(len(poses), len(_ANGLES)),
+                np.frombuffer(near, dtype=np.int64))
     n = len(poses)
     best = np.zeros((n, len(_ANGLES)))
     x, y = poses[:, 0], poses[:, 1]

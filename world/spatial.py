@@ -23,6 +23,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from subcdm.world import fast
+
 # Half of the 3x3 neighbourhood besides one's own cell, so each unordered pair
 # of cells is visited once: (dx, dy) = (1, -1), (1, 0), (1, 1), (0, 1).
 _HALF = ((1, -1), (1, 0), (1, 1), (0, 1))
@@ -50,6 +52,9 @@ def pairs_within(xy: np.ndarray, radius: float, ordered: bool = True):
     """Index pairs (i, j), i < j, with ``np.hypot(xi - xj, yi - yj) <= radius``,
     and those distances; sorted by (i, j) unless ``ordered`` is False (then
     in an order that depends only on ``xy``)."""
+    nat = fast.native()
+    if nat is not None:
+        return _native_pairs(nat, xy, radius, ordered)
     n = len(xy)
     if n < 2:
         return _EMPTY, _EMPTY, np.zeros(0)
@@ -101,6 +106,23 @@ def pairs_within(xy: np.ndarray, radius: float, ordered: bool = True):
     if not ordered:
         return a, b, d
     srt = (a * n + b).argsort()                     # (a, b) is unique: one key suffices
+    return a[srt], b[srt], d[srt]
+
+
+def native_pairs(nat, points: np.ndarray, radius: float):
+    """(a, b, d) of the compiled search (world/csrc/sense.c): the pairs of
+    ``pairs_within(points[:, :2], radius)`` in the C grid's order. ``points``
+    is a C-contiguous float64 (N, >= 2) array (the World's poses)."""
+    a, b, d = nat.pairs_within(points, radius)
+    return (np.frombuffer(a, dtype=np.int64), np.frombuffer(b, dtype=np.int64),
+            np.frombuffer(d, dtype=np.float64))
+
+
+def _native_pairs(nat, xy: np.ndarray, radius: float, ordered: bool):
+    a, b, d = native_pairs(nat, np.ascontiguousarray(xy, dtype=np.float64), radius)
+    if not ordered or len(a) < 2:
+        return a, b, d
+    srt = (a * len(xy) + b).argsort()
     return a[srt], b[srt], d[srt]
 
 

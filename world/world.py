@@ -16,10 +16,10 @@ from subcdm.core.messages import NOTHING_NEAR, Sense
 from subcdm.core.params import ArenaParams, BodyParams, NoiseParams
 from subcdm.core.run_plan import floor_plan
 from subcdm.core.seeding import derive_seed
-from subcdm.world import sensors
+from subcdm.world import fast, sensors
 from subcdm.world.floor import Floor
 from subcdm.world.physics import Physics
-from subcdm.world.spatial import NeighbourList
+from subcdm.world.spatial import NeighbourList, native_pairs
 
 # Verlet skin of the World's neighbour list (m): robots move <= 3.2 cm per tick
 NEIGHBOUR_SKIN = 0.4
@@ -107,7 +107,11 @@ class World:
         engine hands them to the range gate for the next tick."""
         poses = self._poses
         if self._pairs_of is not poses:
-            self._pairs = self._neighbours.pairs(poses[:, :2])
+            nat = fast.native()
+            if nat is not None:     # a C grid search each tick beats the Verlet re-measurement
+                self._pairs = native_pairs(nat, poses, self.neighbour_range)
+            else:
+                self._pairs = self._neighbours.pairs(poses[:, :2])
             self._pairs_of = poses
         return self._pairs
 
@@ -119,6 +123,12 @@ class World:
         with the same ground readings one tuple of them."""
         poses = self._poses
         g = sensors.ground_readings(poses, self.floor, self.noise, self.noise_rng)
+        nat = fast.native()
+        if nat is not None:     # the same lists, built in C
+            a, b, d = self.neighbours()
+            rows, near = nat.proximity_lists(poses, self.radius, self.body.proximity_range,
+                                             self.arena.size, a, b, d, NOTHING_NEAR)
+            return g, rows, near
         prox, candidates = sensors.proximity_rows(poses, self.radius, self.body.proximity_range,
                                                   self.arena.size, self.neighbours())
         # Most robots see nothing: converting only the rows that may see
