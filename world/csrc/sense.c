@@ -425,9 +425,10 @@ static PyObject *py_pairs_within(PyObject *self, PyObject *args) {
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&v);
     if (rc < 0) { subcdm_pairs_free(&p); return PyErr_NoMemory(); }
-    PyObject *res = Py_BuildValue("(y#y#y#)", (char *)p.a, (Py_ssize_t)(p.len * 8),
-                                  (char *)p.b, (Py_ssize_t)(p.len * 8),
-                                  (char *)p.d, (Py_ssize_t)(p.len * 8));
+    /* (y# of a NULL pointer would give None, not b"") */
+    PyObject *res = Py_BuildValue("(y#y#y#)", p.len ? (char *)p.a : "", (Py_ssize_t)(p.len * 8),
+                                  p.len ? (char *)p.b : "", (Py_ssize_t)(p.len * 8),
+                                  p.len ? (char *)p.d : "", (Py_ssize_t)(p.len * 8));
     subcdm_pairs_free(&p);
     return res;
 }
