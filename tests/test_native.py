@@ -124,3 +124,16 @@ def test_the_state_comparison_sees_a_controller_left_behind(monkeypatch):
     behind = [state(c) for c in native._controllers]          # not yet synced
     assert behind != [state(c) for c in pure.controllers]
     assert [state(c) for c in native.controllers] == [state(c) for c in pure.controllers]
+
+
+def test_a_build_older_than_its_sources_is_not_used(tmp_path):
+    """An editable install whose C changed after ``pip install -e .`` would
+    compute what the sources no longer say: world/fast.py refuses it."""
+    import shutil
+    from subcdm.world import _native
+    copy = tmp_path / "csrc"
+    shutil.copytree(fast.HERE_SOURCES, copy)
+    assert fast._stale(_native, str(copy)) == ""            # the sources it was built from
+    with open(copy / "mt.h", "a") as fh:
+        fh.write("/* changed */\n")
+    assert "other C sources" in fast._stale(_native, str(copy))

@@ -21,8 +21,18 @@ static PyObject *version(PyObject *self, PyObject *args) {
     return PyLong_FromLong(INTERFACE_VERSION);
 }
 
+#ifndef SUBCDM_SOURCE_HASH
+#define SUBCDM_SOURCE_HASH ""
+#endif
+
+static PyObject *source_hash(PyObject *self, PyObject *args) {
+    (void)self; (void)args;
+    return PyUnicode_FromString(SUBCDM_SOURCE_HASH);
+}
+
 static PyMethodDef methods[] = {
     {"version", version, METH_NOARGS, "The kernel's interface version."},
+    {"source_hash", source_hash, METH_NOARGS, "SHA-256 of the C sources it was built from."},
     {NULL, NULL, 0, NULL},
 };
 
