@@ -124,3 +124,61 @@ def test_the_state_comparison_sees_a_controller_left_behind(monkeypatch):
     behind = [state(c) for c in native._controllers]          # not yet synced
     assert behind != [state(c) for c in pure.controllers]
     assert [state(c) for c in native.controllers] == [state(c) for c in pure.controllers]
+
+
+# -- the distributed controllers (world/csrc/distributed.c) --------------------
+
+def distributed_cfg(**over):
+    """A dense arena, so members, relays and their tables meet often."""
+    return swarm_cfg(strategy="distributed", **over)
+
+
+@pytest.mark.parametrize("name, over", [
+    ("defaults", {}),
+    ("reference-code", {"profile": "reference-code"}),
+    ("per-observation", {"distributed": {"alpha_update": "per-observation",
+                                         "alpha_hold_s": 0.0}}),
+    ("per-observation held", {"distributed": {"alpha_update": "per-observation"}}),
+    ("virtual opinion", {"distributed": {"virtual_opinion": True, "alpha_hold_s": 2.0}}),
+    ("fixed s", {"distributed": {"fixed_s": 4}}),
+    ("fast roles, big steps", {"distributed": {"role_mean_s": 2.0, "p_step": 0.3,
+                                               "alpha_step": 0.2, "gamma": 0.2,
+                                               "alpha_hold_s": 0.5, "s_max": 4}}),
+    ("role every tick", {"distributed": {"role_mean_s": 0.0, "p_step": 0.5}}),
+    ("wide relay table", {"distributed": {"relay_slots": 12, "relay_max_age_s": 20.0,
+                                          "role_mean_s": 3.0}}),
+    ("one slot, no age", {"distributed": {"relay_slots": 1, "relay_max_age_s": 0.0}}),
+    ("dmmd", {"dmvd": {"method": "dmmd"}, "distributed": {"role_mean_s": 3.0}}),
+    ("two-neighbours", {"dmvd": {"voter_rule": "two-neighbours", "quality_floor": True},
+                        "distributed": {"role_mean_s": 3.0}}),
+    ("lossy radio", {"comm": {"drop": 0.3, "period": 3, "range": 0.7}}),
+    ("noise", {"noise": {"ground": 0.2}}),
+])
+def test_the_distributed_controllers_are_the_python_ones(name, over, monkeypatch):
+    compare(distributed_cfg(**over), monkeypatch, 600)
+
+
+@pytest.mark.parametrize("scenario", ["faulty-robots", "crash"])
+def test_distributed_faults_and_respawns_step_the_same(scenario, monkeypatch):
+    compare(apply_scenario(distributed_cfg(max_time=400.0), scenario), monkeypatch, 1500)
+
+
+def test_a_relay_table_past_the_cap_steps_in_python(monkeypatch):
+    from subcdm.orchestrator.running.native_tick import DISTRIBUTED_RELAY_CAP
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    big = distributed_cfg(distributed={"relay_slots": DISTRIBUTED_RELAY_CAP + 1})
+    assert InProcessEngine(big).native is None
+    at_cap = distributed_cfg(distributed={"relay_slots": DISTRIBUTED_RELAY_CAP})
+    assert InProcessEngine(at_cap).native is not None     # the control: the cap itself is compiled
+    # and the refused run is the Python path's, trace for trace
+    runs = []
+    for pure in ("1", None):
+        if pure:
+            monkeypatch.setenv("SUBCDM_PURE_PYTHON", pure)
+        else:
+            monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+        eng = InProcessEngine(big)
+        for _ in range(200):
+            eng.step()
+        runs.append(eng.trace.hexdigest())
+    assert runs[0] == runs[1]

@@ -18,20 +18,37 @@ from typing import Optional
 
 import numpy as np
 
-from subcdm.agent.controllers import swarm, walk
+from subcdm.agent.controllers import distributed, swarm, walk
 from subcdm.core import strategies
 from subcdm.core.messages import Telemetry
-from subcdm.core.params import ROLE_DM
+from subcdm.core.params import ROLE_DM, ROLE_RELAY
 from subcdm.world import fast
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)
+
+
+# DistributedBank's cap on relay_slots (world/csrc/distributed.c RELAY_CAP):
+# a larger table steps in Python
+DISTRIBUTED_RELAY_CAP = 64
 
 
 def _bank_class(native, cls):
     """The compiled bank of a strategy class, or None (not a built-in it has)."""
     if cls is swarm.SwarmController:
         return native.SwarmBank
+    if cls is distributed.DistributedController:
+        return native.DistributedBank
     return None
+
+
+def _extra_args(native, bank_cls, controllers):
+    """The bank's constructor arguments after SwarmBank's nine, or None if
+    this run's configuration is one the bank does not step (the Python path)."""
+    if bank_cls is getattr(native, "DistributedBank", None):
+        if controllers[0].dp.relay_slots > DISTRIBUTED_RELAY_CAP:
+            return None
+        return (ROLE_RELAY,)
+    return ()
 
 
 class NativeTick:
@@ -57,9 +74,13 @@ class NativeTick:
         controllers = engine._controllers
         if bank_cls is None or not controllers or any(type(c) is not found.cls for c in controllers):
             return None
+        extra = _extra_args(native, bank_cls, controllers)
+        if extra is None:
+            return None
         comm = engine.cfg.comm
         bank = bank_cls(list(controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
-                        float(comm.range), float(comm.drop), int(comm.period), math.hypot)
+                        float(comm.range), float(comm.drop), int(comm.period), math.hypot,
+                        *extra)
         return cls(bank, engine)
 
     def load(self, rid: int, controller) -> None:
