@@ -37,8 +37,19 @@ RUNS = {
 
 def broadcasts_of(run: dict, max_time=30.0) -> list:
     """Every broadcast payload of an in-process run, as the wire carries it
-    (JSON there and back)."""
-    engine = InProcessEngine(cfg_for(max_time=max_time, **run))
+    (JSON there and back). The Python path's: the compiled tick
+    (orchestrator/running/native_tick.py) holds its payloads in C and sends
+    none through the gate; the robot processes run these controllers."""
+    pure = os.environ.get("SUBCDM_PURE_PYTHON")
+    os.environ["SUBCDM_PURE_PYTHON"] = "1"       # the engine chooses its path when built
+    try:
+        engine = InProcessEngine(cfg_for(max_time=max_time, **run))
+    finally:
+        if pure is None:
+            del os.environ["SUBCDM_PURE_PYTHON"]
+        else:
+            os.environ["SUBCDM_PURE_PYTHON"] = pure
+    assert engine.native is None
     seen = []
     send = engine.gate.send
 

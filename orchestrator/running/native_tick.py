@@ -1,6 +1,6 @@
 """The in-process engine's compiled tick: the built-in controllers of every
-robot and the radio between them in one C call per tick (world/csrc/bank.c),
-fed by the World's readings as arrays.
+robot and the radio between them in one C call per tick (world/csrc/: swarm.c,
+distributed.c), fed by the World's readings as arrays.
 
 It runs only where it gives the pure-Python path's trace bit for bit: the
 compiled module is built (world/fast.py; SUBCDM_PURE_PYTHON=1 says no), and
