@@ -130,7 +130,7 @@ def test_the_state_comparison_sees_a_controller_left_behind(monkeypatch):
 
 def distributed_cfg(**over):
     """A dense arena, so members, relays and their tables meet often."""
-    return swarm_cfg(strategy="distributed", **over)
+    return swarm_cfg(**{"strategy": "distributed", **over})
 
 
 @pytest.mark.parametrize("name, over", [
@@ -164,7 +164,7 @@ def test_distributed_faults_and_respawns_step_the_same(scenario, monkeypatch):
 
 
 def test_a_relay_table_past_the_cap_steps_in_python(monkeypatch):
-    from subcdm.orchestrator.running.native_tick import DISTRIBUTED_RELAY_CAP
+    DISTRIBUTED_RELAY_CAP = fast.native().DISTRIBUTED_RELAY_CAP
     monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
     big = distributed_cfg(distributed={"relay_slots": DISTRIBUTED_RELAY_CAP + 1})
     assert InProcessEngine(big).native is None
@@ -182,3 +182,28 @@ def test_a_relay_table_past_the_cap_steps_in_python(monkeypatch):
             eng.step()
         runs.append(eng.trace.hexdigest())
     assert runs[0] == runs[1]
+
+
+def test_a_distributed_subclass_steps_in_python(monkeypatch, tmp_path):
+    from subcdm.agent.controllers.distributed import DistributedController
+    mod = tmp_path / "sub_distributed.py"
+    mod.write_text("from subcdm.agent.controllers.distributed import DistributedController\n"
+                   "class Sub(DistributedController):\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    eng = InProcessEngine(distributed_cfg(strategy="sub_distributed:Sub"))
+    assert eng.native is None and type(eng.controllers[0]) is not DistributedController
+    assert InProcessEngine(distributed_cfg()).native is not None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, over", [
+    # s_i rises only after 50 s below the threshold: long enough for it to
+    ("reference-code", {"profile": "reference-code"}),
+    ("defaults", {}),
+    ("per-observation", {"distributed": {"alpha_update": "per-observation",
+                                         "alpha_hold_s": 0.0}}),
+])
+def test_long_distributed_runs_step_the_same(name, over, monkeypatch):
+    compare(distributed_cfg(robots=60, max_time=400.0, arena={"size": 5.4}, **over),
+            monkeypatch, 4000)

@@ -27,25 +27,23 @@ from subcdm.world import fast
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 
 
-# DistributedBank's cap on relay_slots (world/csrc/distributed.c RELAY_CAP):
-# a larger table steps in Python
-DISTRIBUTED_RELAY_CAP = 64
-
-
 def _bank_class(native, cls):
     """The compiled bank of a strategy class, or None (not a built-in it has)."""
     if cls is swarm.SwarmController:
         return native.SwarmBank
     if cls is distributed.DistributedController:
-        return native.DistributedBank
+        # None from a build older than distributed.c's bank: the Python path
+        return getattr(native, "DistributedBank", None)
     return None
 
 
 def _extra_args(native, bank_cls, controllers):
     """The bank's constructor arguments after SwarmBank's nine, or None if
     this run's configuration is one the bank does not step (the Python path)."""
-    if bank_cls is getattr(native, "DistributedBank", None):
-        if controllers[0].dp.relay_slots > DISTRIBUTED_RELAY_CAP:
+    if bank_cls is native.DistributedBank:
+        # its buffers hold up to DISTRIBUTED_RELAY_CAP slots a robot: a
+        # larger relay table steps in Python
+        if controllers[0].dp.relay_slots > native.DISTRIBUTED_RELAY_CAP:
             return None
         return (ROLE_RELAY,)
     return ()

@@ -21,8 +21,8 @@
 #include "common.h"
 #include "parts.h"
 
-/* A relay table of more slots steps in Python (native_tick.py refuses it):
- * the payload buffers are n * slots entries, double-buffered. */
+/* A relay table of more slots steps in Python (native_tick.py refuses it, by
+ * the module's DISTRIBUTED_RELAY_CAP): the buffers are n * slots entries. */
 #define RELAY_CAP 64
 
 enum { PL_NONE = 0, PL_MEMBER = 1, PL_DISS = 2, PL_RELAY = 3 };
@@ -797,6 +797,8 @@ static PyTypeObject DistributedBankType = {
 };
 
 int subcdm_add_distributed(PyObject *m) {
+    /* native_tick.py refuses a larger relay_slots (the Python path) by this */
+    if (PyModule_AddIntConstant(m, "DISTRIBUTED_RELAY_CAP", RELAY_CAP) < 0) return -1;
     if (PyType_Ready(&DistributedBankType) < 0) return -1;
     Py_INCREF(&DistributedBankType);
     if (PyModule_AddObject(m, "DistributedBank", (PyObject *)&DistributedBankType) < 0) {
