@@ -207,3 +207,17 @@ def test_a_distributed_subclass_steps_in_python(monkeypatch, tmp_path):
 def test_long_distributed_runs_step_the_same(name, over, monkeypatch):
     compare(distributed_cfg(robots=60, max_time=400.0, arena={"size": 5.4}, **over),
             monkeypatch, 4000)
+
+
+def test_distributed_telemetry_has_the_python_types(monkeypatch):
+    """The trace hashes what it is given: the compiled tick's Telemetry must
+    carry the Python path's types (int opinion, role and s, float alpha, None)."""
+    tels = []
+    for pure in (True, False):
+        eng = engine(distributed_cfg(), monkeypatch, pure)
+        for _ in range(300):
+            eng.step()
+        tels.append(list(eng.monitor.last))
+    for a, b in zip(*tels):
+        assert type(a) is type(b) and a == b
+        assert [type(x) for x in a] == [type(x) for x in b] == [int, int, int, float, type(None)]
