@@ -1,6 +1,6 @@
 """The in-process engine's compiled tick: the built-in controllers of every
-robot and the radio between them in one C call per tick (world/csrc/bank.c),
-fed by the World's readings as arrays.
+robot and the radio between them in one C call per tick (world/csrc/: swarm.c,
+distributed.c), fed by the World's readings as arrays.
 
 It runs only where it gives the pure-Python path's trace bit for bit: the
 compiled module is built (world/fast.py; SUBCDM_PURE_PYTHON=1 says no), and
@@ -18,10 +18,10 @@ from typing import Optional
 
 import numpy as np
 
-from subcdm.agent.controllers import swarm, walk
+from subcdm.agent.controllers import distributed, swarm, walk
 from subcdm.core import strategies
 from subcdm.core.messages import Telemetry
-from subcdm.core.params import ROLE_DM
+from subcdm.core.params import ROLE_DM, ROLE_RELAY
 from subcdm.world import fast
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)
@@ -31,7 +31,22 @@ def _bank_class(native, cls):
     """The compiled bank of a strategy class, or None (not a built-in it has)."""
     if cls is swarm.SwarmController:
         return native.SwarmBank
+    if cls is distributed.DistributedController:
+        # None from a build older than distributed.c's bank: the Python path
+        return getattr(native, "DistributedBank", None)
     return None
+
+
+def _extra_args(native, bank_cls, controllers):
+    """The bank's constructor arguments after SwarmBank's nine, or None if
+    this run's configuration is one the bank does not step (the Python path)."""
+    if bank_cls is native.DistributedBank:
+        # its buffers hold up to DISTRIBUTED_RELAY_CAP slots a robot: a
+        # larger relay table steps in Python
+        if controllers[0].dp.relay_slots > native.DISTRIBUTED_RELAY_CAP:
+            return None
+        return (ROLE_RELAY,)
+    return ()
 
 
 class NativeTick:
@@ -57,9 +72,13 @@ class NativeTick:
         controllers = engine._controllers
         if bank_cls is None or not controllers or any(type(c) is not found.cls for c in controllers):
             return None
+        extra = _extra_args(native, bank_cls, controllers)
+        if extra is None:
+            return None
         comm = engine.cfg.comm
         bank = bank_cls(list(controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
-                        float(comm.range), float(comm.drop), int(comm.period), math.hypot)
+                        float(comm.range), float(comm.drop), int(comm.period), math.hypot,
+                        *extra)
         return cls(bank, engine)
 
     def load(self, rid: int, controller) -> None:
