@@ -49,25 +49,38 @@ def test_scenario_by_path_and_unknown_name(tmp_path):
         apply_scenario(load(), str(f))
 
 
-def test_frozen_robot_neither_moves_nor_communicates():
+@pytest.mark.parametrize("path", ["python", "compiled"])
+def test_frozen_robot_neither_moves_nor_communicates(path, monkeypatch):
+    """On both paths of the in-process engine (issue 27): the Python one's
+    range gate sees the outboxes, the compiled one's radio says who sent."""
+    if path == "python":
+        monkeypatch.setenv("SUBCDM_PURE_PYTHON", "1")
+    else:
+        monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
     cfg = build({"faults": {"malfunction_prob": 0.5, "malfunction_window_s": 10.0,
                             "malfunction_min_s": 5.0, "malfunction_max_s": 10.0}},
                 base=load(None, {"strategy": "swarm", "robots": 30, "seed": 4, "max_time": 40.0,
                                  "decision": {"hold_s": 1000.0}}))
     eng = InProcessEngine(cfg)
+    if path == "compiled" and eng.native is None:
+        pytest.skip("the compiled tick is not built here")
     down = eng.schedule["down"]
     assert down, "the schedule must hit someone at p = 0.5"
     poses, sent, roles = [], [], []
     eng.observers.append(lambda tick, p, tel, mon: poses.append(p.copy()))
-    send = eng.gate.send
+    if eng.native is None:
+        send = eng.gate.send
 
-    def recording_send(tick, at, outboxes, *rest):      # who broadcast at each tick
-        sent.append({rid for rid, b in outboxes.items() if b is not None})
-        return send(tick, at, outboxes, *rest)
-    eng.gate.send = recording_send
+        def recording_send(tick, at, outboxes, *rest):      # who broadcast at each tick
+            sent.append({rid for rid, b in outboxes.items() if b is not None})
+            return send(tick, at, outboxes, *rest)
+        eng.gate.send = recording_send
     while eng.tick < cfg.max_ticks:
         eng.step()
+        if eng.native is not None:
+            sent.append(eng.native.sent())
         roles.append([t.role for t in eng.monitor.last])
+    assert sum(map(len, sent)) > 100          # the control: robots that are up do broadcast
     checked = 0
     for rid, ivs in down.items():
         for a, b in ivs:

@@ -103,6 +103,11 @@ class NativeTick:
             self.rng)
         return np.frombuffer(wheels, dtype=np.float64).reshape(self.n, 2), reported
 
+    def sent(self) -> set:
+        """The robots that broadcast at the last tick stepped (the Python
+        path's ``gate.send`` sees their outboxes)."""
+        return {rid for rid, flag in enumerate(self.bank.sent()) if flag}
+
     def sync(self) -> None:
         """Every robot's state back into its Python controller."""
         for rid, controller in enumerate(self.engine._controllers):

@@ -421,3 +421,8 @@ int hypot_below_py(double sx, double sy, double limit) {
     if (v == -1.0 && PyErr_Occurred()) return -1;
     return v < limit;
 }
+
+/* who broadcast at the last tick stepped (1 per robot), for tests and observers */
+PyObject *radio_sent(const Radio *r) {
+    return PyBytes_FromStringAndSize((const char *)r->sending, r->n);
+}

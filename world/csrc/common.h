@@ -71,5 +71,6 @@ int step_in_parse(StepIn *in, PyObject *args, Py_ssize_t n);
 void step_in_release(StepIn *in);
 PyObject *make_telemetry(PyTypeObject *type, int op, int role, long s, PyObject *alpha, PyObject *final);
 int hypot_below_py(double sx, double sy, double limit);
+PyObject *radio_sent(const Radio *r);
 
 #endif

@@ -777,10 +777,16 @@ done:
     return result;
 }
 
+static PyObject *dist_sent(DistributedBank *self, PyObject *args) {
+    (void)args;
+    return radio_sent(&self->radio);
+}
+
 static PyMethodDef dist_methods[] = {
     {"step", (PyCFunction)dist_step, METH_VARARGS, "One tick of every robot."},
     {"load", (PyCFunction)dist_load, METH_VARARGS, "Robot k's state from its controller."},
     {"store", (PyCFunction)dist_store, METH_VARARGS, "Robot k's state into its controller."},
+    {"sent", (PyCFunction)dist_sent, METH_NOARGS, "Who broadcast at the last tick (bytes, 1 a robot)."},
     {NULL, NULL, 0, NULL},
 };
 

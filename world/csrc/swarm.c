@@ -220,10 +220,16 @@ done:
     return result;
 }
 
+static PyObject *swarm_sent(SwarmBank *self, PyObject *args) {
+    (void)args;
+    return radio_sent(&self->radio);
+}
+
 static PyMethodDef swarm_methods[] = {
     {"step", (PyCFunction)swarm_step, METH_VARARGS, "One tick of every robot."},
     {"load", (PyCFunction)swarm_load, METH_VARARGS, "Robot k's state from its controller."},
     {"store", (PyCFunction)swarm_store, METH_VARARGS, "Robot k's state into its controller."},
+    {"sent", (PyCFunction)swarm_sent, METH_NOARGS, "Who broadcast at the last tick (bytes, 1 a robot)."},
     {NULL, NULL, 0, NULL},
 };
 
