@@ -18,10 +18,10 @@ from typing import Optional
 
 import numpy as np
 
-from subcdm.agent.controllers import swarm, walk
+from subcdm.agent.controllers import leader, swarm, walk
 from subcdm.core import strategies
 from subcdm.core.messages import Telemetry
-from subcdm.core.params import ROLE_DM
+from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
 from subcdm.world import fast
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)
@@ -31,7 +31,16 @@ def _bank_class(native, cls):
     """The compiled bank of a strategy class, or None (not a built-in it has)."""
     if cls is swarm.SwarmController:
         return native.SwarmBank
+    if cls is leader.LeaderController:
+        return native.LeaderBank
     return None
+
+
+def _bank_extra(cls) -> tuple:
+    """The constructor arguments a bank takes after SwarmBank's nine."""
+    if cls is leader.LeaderController:
+        return ROLE_IDLE, ROLE_LEADER, leader.LeaderEvaluation
+    return ()
 
 
 class NativeTick:
@@ -58,8 +67,12 @@ class NativeTick:
         if bank_cls is None or not controllers or any(type(c) is not found.cls for c in controllers):
             return None
         comm = engine.cfg.comm
-        bank = bank_cls(list(controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
-                        float(comm.range), float(comm.drop), int(comm.period), math.hypot)
+        try:
+            bank = bank_cls(list(controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
+                            float(comm.range), float(comm.drop), int(comm.period), math.hypot,
+                            *_bank_extra(found.cls))
+        except NotImplementedError:     # a config the bank refuses: the Python path
+            return None
         return cls(bank, engine)
 
     def load(self, rid: int, controller) -> None:
