@@ -124,3 +124,69 @@ def test_the_state_comparison_sees_a_controller_left_behind(monkeypatch):
     behind = [state(c) for c in native._controllers]          # not yet synced
     assert behind != [state(c) for c in pure.controllers]
     assert [state(c) for c in native.controllers] == [state(c) for c in pure.controllers]
+
+
+# -- the leader controllers (world/csrc/leader.c) ------------------------------
+
+def leader_cfg(**over):
+    return swarm_cfg(**{"strategy": "leader", **over})
+
+
+# the leader's evaluation within a short run: few opinions, short holds and
+# time limits (so s rises, by both reasons, and a final decision is reached)
+QUICK = {"n_op": 4, "tau_op_s": 2.0, "s_time_limit_s": 20.0}
+
+
+@pytest.mark.parametrize("name, over, ticks", [
+    ("defaults", {}, 600),
+    ("reference-code", {"profile": "reference-code"}, 600),
+    ("evaluation", {"leader": QUICK}, 1000),
+    ("k = 1", {"leader": {**QUICK, "k": 1}}, 1000),
+    ("k = 3, s_max = 2", {"leader": {**QUICK, "k": 3, "s_max": 2}}, 1000),
+    ("max_opinions, r_op", {"leader": {**QUICK, "n_op": 2, "max_opinions": 3, "r_op": 0.6}}, 1000),
+    ("collect_while_disseminating, leader_hop",
+     {"leader": {**QUICK, "collect_while_disseminating": True, "leader_hop": 1}}, 1500),
+    ("fixed_s, max_hops, role_mean_s", {"leader": {"fixed_s": 2, "max_hops": 2,
+                                                   "role_mean_s": 3.0}}, 600),
+    ("election from the start", {"leader": {"election": "start", "election_settle_s": 2.0}}, 800),
+    ("fixed election, short timeouts", {"leader": {"election": "fixed", "election_timeout_s": 3.0,
+                                                   "hop_timeout_s": 1.0}}, 1000),
+    ("lossy radio", {"comm": {"drop": 0.3, "period": 3, "range": 0.7},
+                     "leader": {"election": "fixed"}}, 1000),
+    ("noise", {"noise": {"ground": 0.2}, "leader": QUICK}, 800),
+])
+def test_the_leader_controllers_are_the_python_ones(name, over, ticks, monkeypatch):
+    compare(leader_cfg(**over), monkeypatch, ticks)
+
+
+@pytest.mark.parametrize("scenario, ticks", [("faulty-robots", 1500), ("crash", 1000),
+                                             ("leader-loss", 1800), ("comm-reduced", 1500)])
+def test_leader_faults_respawns_and_elections_step_the_same(scenario, ticks, monkeypatch):
+    compare(apply_scenario(leader_cfg(max_time=400.0), scenario), monkeypatch, ticks)
+
+
+def test_a_leader_config_the_bank_refuses_steps_in_python(monkeypatch):
+    """Integers beyond the C side's range (here max_hops): the Python path,
+    and the same run as without the refusal (any max_hops above the hops
+    that occur gives the same trace)."""
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    huge = InProcessEngine(leader_cfg(leader={"max_hops": 10 ** 12}))
+    assert huge.native is None
+    assert InProcessEngine(leader_cfg(leader={"max_hops": 10 ** 6})).native is not None
+    small = engine(leader_cfg(leader={"max_hops": 10 ** 6}), monkeypatch, False)
+    for _ in range(300):
+        huge.step()
+        small.step()
+    assert huge.trace.hexdigest() == small.trace.hexdigest()
+
+
+def test_a_leader_subclass_steps_in_python(monkeypatch, tmp_path):
+    from subcdm.agent.controllers.leader import LeaderController
+    (tmp_path / "sub_leader.py").write_text(
+        "from subcdm.agent.controllers.leader import LeaderController\n"
+        "class Sub(LeaderController):\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    eng = InProcessEngine(leader_cfg(strategy="sub_leader:Sub"))
+    assert eng.native is None and type(eng.controllers[0]) is not LeaderController
+    assert InProcessEngine(leader_cfg()).native is not None
