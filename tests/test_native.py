@@ -31,8 +31,8 @@ def engine(cfg, monkeypatch, pure: bool) -> InProcessEngine:
 
 
 def state(obj, seen=None) -> dict:
-    """Every field of a controller and of its parts (slots and __dict__),
-    random streams as their getstate()."""
+    """Every field of a controller and of its parts (slots and __dict__), each
+    with its type, random streams as their getstate()."""
     seen = set() if seen is None else seen
     if id(obj) in seen:
         return {"<shared>": type(obj).__name__}
@@ -47,7 +47,8 @@ def state(obj, seen=None) -> dict:
             out[name] = value.getstate()
         elif dataclasses.is_dataclass(value) or isinstance(value, (int, float, str, type(None),
                                                                     bool, tuple)):
-            out[name] = value
+            # with its type: 1 == 1.0 == True, but the Python path's types must come back
+            out[name] = (type(value).__name__, value)
         elif isinstance(value, (dict, list)):
             out[name] = repr(value)
         else:
@@ -154,6 +155,9 @@ QUICK = {"n_op": 4, "tau_op_s": 2.0, "s_time_limit_s": 20.0}
     ("lossy radio", {"comm": {"drop": 0.3, "period": 3, "range": 0.7},
                      "leader": {"election": "fixed"}}, 1000),
     ("noise", {"noise": {"ground": 0.2}, "leader": QUICK}, 800),
+    ("dmmd", {"dmvd": {"method": "dmmd"}, "leader": QUICK}, 800),
+    ("two-neighbours", {"dmvd": {"voter_rule": "two-neighbours", "quality_floor": True},
+                        "leader": QUICK}, 800),
 ])
 def test_the_leader_controllers_are_the_python_ones(name, over, ticks, monkeypatch):
     compare(leader_cfg(**over), monkeypatch, ticks)
