@@ -194,3 +194,20 @@ def test_a_leader_subclass_steps_in_python(monkeypatch, tmp_path):
     eng = InProcessEngine(leader_cfg(strategy="sub_leader:Sub"))
     assert eng.native is None and type(eng.controllers[0]) is not LeaderController
     assert InProcessEngine(leader_cfg()).native is not None
+
+
+def test_the_leader_state_comparison_sees_a_controller_left_behind(monkeypatch):
+    """``compare``'s negative control for the leader bank: before the state is
+    put back the controllers differ; an election in C (a LeaderEvaluation
+    made by ``store``) comes back too."""
+    cfg = leader_cfg(leader={**QUICK, "election": "start", "election_settle_s": 2.0})
+    pure = engine(cfg, monkeypatch, True)
+    native = engine(cfg, monkeypatch, False)
+    for _ in range(400):
+        pure.step()
+        native.step()
+    assert native.trace.hexdigest() == pure.trace.hexdigest()
+    assert not any(c.is_leader for c in native._controllers)      # not yet synced
+    assert [state(c) for c in native._controllers] != [state(c) for c in pure.controllers]
+    assert [state(c) for c in native.controllers] == [state(c) for c in pure.controllers]
+    assert any(c.evaluation is not None for c in native.controllers)
