@@ -1,6 +1,6 @@
 """The in-process engine's compiled tick: the built-in controllers of every
-robot and the radio between them in one C call per tick (world/csrc/bank.c),
-fed by the World's readings as arrays.
+robot and the radio between them in one C call per tick (world/csrc/: swarm.c,
+leader.c, distributed.c), fed by the World's readings as arrays.
 
 It runs only where it gives the pure-Python path's trace bit for bit: the
 compiled module is built (world/fast.py; SUBCDM_PURE_PYTHON=1 says no), and
@@ -18,10 +18,10 @@ from typing import Optional
 
 import numpy as np
 
-from subcdm.agent.controllers import leader, swarm, walk
+from subcdm.agent.controllers import distributed, leader, swarm, walk
 from subcdm.core import strategies
 from subcdm.core.messages import Telemetry
-from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER
+from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
 from subcdm.world import fast
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)
@@ -32,14 +32,25 @@ def _bank_class(native, cls):
     if cls is swarm.SwarmController:
         return native.SwarmBank
     if cls is leader.LeaderController:
-        return native.LeaderBank
+        return getattr(native, "LeaderBank", None)
+    if cls is distributed.DistributedController:
+        # None from a build older than distributed.c's bank: the Python path
+        return getattr(native, "DistributedBank", None)
     return None
 
 
-def _bank_extra(cls) -> tuple:
-    """The constructor arguments a bank takes after SwarmBank's nine."""
-    if cls is leader.LeaderController:
+def _extra_args(native, bank_cls, controllers):
+    """The bank's constructor arguments after SwarmBank's nine, or None if
+    this run's configuration is one the bank does not step (the Python path)."""
+    if bank_cls is getattr(native, "LeaderBank", None):
+        # (the bank itself refuses the values it cannot hold: NotImplementedError)
         return ROLE_IDLE, ROLE_LEADER, leader.LeaderEvaluation
+    if bank_cls is native.DistributedBank:
+        # its buffers hold up to DISTRIBUTED_RELAY_CAP slots a robot: a
+        # larger relay table steps in Python
+        if controllers[0].dp.relay_slots > native.DISTRIBUTED_RELAY_CAP:
+            return None
+        return (ROLE_RELAY,)
     return ()
 
 
@@ -66,12 +77,15 @@ class NativeTick:
         controllers = engine._controllers
         if bank_cls is None or not controllers or any(type(c) is not found.cls for c in controllers):
             return None
+        extra = _extra_args(native, bank_cls, controllers)
+        if extra is None:
+            return None
         comm = engine.cfg.comm
         try:
             bank = bank_cls(list(controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
                             float(comm.range), float(comm.drop), int(comm.period), math.hypot,
-                            *_bank_extra(found.cls))
-        except NotImplementedError:     # a config the bank refuses: the Python path
+                            *extra)
+        except NotImplementedError:     # a configuration the bank refuses: the Python path
             return None
         return cls(bank, engine)
 
@@ -96,6 +110,11 @@ class NativeTick:
             np.ascontiguousarray(b, dtype=np.int64), np.ascontiguousarray(d, dtype=np.float64),
             self.rng)
         return np.frombuffer(wheels, dtype=np.float64).reshape(self.n, 2), reported
+
+    def sent(self) -> set:
+        """The robots that broadcast at the last tick stepped (the Python
+        path's ``gate.send`` sees their outboxes)."""
+        return {rid for rid, flag in enumerate(self.bank.sent()) if flag}
 
     def sync(self) -> None:
         """Every robot's state back into its Python controller."""

@@ -812,10 +812,16 @@ done:
     return result;
 }
 
+static PyObject *leader_sent(LeaderBank *self, PyObject *args) {
+    (void)args;
+    return radio_sent(&self->radio);
+}
+
 static PyMethodDef leader_methods[] = {
     {"step", (PyCFunction)leader_step, METH_VARARGS, "One tick of every robot."},
     {"load", (PyCFunction)leader_load, METH_VARARGS, "Robot k's state from its controller."},
     {"store", (PyCFunction)leader_store, METH_VARARGS, "Robot k's state into its controller."},
+    {"sent", (PyCFunction)leader_sent, METH_NOARGS, "Who broadcast at the last tick (bytes, 1 a robot)."},
     {NULL, NULL, 0, NULL},
 };
 
