@@ -31,8 +31,8 @@ def engine(cfg, monkeypatch, pure: bool) -> InProcessEngine:
 
 
 def state(obj, seen=None) -> dict:
-    """Every field of a controller and of its parts (slots and __dict__),
-    random streams as their getstate()."""
+    """Every field of a controller and of its parts (slots and __dict__), each
+    with its type, random streams as their getstate()."""
     seen = set() if seen is None else seen
     if id(obj) in seen:
         return {"<shared>": type(obj).__name__}
@@ -47,7 +47,8 @@ def state(obj, seen=None) -> dict:
             out[name] = value.getstate()
         elif dataclasses.is_dataclass(value) or isinstance(value, (int, float, str, type(None),
                                                                     bool, tuple)):
-            out[name] = value
+            # with its type: 1 == 1.0 == True, but the Python path's types must come back
+            out[name] = (type(value).__name__, value)
         elif isinstance(value, (dict, list)):
             out[name] = repr(value)
         else:
@@ -234,3 +235,112 @@ def test_distributed_telemetry_has_the_python_types(monkeypatch):
     for a, b in zip(*tels):
         assert type(a) is type(b) and a == b
         assert [type(x) for x in a] == [type(x) for x in b] == [int, int, int, float, type(None)]
+
+
+# -- the leader controllers (world/csrc/leader.c) ------------------------------
+
+def leader_cfg(**over):
+    return swarm_cfg(**{"strategy": "leader", **over})
+
+
+# the leader's evaluation within a short run: few opinions, short holds and
+# time limits (so s rises, by both reasons, and a final decision is reached)
+QUICK = {"n_op": 4, "tau_op_s": 2.0, "s_time_limit_s": 20.0}
+
+
+@pytest.mark.parametrize("name, over, ticks", [
+    ("defaults", {}, 600),
+    ("reference-code", {"profile": "reference-code"}, 600),
+    ("evaluation", {"leader": QUICK}, 1000),
+    ("k = 1", {"leader": {**QUICK, "k": 1}}, 1000),
+    ("k = 3, s_max = 2", {"leader": {**QUICK, "k": 3, "s_max": 2}}, 1000),
+    ("max_opinions, r_op", {"leader": {**QUICK, "n_op": 2, "max_opinions": 3, "r_op": 0.6}}, 1000),
+    ("collect_while_disseminating, leader_hop",
+     {"leader": {**QUICK, "collect_while_disseminating": True, "leader_hop": 1}}, 1500),
+    ("fixed_s, max_hops, role_mean_s", {"leader": {"fixed_s": 2, "max_hops": 2,
+                                                   "role_mean_s": 3.0}}, 600),
+    ("election from the start", {"leader": {"election": "start", "election_settle_s": 2.0}}, 800),
+    ("fixed election, short timeouts", {"leader": {"election": "fixed", "election_timeout_s": 3.0,
+                                                   "hop_timeout_s": 1.0}}, 1000),
+    ("lossy radio", {"comm": {"drop": 0.3, "period": 3, "range": 0.7},
+                     "leader": {"election": "fixed"}}, 1000),
+    ("noise", {"noise": {"ground": 0.2}, "leader": QUICK}, 800),
+    ("dmmd", {"dmvd": {"method": "dmmd"}, "leader": QUICK}, 800),
+    ("two-neighbours", {"dmvd": {"voter_rule": "two-neighbours", "quality_floor": True},
+                        "leader": QUICK}, 800),
+])
+def test_the_leader_controllers_are_the_python_ones(name, over, ticks, monkeypatch):
+    compare(leader_cfg(**over), monkeypatch, ticks)
+
+
+@pytest.mark.parametrize("scenario, ticks", [("faulty-robots", 1500), ("crash", 1000),
+                                             ("leader-loss", 1800), ("comm-reduced", 1500)])
+def test_leader_faults_respawns_and_elections_step_the_same(scenario, ticks, monkeypatch):
+    compare(apply_scenario(leader_cfg(max_time=400.0), scenario), monkeypatch, ticks)
+
+
+def test_a_leader_config_the_bank_refuses_steps_in_python(monkeypatch):
+    """Integers beyond the C side's range (here max_hops): the Python path,
+    and the same run as without the refusal (any max_hops above the hops
+    that occur gives the same trace)."""
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    huge = InProcessEngine(leader_cfg(leader={"max_hops": 10 ** 12}))
+    assert huge.native is None
+    assert InProcessEngine(leader_cfg(leader={"max_hops": 10 ** 6})).native is not None
+    small = engine(leader_cfg(leader={"max_hops": 10 ** 6}), monkeypatch, False)
+    for _ in range(300):
+        huge.step()
+        small.step()
+    assert huge.trace.hexdigest() == small.trace.hexdigest()
+
+
+def test_a_leader_subclass_steps_in_python(monkeypatch, tmp_path):
+    from subcdm.agent.controllers.leader import LeaderController
+    (tmp_path / "sub_leader.py").write_text(
+        "from subcdm.agent.controllers.leader import LeaderController\n"
+        "class Sub(LeaderController):\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    eng = InProcessEngine(leader_cfg(strategy="sub_leader:Sub"))
+    assert eng.native is None and type(eng.controllers[0]) is not LeaderController
+    assert InProcessEngine(leader_cfg()).native is not None
+
+
+def test_the_leader_state_comparison_sees_a_controller_left_behind(monkeypatch):
+    """``compare``'s negative control for the leader bank: before the state is
+    put back the controllers differ; an election in C (a LeaderEvaluation
+    made by ``store``) comes back too."""
+    cfg = leader_cfg(leader={**QUICK, "election": "start", "election_settle_s": 2.0})
+    pure = engine(cfg, monkeypatch, True)
+    native = engine(cfg, monkeypatch, False)
+    for _ in range(400):
+        pure.step()
+        native.step()
+    assert native.trace.hexdigest() == pure.trace.hexdigest()
+    assert not any(c.is_leader for c in native._controllers)      # not yet synced
+    assert [state(c) for c in native._controllers] != [state(c) for c in pure.controllers]
+    assert [state(c) for c in native.controllers] == [state(c) for c in pure.controllers]
+    assert any(c.evaluation is not None for c in native.controllers)
+
+
+def test_the_leader_bank_sends_when_the_python_controllers_do(monkeypatch):
+    """Who broadcasts at each tick (a payload of None or {} sends nothing):
+    the Python path's outboxes at the range gate, the bank's sent()."""
+    cfg = apply_scenario(leader_cfg(leader={"election": "start", "election_settle_s": 2.0},
+                                    max_time=400.0), "faulty-robots")
+    pure = engine(cfg, monkeypatch, True)
+    sent = []
+    send = pure.gate.send
+
+    def recording_send(tick, at, outboxes, *rest):
+        sent.append({rid for rid, b in outboxes.items() if b is not None})
+        return send(tick, at, outboxes, *rest)
+    pure.gate.send = recording_send
+    native = engine(cfg, monkeypatch, False)
+    by_native = []
+    for _ in range(600):
+        pure.step()
+        native.step()
+        by_native.append(native.native.sent())
+    assert by_native == sent
+    assert any(s and len(s) < cfg.robots for s in sent)     # some send, some do not

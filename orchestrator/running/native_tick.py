@@ -1,6 +1,6 @@
 """The in-process engine's compiled tick: the built-in controllers of every
 robot and the radio between them in one C call per tick (world/csrc/: swarm.c,
-distributed.c), fed by the World's readings as arrays.
+leader.c, distributed.c), fed by the World's readings as arrays.
 
 It runs only where it gives the pure-Python path's trace bit for bit: the
 compiled module is built (world/fast.py; SUBCDM_PURE_PYTHON=1 says no), and
@@ -18,10 +18,10 @@ from typing import Optional
 
 import numpy as np
 
-from subcdm.agent.controllers import distributed, swarm, walk
+from subcdm.agent.controllers import distributed, leader, swarm, walk
 from subcdm.core import strategies
 from subcdm.core.messages import Telemetry
-from subcdm.core.params import ROLE_DM, ROLE_RELAY
+from subcdm.core.params import ROLE_DM, ROLE_IDLE, ROLE_LEADER, ROLE_RELAY
 from subcdm.world import fast
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)
@@ -31,6 +31,8 @@ def _bank_class(native, cls):
     """The compiled bank of a strategy class, or None (not a built-in it has)."""
     if cls is swarm.SwarmController:
         return native.SwarmBank
+    if cls is leader.LeaderController:
+        return getattr(native, "LeaderBank", None)
     if cls is distributed.DistributedController:
         # None from a build older than distributed.c's bank: the Python path
         return getattr(native, "DistributedBank", None)
@@ -40,6 +42,9 @@ def _bank_class(native, cls):
 def _extra_args(native, bank_cls, controllers):
     """The bank's constructor arguments after SwarmBank's nine, or None if
     this run's configuration is one the bank does not step (the Python path)."""
+    if bank_cls is getattr(native, "LeaderBank", None):
+        # (the bank itself refuses the values it cannot hold: NotImplementedError)
+        return ROLE_IDLE, ROLE_LEADER, leader.LeaderEvaluation
     if bank_cls is native.DistributedBank:
         # its buffers hold up to DISTRIBUTED_RELAY_CAP slots a robot: a
         # larger relay table steps in Python
@@ -76,9 +81,12 @@ class NativeTick:
         if extra is None:
             return None
         comm = engine.cfg.comm
-        bank = bank_cls(list(controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
-                        float(comm.range), float(comm.drop), int(comm.period), math.hypot,
-                        *extra)
+        try:
+            bank = bank_cls(list(controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
+                            float(comm.range), float(comm.drop), int(comm.period), math.hypot,
+                            *extra)
+        except NotImplementedError:     # a configuration the bank refuses: the Python path
+            return None
         return cls(bank, engine)
 
     def load(self, rid: int, controller) -> None:
