@@ -10,6 +10,9 @@ random stream are taken from its Python controller (so their construction,
 the initial draws included, stays the Python code's) and put back by
 ``sync`` (the engine calls it when ``engine.controllers`` is read after a
 tick), so the controllers read are what the Python path would have left.
+The other way does not hold: a change made to a Python controller between
+ticks (a test poking a field, a monkeypatched ``step``) is not seen by the
+compiled tick; run such code with SUBCDM_PURE_PYTHON=1.
 """
 from __future__ import annotations
 
