@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from subcdm.core.config import build
-from subcdm.core.messages import NOTHING_NEAR
+from subcdm.core.messages import NOTHING_NEAR, Sense
 from subcdm.core.params import CommParams, PROXIMITY_ANGLES
 from subcdm.orchestrator.running.inprocess import InProcessEngine
 from subcdm.world import fast, sensors
@@ -252,6 +252,8 @@ def test_proximity_lists_are_the_worlds(both):
         assert [k for k, _ in nc] == sorted(k for k, _ in nc)
         assert all(rc[k] is row for k, row in nc)
         assert all(r is NOTHING_NEAR for k, r in enumerate(rc) if k not in dict(nc))
+        sc, sp = both(lambda: (fresh_neighbours(world), world.sense(7))[1])
+        assert sc == sp and all(type(x) is type(y) is Sense for x, y in zip(sc, sp))
         world.step([tuple(g.uniform(-0.3, 0.3, 2)) for _ in world.ids])
 
 

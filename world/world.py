@@ -142,6 +142,9 @@ class World:
     def sense(self, tick: int) -> list:
         """Senses of every robot at ``tick`` (perception noise drawn here)."""
         g, rows, _ = self._readings()
+        nat = fast.native()
+        if nat is not None:     # the same tuples, allocated in C
+            return nat.senses(tick, g, rows, Sense)
         # tuple.__new__ builds the NamedTuples without a Python-level call each
         return list(map(_new_sense, zip(repeat(tick), g, rows)))
 

@@ -327,9 +327,9 @@ long subcdm_deliveries(const int64_t *a, const int64_t *b, const double *d, size
         if (!(d[p] <= range)) continue;
         int64_t i = a[p], j = b[p];
         if (sending[i] && (listening == NULL || listening[j]))
-            out[k++] = (subcdm_delivery){i, j, d[p]};
+            out[k++] = (subcdm_delivery){i, j, d[p], (int64_t)p};
         if (sending[j] && (listening == NULL || listening[i]))
-            out[k++] = (subcdm_delivery){j, i, d[p]};
+            out[k++] = (subcdm_delivery){j, i, d[p], (int64_t)p};
     }
     if (sort_deliveries(out, k, n, rank, 0) < 0) return -1;
     return (long)k;
@@ -577,7 +577,11 @@ static PyObject *py_proximity_lists(PyObject *self, PyObject *args) {
     near_rows nr;
     if (proximity_of(poses, radius, reach, size, a, b, d, &nr) < 0) return NULL;
     PyObject *rows = PyList_New((Py_ssize_t)nr.n), *near = PyList_New(nr.k);
-    if (rows == NULL || near == NULL) goto fail;
+    /* most readings are +0.0 (nothing on that ray) or 1.0 (touching): one
+     * object each, as floats are immutable (a new float per reading was most
+     * of the cost) */
+    PyObject *zero = PyFloat_FromDouble(0.0), *one = PyFloat_FromDouble(1.0);
+    if (rows == NULL || near == NULL || zero == NULL || one == NULL) goto fail;
     for (size_t i = 0; i < nr.n; i++) {
         Py_INCREF(nothing);
         PyList_SET_ITEM(rows, (Py_ssize_t)i, nothing);
@@ -586,8 +590,10 @@ static PyObject *py_proximity_lists(PyObject *self, PyObject *args) {
         PyObject *row = PyList_New(NPROX);
         if (row == NULL) goto fail;
         for (int k = 0; k < NPROX; k++) {
-            PyObject *v = PyFloat_FromDouble(nr.rows[NPROX * s + k]);
-            if (v == NULL) { Py_DECREF(row); goto fail; }
+            double x = nr.rows[NPROX * s + k];
+            PyObject *v = (x == 0.0 && !signbit(x)) ? zero : x == 1.0 ? one : NULL;
+            if (v != NULL) Py_INCREF(v);
+            else if ((v = PyFloat_FromDouble(x)) == NULL) { Py_DECREF(row); goto fail; }
             PyList_SET_ITEM(row, k, v);
         }
         PyObject *idx = PyLong_FromLongLong(nr.near[s]);
@@ -601,9 +607,10 @@ static PyObject *py_proximity_lists(PyObject *self, PyObject *args) {
         Py_DECREF(old);
     }
     free(nr.near); free(nr.rows);
+    Py_DECREF(zero); Py_DECREF(one);
     return Py_BuildValue("(NN)", rows, near);
 fail:
-    Py_XDECREF(rows); Py_XDECREF(near);
+    Py_XDECREF(rows); Py_XDECREF(near); Py_XDECREF(zero); Py_XDECREF(one);
     free(nr.near); free(nr.rows);
     return NULL;
 }
@@ -638,9 +645,13 @@ static int id_ranks(PyObject **items, size_t n, int64_t *keys, int64_t *rank) {
 }
 
 /* The inboxes of the (receiver-sorted) deliveries: inboxes[receiver id] = list
- * of (sender id, dist, bearing, payload), one list per receiver. */
+ * of (sender id, dist, bearing, payload), one list per receiver. ids: the id
+ * objects (exact ints, so equal to what numpy's tolist gives); payload[i]:
+ * robot i's broadcast; dist_of: room for one float object per pair (NULL),
+ * as both directions of a pair carry the same distance. */
 static int fill_inboxes(const subcdm_delivery *dl, size_t k, const double *poses, size_t stride,
-                        const int64_t *keys, PyObject *outboxes, PyObject *inboxes) {
+                        PyObject **ids, PyObject **payload, PyObject **dist_of,
+                        PyObject *inboxes) {
     size_t first = 0;
     while (first < k) {
         size_t last = first + 1;
@@ -649,33 +660,25 @@ static int fill_inboxes(const subcdm_delivery *dl, size_t k, const double *poses
         if (box == NULL) return -1;
         for (size_t e = first; e < last; e++) {
             int64_t s = dl[e].src;
-            PyObject *sender = PyLong_FromLongLong(keys ? keys[s] : s);
-            if (sender == NULL) { Py_DECREF(box); return -1; }
-            PyObject *payload = PyDict_GetItemWithError(outboxes, sender);
-            if (payload == NULL) {
-                if (!PyErr_Occurred()) PyErr_SetObject(PyExc_KeyError, sender);
-                Py_DECREF(sender); Py_DECREF(box);
+            PyObject *dist = dist_of[dl[e].pair];
+            if (dist == NULL && (dist = dist_of[dl[e].pair] = PyFloat_FromDouble(dl[e].dist)) == NULL) {
+                Py_DECREF(box);
                 return -1;
             }
             PyObject *item = PyTuple_New(4);
-            PyObject *dist = PyFloat_FromDouble(dl[e].dist);
             PyObject *bearing = PyFloat_FromDouble(subcdm_bearing(poses, stride, s, dl[e].dst));
-            if (item == NULL || dist == NULL || bearing == NULL) {
-                Py_XDECREF(item); Py_XDECREF(dist); Py_XDECREF(bearing);
-                Py_DECREF(sender); Py_DECREF(box);
+            if (item == NULL || bearing == NULL) {
+                Py_XDECREF(item); Py_XDECREF(bearing); Py_DECREF(box);
                 return -1;
             }
-            Py_INCREF(payload);
-            PyTuple_SET_ITEM(item, 0, sender);
+            Py_INCREF(ids[s]); Py_INCREF(dist); Py_INCREF(payload[s]);
+            PyTuple_SET_ITEM(item, 0, ids[s]);
             PyTuple_SET_ITEM(item, 1, dist);
             PyTuple_SET_ITEM(item, 2, bearing);
-            PyTuple_SET_ITEM(item, 3, payload);
+            PyTuple_SET_ITEM(item, 3, payload[s]);
             PyList_SET_ITEM(box, (Py_ssize_t)(e - first), item);
         }
-        int64_t r = dl[first].dst;
-        PyObject *receiver = PyLong_FromLongLong(keys ? keys[r] : r);
-        int rc = receiver == NULL ? -1 : PyDict_SetItem(inboxes, receiver, box);
-        Py_XDECREF(receiver);
+        int rc = PyDict_SetItem(inboxes, ids[dl[first].dst], box);
         Py_DECREF(box);
         if (rc < 0) return -1;
         first = last;
@@ -685,7 +688,9 @@ static int fill_inboxes(const subcdm_delivery *dl, size_t k, const double *poses
 
 /* Scratch of one route call, freed in one place. */
 typedef struct {
-    PyObject *ids_fast, *pairs_bytes;
+    PyObject *ids_fast;
+    PyObject **payload, **dist_of;      /* owned references (or NULL) */
+    size_t n_payload, n_dist;
     unsigned char *sending, *listening;
     int64_t *keys, *rank;
     subcdm_delivery *dl;
@@ -697,26 +702,33 @@ typedef struct {
 
 static void route_free(route_scratch *rs) {
     Py_XDECREF(rs->ids_fast);
+    for (size_t i = 0; rs->payload != NULL && i < rs->n_payload; i++) Py_XDECREF(rs->payload[i]);
+    for (size_t i = 0; rs->dist_of != NULL && i < rs->n_dist; i++) Py_XDECREF(rs->dist_of[i]);
+    free(rs->payload); free(rs->dist_of);
     free(rs->sending); free(rs->listening); free(rs->keys); free(rs->rank); free(rs->dl);
     if (rs->have_poses) PyBuffer_Release(&rs->poses);
     if (rs->have_pairs) release_pairs(&rs->pairs);
     subcdm_pairs_free(&rs->own);
 }
 
-/* Who sends (a payload that is not None, not muted) and who listens. Returns
- * whether anyone sends, or -1 on error. */
+/* Who sends (a payload that is not None, not muted; kept in rs->payload) and
+ * who listens. Returns whether anyone sends, 2 if some id is not an exact
+ * int (numpy's turn), or -1 on error. */
 static int senders(PyObject **items, size_t n, PyObject *outboxes, PyObject *muted,
                    route_scratch *rs) {
     int any_muted = PyObject_IsTrue(muted);
     if (any_muted < 0) return -1;
     rs->sending = malloc(n ? n : 1);
     rs->listening = any_muted ? malloc(n ? n : 1) : NULL;
-    if (rs->sending == NULL || (any_muted && rs->listening == NULL)) {
+    rs->payload = calloc(n ? n : 1, sizeof *rs->payload);
+    rs->n_payload = n;
+    if (rs->sending == NULL || (any_muted && rs->listening == NULL) || rs->payload == NULL) {
         PyErr_NoMemory();
         return -1;
     }
     int any = 0;
     for (size_t i = 0; i < n; i++) {
+        if (!PyLong_CheckExact(items[i])) return 2;
         int listens = 1;
         if (any_muted) {
             int in = PySequence_Contains(muted, items[i]);
@@ -727,6 +739,7 @@ static int senders(PyObject **items, size_t n, PyObject *outboxes, PyObject *mut
         PyObject *payload = PyDict_GetItemWithError(outboxes, items[i]);
         if (payload == NULL && PyErr_Occurred()) return -1;
         rs->sending[i] = payload != NULL && payload != Py_None && listens;
+        if (rs->sending[i]) { Py_INCREF(payload); rs->payload[i] = payload; }
         any |= rs->sending[i];
     }
     return any;
@@ -756,6 +769,7 @@ static PyObject *py_route(PyObject *self, PyObject *args) {
     PyObject **items = PySequence_Fast_ITEMS(rs.ids_fast);
     int any = senders(items, n, outboxes, muted, &rs);
     if (any < 0) goto done;
+    if (any == 2) { result = Py_NotImplemented; goto done; }
     if (!any) { result = Py_None; goto done; }
     /* the pairs: the caller's (checked and filtered by range) or a search */
     size_t stride, np_;
@@ -844,7 +858,11 @@ static PyObject *py_route(PyObject *self, PyObject *args) {
         k = kept;
     }
     if (subcdm_sort_by_receiver(rs.dl, (size_t)k, n, rs.rank) < 0) { PyErr_NoMemory(); goto done; }
-    if (fill_inboxes(rs.dl, (size_t)k, rs.poses.buf, stride, rs.keys, outboxes, inboxes) < 0)
+    rs.dist_of = calloc(m ? m : 1, sizeof *rs.dist_of);
+    rs.n_dist = m;
+    if (rs.dist_of == NULL) { PyErr_NoMemory(); goto done; }
+    if (fill_inboxes(rs.dl, (size_t)k, rs.poses.buf, stride, items, rs.payload, rs.dist_of,
+                     inboxes) < 0)
         goto done;
     result = Py_None;
 done:
@@ -853,7 +871,43 @@ done:
     return result;
 }
 
+/* senses(tick, ground, rows, Sense) -> [Sense(tick, ground[k], rows[k])]:
+ * World.sense's ``tuple.__new__(Sense, (tick, g, row))`` per robot, allocated
+ * as tuple.__new__ allocates a subclass instance, without a call per robot. */
+static PyObject *py_senses(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *tick, *ground, *rows;
+    PyTypeObject *type;
+    if (!PyArg_ParseTuple(args, "OO!O!O!", &tick, &PyList_Type, &ground, &PyList_Type, &rows,
+                          &PyType_Type, &type)) return NULL;
+    if (!PyType_IsSubtype(type, &PyTuple_Type) || type->tp_basicsize != PyTuple_Type.tp_basicsize
+        || type->tp_itemsize != PyTuple_Type.tp_itemsize) {
+        PyErr_SetString(PyExc_TypeError, "senses: expected a tuple subclass without fields");
+        return NULL;
+    }
+    Py_ssize_t n = PyList_GET_SIZE(ground);
+    if (PyList_GET_SIZE(rows) != n) {
+        PyErr_SetString(PyExc_ValueError, "senses: ground and rows differ in length");
+        return NULL;
+    }
+    PyObject *out = PyList_New(n);
+    if (out == NULL) return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *sense = type->tp_alloc(type, 3);
+        if (sense == NULL) { Py_DECREF(out); return NULL; }
+        PyObject *g = PyList_GET_ITEM(ground, i), *r = PyList_GET_ITEM(rows, i);
+        Py_INCREF(tick); Py_INCREF(g); Py_INCREF(r);
+        PyTuple_SET_ITEM(sense, 0, tick);
+        PyTuple_SET_ITEM(sense, 1, g);
+        PyTuple_SET_ITEM(sense, 2, r);
+        PyList_SET_ITEM(out, i, sense);
+    }
+    return out;
+}
+
 PyMethodDef subcdm_sense_methods[] = {
+    {"senses", py_senses, METH_VARARGS,
+     "senses(tick, ground, rows, Sense) -> list of Sense(tick, ground[k], rows[k])."},
     {"pairs_within", py_pairs_within, METH_VARARGS,
      "pairs_within(points, radius) -> (a, b, d) bytes: every pair within radius, unordered."},
     {"ground_codes", py_ground_codes, METH_VARARGS,

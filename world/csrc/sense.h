@@ -41,10 +41,12 @@ long subcdm_proximity_near(const double *poses, size_t stride, size_t n, double 
                            double reach, double size, const int64_t *a, const int64_t *b,
                            const double *d, size_t m, int64_t *near_idx, double **rows);
 
-/* One directed delivery of the radio: robot indices and the pair's distance. */
+/* One directed delivery of the radio: robot indices, the pair's distance and
+ * the pair's index in (a, b, d). */
 typedef struct {
     int64_t src, dst;
     double dist;
+    int64_t pair;
 } subcdm_delivery;
 
 /* rangegate.route, first half: the deliveries src -> dst of the pairs with
