@@ -304,15 +304,20 @@ static void counting_pass(const subcdm_delivery *in, subcdm_delivery *out, size_
     }
 }
 
-/* Sort by (first, second) rank: least significant key first, both passes
- * stable. O(k + n), and the (src, dst) of deliveries are unique. */
+/* Sort by (first, second) rank, in stable counting passes: by the second key
+ * then the first, or only the first if already in the second key's order. O(k
+ * + n), and the (src, dst) of deliveries are unique. */
 static int sort_deliveries(subcdm_delivery *dl, size_t k, size_t n, const int64_t *rank,
-                           int receiver_first) {
+                           int receiver_first, int presorted) {
     if (k < 2) return 0;
     subcdm_delivery *tmp = malloc(k * sizeof *tmp);
     size_t *count = malloc((n + 1) * sizeof *count);
     if (tmp == NULL || count == NULL) { free(tmp); free(count); return -1; }
-    counting_pass(dl, tmp, k, n, rank, !receiver_first, count);
+    if (presorted) {
+        memcpy(tmp, dl, k * sizeof *tmp);
+    } else {
+        counting_pass(dl, tmp, k, n, rank, !receiver_first, count);
+    }
     counting_pass(tmp, dl, k, n, rank, receiver_first, count);
     free(tmp); free(count);
     return 0;
@@ -320,7 +325,7 @@ static int sort_deliveries(subcdm_delivery *dl, size_t k, size_t n, const int64_
 
 long subcdm_deliveries(const int64_t *a, const int64_t *b, const double *d, size_t m,
                        double range, size_t n, const unsigned char *sending,
-                       const unsigned char *listening, const int64_t *rank,
+                       const unsigned char *listening, const int64_t *rank, int by_sender,
                        subcdm_delivery *out) {
     size_t k = 0;
     for (size_t p = 0; p < m; p++) {
@@ -331,12 +336,13 @@ long subcdm_deliveries(const int64_t *a, const int64_t *b, const double *d, size
         if (sending[j] && (listening == NULL || listening[i]))
             out[k++] = (subcdm_delivery){j, i, d[p], (int64_t)p};
     }
-    if (sort_deliveries(out, k, n, rank, 0) < 0) return -1;
+    if (by_sender && sort_deliveries(out, k, n, rank, 0, 0) < 0) return -1;
     return (long)k;
 }
 
-int subcdm_sort_by_receiver(subcdm_delivery *dl, size_t k, size_t n, const int64_t *rank) {
-    return sort_deliveries(dl, k, n, rank, 1);
+int subcdm_sort_by_receiver(subcdm_delivery *dl, size_t k, size_t n, const int64_t *rank,
+                            int by_sender) {
+    return sort_deliveries(dl, k, n, rank, 1, by_sender);
 }
 
 double subcdm_bearing(const double *poses, size_t stride, int64_t src, int64_t dst) {
@@ -841,9 +847,12 @@ static PyObject *py_route(PyObject *self, PyObject *args) {
     }
     rs.dl = malloc((m > 0 ? 2 * m : 1) * sizeof *rs.dl);
     if (rs.dl == NULL) { PyErr_NoMemory(); goto done; }
-    long k = subcdm_deliveries(pa, pb, pd, m, range, n, rs.sending, rs.listening, rs.rank, rs.dl);
+    /* (sender, receiver) order matters only for the drop draws */
+    int draws_needed = drop > 0.0;
+    long k = subcdm_deliveries(pa, pb, pd, m, range, n, rs.sending, rs.listening, rs.rank,
+                               draws_needed, rs.dl);
     if (k < 0) { PyErr_NoMemory(); goto done; }
-    if (k > 0 && drop > 0.0) {
+    if (k > 0 && draws_needed) {
         /* one draw per delivery, in (sender, receiver) order */
         PyObject *draws = PyObject_CallMethod(rng, "random", "n", (Py_ssize_t)k);
         if (draws == NULL) goto done;
@@ -857,7 +866,10 @@ static PyObject *py_route(PyObject *self, PyObject *args) {
         Py_DECREF(draws);
         k = kept;
     }
-    if (subcdm_sort_by_receiver(rs.dl, (size_t)k, n, rs.rank) < 0) { PyErr_NoMemory(); goto done; }
+    if (subcdm_sort_by_receiver(rs.dl, (size_t)k, n, rs.rank, draws_needed) < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
     rs.dist_of = calloc(m ? m : 1, sizeof *rs.dist_of);
     rs.n_dist = m;
     if (rs.dist_of == NULL) { PyErr_NoMemory(); goto done; }

@@ -51,17 +51,20 @@ typedef struct {
 
 /* rangegate.route, first half: the deliveries src -> dst of the pairs with
  * d <= range whose sender is sending and receiver listening (NULL: everyone),
- * sorted by (rank[src], rank[dst]) (rank: the order of the robots' ids, a
- * permutation of 0..n-1; NULL: the indices). out: room for 2 m. Returns the
- * count, or -1 when out of memory. */
+ * sorted by (rank[src], rank[dst]) if by_sender (the order of the drop draws;
+ * rank: the order of the robots' ids, a permutation of 0..n-1; NULL: the
+ * indices), else in the pairs' order. out: room for 2 m. Returns the count,
+ * or -1 when out of memory. */
 long subcdm_deliveries(const int64_t *a, const int64_t *b, const double *d, size_t m,
                        double range, size_t n, const unsigned char *sending,
-                       const unsigned char *listening, const int64_t *rank,
+                       const unsigned char *listening, const int64_t *rank, int by_sender,
                        subcdm_delivery *out);
 
-/* Second half: the deliveries sorted by (rank[dst], rank[src]), in place. 0
- * or -1 when out of memory. */
-int subcdm_sort_by_receiver(subcdm_delivery *dl, size_t k, size_t n, const int64_t *rank);
+/* Second half: the deliveries sorted by (rank[dst], rank[src]), in place
+ * (by_sender: they are sorted by (rank[src], rank[dst]) already, so one stable
+ * pass suffices). 0 or -1 when out of memory. */
+int subcdm_sort_by_receiver(subcdm_delivery *dl, size_t k, size_t n, const int64_t *rank,
+                            int by_sender);
 
 /* The bearing of src seen from dst in dst's frame, in [-pi, pi):
  * ``(atan2(ys - yr, xs - xr) - theta_r + pi) % (2 pi) - pi`` as numpy computes it. */
