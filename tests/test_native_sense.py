@@ -242,6 +242,39 @@ def readings_afresh(world):
     return world._readings()
 
 
+def test_proximity_rays_near_tangent_and_wall_reach(both):
+    """The compiled code evaluates only the rays that may see something (an
+    angular window with a margin): rays just inside and outside tangency to a
+    disc, and just reaching or missing a wall, read the same."""
+    g = np.random.default_rng(17)
+    rows = []
+    for k in range(48):
+        phi = PROXIMITY_ANGLES[k % 24] + g.uniform(-0.5, 0.5)
+        th = g.uniform(-math.pi, math.pi)
+        p = np.array([2.0, 2.0])
+        dist = g.uniform(1.01 * RADIUS, NEAR)
+        for off in (-1e-7, -1e-12, 0.0, 1e-12, 1e-7):       # around tangency of ray k
+            ang = th + phi + math.asin(min(1.0, RADIUS / dist)) + off
+            q = p + dist * np.array([math.cos(ang), math.sin(ang)])
+            rows += [(p[0], p[1], th + phi - PROXIMITY_ANGLES[k % 24]), (q[0], q[1], th)]
+    L = RADIUS + REACH
+    for k in range(48):                                      # rays just reaching a wall
+        th = g.uniform(-math.pi, math.pi)
+        ang = th + PROXIMITY_ANGLES[k % 24]
+        for off in (-1e-9, 0.0, 1e-9):
+            x = -L * math.cos(ang) + off if math.cos(ang) < 0 else SIZE - L * math.cos(ang) + off
+            rows.append((x, 2.0 + 0.01 * k, th))
+    poses = np.array(rows)
+    pairs = both(pairs_within, poses[:, :2], NEAR)[1]
+    c, p = both(sensors.proximity_rows, poses, RADIUS, REACH, SIZE, pairs)
+    assert_same_rows(c, p)
+    assert np.count_nonzero(c[0]) > 100
+    # each pair alone (a pile above mixes many rays of many robots)
+    for i in range(0, 48 * 5 * 2, 2):
+        two = poses[i:i + 2]
+        assert_same_rows(*both(sensors.proximity_rows, two, RADIUS, REACH, SIZE))
+
+
 def test_proximity_lists_are_the_worlds(both):
     cfg = build({"robots": 100, "seed": 2, "arena": {"size": 3.0}})
     world = World.of_run(cfg)

@@ -194,38 +194,108 @@ void subcdm_ground_codes(const double *poses, size_t stride, size_t n, const int
 
 /* ------------------------------------------------------------ proximity */
 
-/* The 24 ray directions of a robot, as cos/sin of theta + angle_k. */
-static void ray_dirs(double theta, double *cs, double *sn) {
+/* Most rays of a robot near a wall or another robot see nothing, and the
+ * numpy code's value for those is exactly 0.0, what the row starts with. So
+ * only the rays inside an angular window that may see the obstacle are
+ * evaluated (with the numpy code's exact arithmetic), which spares most of the
+ * cos/sin calls. A window is a necessary condition of the exact geometry,
+ * widened by a margin (1e-6 rad, 1e-9 relative) many orders above the
+ * rounding of the arithmetic that decides a hit; robots far out (|x|, |y| >
+ * 1e6 m, |theta| > 64 rad) or with odd parameters get every ray evaluated. */
+#define ALL_RAYS ((uint32_t)((1u << NPROX) - 1))
+#define ANGLE_MARGIN 1e-6
+
+/* A robot's ray directions cos/sin(theta + angle_k), computed when first used. */
+typedef struct {
+    double theta, cs[NPROX], sn[NPROX];
+    uint32_t have;
+} ray_dirs;
+
+static void ray_dir(ray_dirs *r, int k) {
+    if (r->have >> k & 1) return;
+    double ang = r->theta + proximity_angle(k);
+    r->cs[k] = cos(ang);
+    r->sn[k] = sin(ang);
+    r->have |= 1u << k;
+}
+
+/* Whether a window can be trusted for this robot (see above). */
+static int can_cull(const double *p) {
+    return fabs(p[0]) <= 1e6 && fabs(p[1]) <= 1e6 && fabs(p[2]) <= 64.0;
+}
+
+/* The rays whose angle is within ``half`` of ``centre`` (mod 2 pi). */
+static uint32_t window(double theta, double centre, double half) {
+    if (!(half < M_PI)) return ALL_RAYS;
+    if (!(half >= 0.0)) return 0;
+    double base = remainder(theta - centre, 2.0 * M_PI);     /* [-pi, pi] */
+    uint32_t mask = 0;
     for (int k = 0; k < NPROX; k++) {
-        double ang = theta + proximity_angle(k);
-        cs[k] = cos(ang);
-        sn[k] = sin(ang);
+        double delta = base + proximity_angle(k);             /* (-pi, 3 pi) */
+        if (delta > M_PI) delta -= 2.0 * M_PI;
+        if (fabs(delta) <= half) mask |= 1u << k;
     }
+    return mask;
+}
+
+/* The rays that may reach a wall: ray k sees the wall x = size only if
+ * x + L cos(phi) >= size (L = radius + reach), i.e. within acos((size - x) / L)
+ * of angle 0; likewise the other three walls. */
+static uint32_t wall_rays(const double *p, double radius, double reach, double size) {
+    double L = radius + reach;
+    if (!can_cull(p) || !(L > 0.0) || !(fabs(size) <= 1e6) || !isfinite(reach)) return ALL_RAYS;
+    double eps = 1e-9 * (1.0 + fabs(size) + fabs(p[0]) + fabs(p[1]) + L);
+    const double gap[4] = {size - p[0], p[0], size - p[1], p[1]};   /* to each wall */
+    const double centre[4] = {0.0, M_PI, M_PI / 2, -M_PI / 2};       /* its direction */
+    uint32_t mask = 0;
+    for (int w = 0; w < 4; w++) {
+        double u = (gap[w] - eps) / L;
+        if (u > 1.0) continue;                          /* out of reach */
+        if (u <= -1.0) return ALL_RAYS;
+        mask |= window(p[2], centre[w], acos(u) + ANGLE_MARGIN);
+    }
+    return mask;
+}
+
+/* The rays of the robot at p that may hit the disc of radius ``radius`` at q,
+ * d apart: the ray's line passes within radius of q only if its angle to the
+ * direction of q is within asin(radius / d) (and a ray pointing away from q
+ * never comes nearer than d). */
+static uint32_t robot_rays(const double *p, const double *q, double d, double radius) {
+    if (!can_cull(p) || !can_cull(q) || !(d > 0.0) || !(radius / d <= 0.99)) return ALL_RAYS;
+    double to_q = atan2(q[1] - p[1], q[0] - p[0]);
+    return window(p[2], to_q, asin(radius / d) + ANGLE_MARGIN);
 }
 
 /* sensors.py: the rays from the rim against the four walls (assigned) */
-static void wall_row(const double *p, const double *cs, const double *sn, double radius,
-                     double reach, double size, double *row) {
+static void wall_row(const double *p, ray_dirs *r, uint32_t rays, double radius, double reach,
+                     double size, double *row) {
     for (int k = 0; k < NPROX; k++) {
-        double ox = p[0] + radius * cs[k], oy = p[1] + radius * sn[k];
+        if (!(rays >> k & 1)) continue;
+        ray_dir(r, k);
+        double c = r->cs[k], s = r->sn[k];
+        double ox = p[0] + radius * c, oy = p[1] + radius * s;
         double tx = INFINITY, ty = INFINITY;
-        if (cs[k] > 0) tx = (size - ox) / cs[k];
-        else if (cs[k] < 0) tx = (-ox) / cs[k];
-        if (sn[k] > 0) ty = (size - oy) / sn[k];
-        else if (sn[k] < 0) ty = (-oy) / sn[k];
+        if (c > 0) tx = (size - ox) / c;
+        else if (c < 0) tx = (-ox) / c;
+        if (s > 0) ty = (size - oy) / s;
+        else if (s < 0) ty = (-oy) / s;
         double t = np_max(np_min(tx, ty), 0.0);
         row[k] = t <= reach ? 1.0 - t / reach : 0.0;
     }
 }
 
 /* sensors.py: the rays of src (at p) against the disc of dst (at q), maxed in */
-static void robot_row(const double *p, const double *q, const double *cs, const double *sn,
+static void robot_row(const double *p, const double *q, ray_dirs *r, uint32_t rays,
                       double radius, double reach, double *row) {
     double r2 = radius * radius;
     for (int k = 0; k < NPROX; k++) {
-        double cx = q[0] - (p[0] + radius * cs[k]);
-        double cy = q[1] - (p[1] + radius * sn[k]);
-        double proj = cx * cs[k] + cy * sn[k];
+        if (!(rays >> k & 1)) continue;
+        ray_dir(r, k);
+        double c = r->cs[k], s = r->sn[k];
+        double cx = q[0] - (p[0] + radius * c);
+        double cy = q[1] - (p[1] + radius * s);
+        double proj = cx * c + cy * s;
         double c2 = cx * cx + cy * cy;
         double disc = proj * proj - (c2 - r2);
         double hit_t = disc >= 0 ? proj - sqrt(disc) : NAN;
@@ -240,7 +310,7 @@ long subcdm_proximity_near(const double *poses, size_t stride, size_t n, double 
                            const double *d, size_t m, int64_t *near_idx, double **rows) {
     *rows = NULL;
     if (n == 0) return 0;
-    /* slot[i]: robot i's row among the near ones; 1 = walled, 2 = near a robot */
+    /* slot[i]: robot i's row among the near ones (first: 1 if near at all) */
     int64_t *slot = calloc(n, sizeof *slot);
     unsigned char *walled = calloc(n, 1);
     if (slot == NULL || walled == NULL) { free(slot); free(walled); return -1; }
@@ -258,28 +328,30 @@ long subcdm_proximity_near(const double *poses, size_t stride, size_t n, double 
     for (size_t i = 0; i < n; i++) {
         if (slot[i]) { near_idx[k] = (int64_t)i; slot[i] = k++; } else slot[i] = -1;
     }
-    double *out = NULL, *dirs = NULL;
+    double *out = NULL;
+    ray_dirs *dirs = NULL;
     if (k > 0) {
         out = calloc((size_t)k * NPROX, sizeof *out);
-        dirs = malloc((size_t)k * 2 * NPROX * sizeof *dirs);   /* cos row, sin row */
+        dirs = malloc((size_t)k * sizeof *dirs);
         if (out == NULL || dirs == NULL) { free(out); free(dirs); free(slot); free(walled); return -1; }
-        for (long s = 0; s < k; s++)
-            ray_dirs(poses[near_idx[s] * stride + 2], dirs + 2 * NPROX * s,
-                     dirs + 2 * NPROX * s + NPROX);
         for (long s = 0; s < k; s++) {
-            int64_t i = near_idx[s];
-            if (walled[i])
-                wall_row(poses + i * stride, dirs + 2 * NPROX * s, dirs + 2 * NPROX * s + NPROX,
-                         radius, reach, size, out + NPROX * s);
+            dirs[s].theta = poses[near_idx[s] * stride + 2];
+            dirs[s].have = 0;
         }
-        for (size_t p = 0; p < m; p++) {
-            if (!(d[p] <= near)) continue;
-            int64_t i = a[p], j = b[p];
-            int64_t si = slot[i], sj = slot[j];
-            robot_row(poses + i * stride, poses + j * stride, dirs + 2 * NPROX * si,
-                      dirs + 2 * NPROX * si + NPROX, radius, reach, out + NPROX * si);
-            robot_row(poses + j * stride, poses + i * stride, dirs + 2 * NPROX * sj,
-                      dirs + 2 * NPROX * sj + NPROX, radius, reach, out + NPROX * sj);
+        for (long s = 0; s < k; s++) {
+            const double *p = poses + near_idx[s] * stride;
+            if (walled[near_idx[s]])
+                wall_row(p, dirs + s, wall_rays(p, radius, reach, size), radius, reach, size,
+                         out + NPROX * s);
+        }
+        for (size_t e = 0; e < m; e++) {
+            if (!(d[e] <= near)) continue;
+            const double *p = poses + a[e] * stride, *q = poses + b[e] * stride;
+            int64_t sa = slot[a[e]], sb = slot[b[e]];
+            robot_row(p, q, dirs + sa, robot_rays(p, q, d[e], radius), radius, reach,
+                      out + NPROX * sa);
+            robot_row(q, p, dirs + sb, robot_rays(q, p, d[e], radius), radius, reach,
+                      out + NPROX * sb);
         }
     }
     free(dirs); free(slot); free(walled);
