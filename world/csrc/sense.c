@@ -13,6 +13,11 @@
 
 #define NPROX SUBCDM_PROXIMITY_COUNT
 
+/* libm throughout, as numpy calls it here (np.sin, np.cos, np.arctan2, np.hypot
+ * equal libm's bit for bit on this platform). GCC turns a cos and a sin of one
+ * angle into glibc's sincos, which gives the same bits as the two calls (the
+ * same code inside; 0 mismatches in 2e7 values, and tests/test_native_sense.py). */
+
 /* core/params.py's GROUND_OFFSETS (body frame, m) */
 static const double GROUND_OX[4] = {0.063, -0.063, -0.063, 0.063};
 static const double GROUND_OY[4] = {0.0116, 0.0116, -0.0116, -0.0116};
@@ -167,7 +172,8 @@ done:
 
 /* ------------------------------------------------------------ ground sensors */
 
-/* floor.py's _cell_index: truncation to int64 (as numpy's astype), clamped */
+/* floor.py's _cell_index: truncation to int64 (as numpy's astype, the same C
+ * conversion: x86-64's cvttsd2si, INT64_MIN for NaN or out of range), clamped */
 static int64_t tile_of(double v, double tile, int64_t cells) {
     int64_t t = (int64_t)(v / tile);
     if (t < 0) t = 0;
