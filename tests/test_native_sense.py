@@ -390,6 +390,16 @@ def test_trace_same_with_and_without_the_compiled_path(both, strategy):
     assert c == p
 
 
+@pytest.mark.parametrize("strategy,scenario", [("swarm", "crash"), ("leader", "faulty-robots"),
+                                               ("distributed", "comm-reduced")])
+def test_trace_same_with_muted_robots_and_period(both, strategy, scenario):
+    from subcdm.orchestrator.experiments.scenarios import apply_scenario
+    # 70 s: past the crash at 60 s and its respawns at 65 s
+    cfg = apply_scenario(_config(strategy, max_time=70.0), scenario)
+    c, p = both(trace_of, cfg)
+    assert c == p
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("case", ["swarm/crash", "leader/faulty-robots",
                                   "distributed/comm-reduced"])
