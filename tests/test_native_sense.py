@@ -350,6 +350,22 @@ def test_route_adversarial(both):
     route_both(both, 0, ids, poses, {i: 1 for i in ids}, CommParams(), muted=frozenset(ids))
 
 
+def test_route_bearings_wrap_as_numpy(both):
+    """(atan2 - theta + pi) % (2 pi) - pi with numpy's remainder: exact
+    multiples of pi, thetas far outside [-pi, pi], senders on the axes."""
+    pi = math.pi
+    thetas = [0.0, -0.0, pi, -pi, 2 * pi, -2 * pi, 3 * pi, -3 * pi, 20.0, -20.0, 1e3, pi / 2]
+    g = np.random.default_rng(23)
+    rows = []
+    for th in thetas + list(g.uniform(-40.0, 40.0, 30)):
+        rows.append((2.0, 2.0, th))
+        for dx, dy in ((0.5, 0.0), (-0.5, 0.0), (0.0, 0.5), (0.0, -0.5), (0.3, -0.4)):
+            rows.append((2.0 + dx, 2.0 + dy, g.uniform(-pi, pi)))
+    poses = np.array(rows)
+    ids = list(range(len(poses)))
+    route_both(both, 0, ids, poses, {i: i for i in ids}, CommParams(range=0.6))
+
+
 def test_route_pairs_range_too_short(both):
     poses = adversarial_poses()
     ids = list(range(len(poses)))

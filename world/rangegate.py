@@ -51,18 +51,19 @@ def route(send_tick: int, ids, poses: np.ndarray, outboxes: dict, comm: CommPara
     the World's, computed for the proximity sensors); the result is the same
     without: deliveries are put in order here. ``by_index``: whether ``ids``
     is 0..n-1, if the caller knows (else it is checked)."""
+    nat = fast.native()
+    if nat is not None and not (comm.period > 1 and send_tick % comm.period):
+        # all of the below in C (world/csrc/sense.c); NotImplemented: ids or
+        # arrays of a kind only the numpy code takes
+        inboxes = nat.route(ids, by_index, poses, outboxes, muted, comm.range, comm.drop, rng,
+                            pairs, pairs_range)
+        if inboxes is not NotImplemented:
+            return inboxes
     if muted:
         inboxes = {rid: [] for rid in ids if rid not in muted}
     else:
         inboxes = {rid: [] for rid in ids}
     if comm.period > 1 and send_tick % comm.period:
-        return inboxes
-    nat = fast.native()
-    # the rest in C (world/csrc/sense.c), filling inboxes; NotImplemented: ids
-    # or pair arrays of a kind only the numpy code below takes
-    if nat is not None and nat.route(ids, by_index, poses, outboxes, muted, comm.range,
-                                     comm.drop, rng, pairs, pairs_range,
-                                     inboxes) is not NotImplemented:
         return inboxes
     n = len(ids)
     if None in outboxes.values():

@@ -35,7 +35,8 @@ static double np_max(double a, double b) { return (a >= b || isnan(a)) ? a : b; 
 /* numpy's float remainder: fmod, then the divisor added when the signs differ;
  * a zero result takes the divisor's sign */
 static double np_remainder(double a, double b) {
-    double mod = fmod(a, b);
+    /* fmod(a, b) is a itself when |a| < |b| (C11 7.12.10.1: a - n b, |result| < |b|) */
+    double mod = fabs(a) < fabs(b) ? a : fmod(a, b);
     if (b == 0.0) return mod;
     if (mod != 0.0) {
         if ((b < 0) != (mod < 0)) mod += b;
@@ -728,31 +729,29 @@ static int id_ranks(PyObject **items, size_t n, int64_t *keys, int64_t *rank) {
     return 0;
 }
 
-/* The inboxes of the (receiver-sorted) deliveries: inboxes[receiver id] = list
- * of (sender id, dist, bearing, payload), one list per receiver. ids: the id
- * objects (exact ints, so equal to what numpy's tolist gives); payload[i]:
- * robot i's broadcast; dist_of: room for one float object per pair (NULL),
- * as both directions of a pair carry the same distance. */
-static int fill_inboxes(const subcdm_delivery *dl, size_t k, const double *poses, size_t stride,
-                        PyObject **ids, PyObject **payload, PyObject **dist_of,
-                        PyObject *inboxes) {
+/* The inbox of each receiver of the (receiver-sorted) deliveries: boxes[r] =
+ * list of (sender id, dist, bearing, payload). ids: the id objects (exact
+ * ints, so equal to what numpy's tolist gives); payload[i]: robot i's
+ * broadcast; dist_of: room for one float object per pair (NULL), as both
+ * directions of a pair carry the same distance. */
+static int fill_boxes(const subcdm_delivery *dl, size_t k, const double *poses, size_t stride,
+                      PyObject **ids, PyObject **payload, PyObject **dist_of, PyObject **boxes) {
     size_t first = 0;
     while (first < k) {
         size_t last = first + 1;
         while (last < k && dl[last].dst == dl[first].dst) last++;
         PyObject *box = PyList_New((Py_ssize_t)(last - first));
         if (box == NULL) return -1;
+        boxes[dl[first].dst] = box;
         for (size_t e = first; e < last; e++) {
             int64_t s = dl[e].src;
             PyObject *dist = dist_of[dl[e].pair];
-            if (dist == NULL && (dist = dist_of[dl[e].pair] = PyFloat_FromDouble(dl[e].dist)) == NULL) {
-                Py_DECREF(box);
+            if (dist == NULL && (dist = dist_of[dl[e].pair] = PyFloat_FromDouble(dl[e].dist)) == NULL)
                 return -1;
-            }
             PyObject *item = PyTuple_New(4);
             PyObject *bearing = PyFloat_FromDouble(subcdm_bearing(poses, stride, s, dl[e].dst));
             if (item == NULL || bearing == NULL) {
-                Py_XDECREF(item); Py_XDECREF(bearing); Py_DECREF(box);
+                Py_XDECREF(item); Py_XDECREF(bearing);
                 return -1;
             }
             Py_INCREF(ids[s]); Py_INCREF(dist); Py_INCREF(payload[s]);
@@ -762,19 +761,33 @@ static int fill_inboxes(const subcdm_delivery *dl, size_t k, const double *poses
             PyTuple_SET_ITEM(item, 3, payload[s]);
             PyList_SET_ITEM(box, (Py_ssize_t)(e - first), item);
         }
-        int rc = PyDict_SetItem(inboxes, ids[dl[first].dst], box);
-        Py_DECREF(box);
-        if (rc < 0) return -1;
         first = last;
     }
     return 0;
 }
 
+/* route's result: {id: inbox} for every listening robot in ids' order (as
+ * ``{rid: [] for rid in ids if rid not in muted}`` orders it), its box or []. */
+static PyObject *inboxes_of(PyObject **ids, size_t n, const unsigned char *listening,
+                            PyObject **boxes) {
+    PyObject *inboxes = PyDict_New();
+    if (inboxes == NULL) return NULL;
+    for (size_t i = 0; i < n; i++) {
+        if (listening != NULL && !listening[i]) continue;
+        PyObject *box = boxes != NULL && boxes[i] != NULL ? (Py_INCREF(boxes[i]), boxes[i])
+                                                          : PyList_New(0);
+        int rc = box == NULL ? -1 : PyDict_SetItem(inboxes, ids[i], box);
+        Py_XDECREF(box);
+        if (rc < 0) { Py_DECREF(inboxes); return NULL; }
+    }
+    return inboxes;
+}
+
 /* Scratch of one route call, freed in one place. */
 typedef struct {
     PyObject *ids_fast;
-    PyObject **payload, **dist_of;      /* owned references (or NULL) */
-    size_t n_payload, n_dist;
+    PyObject **payload, **dist_of, **boxes;     /* owned references (or NULL) */
+    size_t n_payload, n_dist, n_boxes;
     unsigned char *sending, *listening;
     int64_t *keys, *rank;
     subcdm_delivery *dl;
@@ -788,7 +801,8 @@ static void route_free(route_scratch *rs) {
     Py_XDECREF(rs->ids_fast);
     for (size_t i = 0; rs->payload != NULL && i < rs->n_payload; i++) Py_XDECREF(rs->payload[i]);
     for (size_t i = 0; rs->dist_of != NULL && i < rs->n_dist; i++) Py_XDECREF(rs->dist_of[i]);
-    free(rs->payload); free(rs->dist_of);
+    for (size_t i = 0; rs->boxes != NULL && i < rs->n_boxes; i++) Py_XDECREF(rs->boxes[i]);
+    free(rs->payload); free(rs->dist_of); free(rs->boxes);
     free(rs->sending); free(rs->listening); free(rs->keys); free(rs->rank); free(rs->dl);
     if (rs->have_poses) PyBuffer_Release(&rs->poses);
     if (rs->have_pairs) release_pairs(&rs->pairs);
@@ -830,18 +844,18 @@ static int senders(PyObject **items, size_t n, PyObject *outboxes, PyObject *mut
 }
 
 /* route(ids, by_index, poses, outboxes, muted, comm_range, drop, rng, pairs,
- * pairs_range, inboxes): rangegate.route after its period check, filling
- * ``inboxes`` (every listener already a key) in place. ``by_index``: True,
- * False or None (then checked). Returns None, or NotImplemented when the ids
- * or the pairs' arrays are of a kind only the numpy code takes. */
+ * pairs_range) -> inboxes: rangegate.route for a tick whose broadcasts go out
+ * (the caller checks comm.period). ``by_index``: True, False or None (then
+ * checked). NotImplemented when the ids or the arrays are of a kind only the
+ * numpy code takes. */
 static PyObject *py_route(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *ids, *by_index_obj, *poses, *outboxes, *muted, *range_obj, *rng, *pairs,
-        *pairs_range_obj, *inboxes;
+        *pairs_range_obj;
     double drop;
-    if (!PyArg_ParseTuple(args, "OOOO!OOdOOOO!", &ids, &by_index_obj, &poses, &PyDict_Type,
-                          &outboxes, &muted, &range_obj, &drop, &rng, &pairs, &pairs_range_obj,
-                          &PyDict_Type, &inboxes)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOOO!OOdOOO", &ids, &by_index_obj, &poses, &PyDict_Type,
+                          &outboxes, &muted, &range_obj, &drop, &rng, &pairs, &pairs_range_obj))
+        return NULL;
     route_scratch rs;
     memset(&rs, 0, sizeof rs);
     PyObject *result = NULL;
@@ -854,7 +868,7 @@ static PyObject *py_route(PyObject *self, PyObject *args) {
     int any = senders(items, n, outboxes, muted, &rs);
     if (any < 0) goto done;
     if (any == 2) { result = Py_NotImplemented; goto done; }
-    if (!any) { result = Py_None; goto done; }
+    if (!any) { result = inboxes_of(items, n, rs.listening, NULL); goto done; }
     /* the pairs: the caller's (checked and filtered by range) or a search */
     size_t stride, np_;
     if (get_rows(poses, &rs.poses, 3, "poses", &np_, &stride) < 0) {
@@ -951,13 +965,16 @@ static PyObject *py_route(PyObject *self, PyObject *args) {
     rs.dist_of = calloc(m ? m : 1, sizeof *rs.dist_of);
     rs.n_dist = m;
     if (rs.dist_of == NULL) { PyErr_NoMemory(); goto done; }
-    if (fill_inboxes(rs.dl, (size_t)k, rs.poses.buf, stride, items, rs.payload, rs.dist_of,
-                     inboxes) < 0)
+    rs.boxes = calloc(n ? n : 1, sizeof *rs.boxes);
+    rs.n_boxes = n;
+    if (rs.boxes == NULL) { PyErr_NoMemory(); goto done; }
+    if (fill_boxes(rs.dl, (size_t)k, rs.poses.buf, stride, items, rs.payload, rs.dist_of,
+                   rs.boxes) < 0)
         goto done;
-    result = Py_None;
+    result = inboxes_of(items, n, rs.listening, rs.boxes);
 done:
+    if (result == Py_NotImplemented) Py_INCREF(result);    /* the rest are new references */
     route_free(&rs);
-    Py_XINCREF(result);
     return result;
 }
 
@@ -1009,7 +1026,7 @@ PyMethodDef subcdm_sense_methods[] = {
     {"proximity_lists", py_proximity_lists, METH_VARARGS,
      "proximity_lists(poses, radius, reach, size, a, b, d, nothing) -> (rows, near)."},
     {"route", py_route, METH_VARARGS,
-     "route(ids, by_index, poses, outboxes, muted, range, drop, rng, pairs, pairs_range, "
-     "inboxes): fills inboxes; NotImplemented: use the numpy code."},
+     "route(ids, by_index, poses, outboxes, muted, range, drop, rng, pairs, pairs_range) "
+     "-> inboxes; NotImplemented: use the numpy code."},
     {NULL, NULL, 0, NULL},
 };
