@@ -58,8 +58,9 @@ def ground_readings(poses: np.ndarray, floor, p: float, rng: np.random.Generator
     if nat is not None:
         # the same one draw per robot, before the C lookup (which inverts where flip)
         flip = rng.random(len(poses)) < p if p > 0.0 else None
-        return nat.ground_readings(np.ascontiguousarray(poses, dtype=np.float64), floor._white_bits, floor.tile, floor.cells,
-                                   GROUND_PATTERNS, flip)
+        return nat.ground_readings(np.ascontiguousarray(poses, dtype=np.float64),
+                                   floor._white_bits, floor.tile, floor.cells, GROUND_PATTERNS,
+                                   flip)
     codes = floor.white_bits(_sensor_xy(poses)) @ _CODE_WEIGHTS
     if p > 0.0:
         # inverting all four readings (1.0 - x) is code 15 - code

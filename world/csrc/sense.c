@@ -340,7 +340,10 @@ long subcdm_proximity_near(const double *poses, size_t stride, size_t n, double 
     if (k > 0) {
         out = calloc((size_t)k * NPROX, sizeof *out);
         dirs = malloc((size_t)k * sizeof *dirs);
-        if (out == NULL || dirs == NULL) { free(out); free(dirs); free(slot); free(walled); return -1; }
+        if (out == NULL || dirs == NULL) {
+            free(out); free(dirs); free(slot); free(walled);
+            return -1;
+        }
         for (long s = 0; s < k; s++) {
             dirs[s].theta = poses[near_idx[s] * stride + 2];
             dirs[s].have = 0;
@@ -746,8 +749,10 @@ static int fill_boxes(const subcdm_delivery *dl, size_t k, const double *poses, 
         for (size_t e = first; e < last; e++) {
             int64_t s = dl[e].src;
             PyObject *dist = dist_of[dl[e].pair];
-            if (dist == NULL && (dist = dist_of[dl[e].pair] = PyFloat_FromDouble(dl[e].dist)) == NULL)
-                return -1;
+            if (dist == NULL) {
+                dist = dist_of[dl[e].pair] = PyFloat_FromDouble(dl[e].dist);
+                if (dist == NULL) return -1;
+            }
             PyObject *item = PyTuple_New(4);
             PyObject *bearing = PyFloat_FromDouble(subcdm_bearing(poses, stride, s, dl[e].dst));
             if (item == NULL || bearing == NULL) {
