@@ -121,6 +121,7 @@ def test_pairs_exact_distances_duplicates_and_sparse(both):
         (np.array([[0.0, 0.0], [0.3, 0.4], [0.6, 0.8], [-0.3, -0.4]]), 0.5),  # 3-4-5
         (np.array([[1e4, -1e4], [-1e4, 1e4], [0.0, 0.0], [0.5, 0.0], [1e4, -1e4 + 1]]), 1.0),
         (np.repeat(random_poses(30, 2.0, 9)[:, :2], 3, axis=0), 0.3),  # each point 3 times
+        (1e7 + 1e-3 * grid, 0.5e-3),                         # far out, cells of a few ulps
     ]
     for xy, radius in cases:
         c, p = both(pairs_within, xy, radius)
@@ -141,6 +142,21 @@ def fresh_neighbours(world):
     """world.neighbours() computed again (not the tick's cached pairs)."""
     world._pairs_of = None
     return world.neighbours()
+
+
+def test_pairs_of_extreme_and_non_finite_points():
+    """Points spread over the whole float range, infinities and NaNs: every
+    pair of finite points within the radius (NaN and infinite points pair with
+    nothing), and no crash (the numpy search cannot take these)."""
+    nat = fast.native()
+    xy = np.array([[1e308, -1e308], [-1e308, 1e308], [0.0, 0.0], [0.5, 0.0], [np.inf, 0.0],
+                   [np.nan, 0.0], [0.0, np.nan], [-np.inf, -np.inf], [1e308, -1e308], [0.2, 0.3]])
+    for radius in (1.0, 1e300, np.inf):
+        a, b, d = nat.pairs_within(np.ascontiguousarray(xy), radius)
+        got = (np.frombuffer(a, np.int64), np.frombuffer(b, np.int64), np.frombuffer(d))
+        with np.errstate(invalid="ignore", over="ignore"):
+            want = brute_pairs(xy, radius)
+        assert_same_pairs(got, want, len(xy))
 
 
 def test_world_neighbours_match_the_verlet_list(both):

@@ -99,14 +99,19 @@ int subcdm_pairs_within(const double *pts, size_t stride, size_t n, double radiu
     }
     if (x0 > x1) x0 = x1 = y0 = y1 = 0.0;
     /* Any cell >= radius finds every pair (neighbours are at most one cell
-     * apart); the margin covers the rounding of (v - lo) / cell. Sparse points
-     * get coarser cells so the table stays O(n). */
-    double cell = radius * (1.0 + 1e-6);
+     * apart); the margins cover the rounding of (v - lo) / cell, relative to
+     * the radius and to the coordinates' magnitude. Sparse points get coarser
+     * cells so the table stays O(n). */
+    double mag = fmax(fmax(fabs(x0), fabs(x1)), fmax(fabs(y0), fabs(y1)));
+    double cell = radius * (1.0 + 1e-6) + 1e-12 * mag;
     double span = fmax(x1 - x0, y1 - y0);
     double side = floor(sqrt(4.0 * (double)n + 1024.0));
     if (!(cell >= span / side)) cell = span / side;
-    if (!(cell > 0.0) || !isfinite(cell)) cell = isfinite(span) && span > 0.0 ? span : 1.0;
-    size_t nx = (size_t)((x1 - x0) / cell) + 1, ny = (size_t)((y1 - y0) / cell) + 1;
+    if (!(cell > 0.0)) cell = 1.0;          /* radius 0 and all points in one place */
+    /* at most side + 1 cells per axis; an infinite span or cell: one cell */
+    double fx = (x1 - x0) / cell, fy = (y1 - y0) / cell;
+    size_t nx = fx >= 0.0 && fx < side + 1.0 ? (size_t)fx + 1 : 1;
+    size_t ny = fy >= 0.0 && fy < side + 1.0 ? (size_t)fy + 1 : 1;
     size_t cells = nx * ny;
     size_t *start = calloc(cells + 1, sizeof *start);
     size_t *cellof = malloc(n * sizeof *cellof);
@@ -130,7 +135,8 @@ int subcdm_pairs_within(const double *pts, size_t stride, size_t n, double radiu
     }
     /* a squared-distance test with a generous margin first (it can only keep
      * extra candidates: hypot(dx, dy) <= r implies dx^2 + dy^2 <= r^2 (1 + 1e-9)
-     * in floating point), then libm hypot decides, as np.hypot does */
+     * in floating point, and a NaN, as hypot(inf, NaN) is inf, is kept), then
+     * libm hypot decides, as np.hypot does */
     double r2 = radius * radius * (1.0 + 1e-9);
     for (size_t ix = 0; ix < nx; ix++) {
         for (size_t iy = 0; iy < ny; iy++) {
@@ -156,7 +162,7 @@ int subcdm_pairs_within(const double *pts, size_t stride, size_t n, double radiu
                     for (size_t q = lo; q < hi; q++) {
                         size_t j = sorted[q];
                         double dx = xi - pts[j * stride], dy = yi - pts[j * stride + 1];
-                        if (!(dx * dx + dy * dy <= r2)) continue;
+                        if (dx * dx + dy * dy > r2) continue;  /* NaN: hypot decides */
                         double d = hypot(dx, dy);
                         if (d <= radius && pairs_push(out, (int64_t)i, (int64_t)j, d) < 0)
                             goto done;
