@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from subcdm.core.config import build
-from subcdm.core.messages import NOTHING_NEAR
+from subcdm.core.messages import NOTHING_NEAR, Sense
 from subcdm.core.params import CommParams, PROXIMITY_ANGLES
 from subcdm.orchestrator.running.inprocess import InProcessEngine
 from subcdm.world import fast, sensors
@@ -121,6 +121,7 @@ def test_pairs_exact_distances_duplicates_and_sparse(both):
         (np.array([[0.0, 0.0], [0.3, 0.4], [0.6, 0.8], [-0.3, -0.4]]), 0.5),  # 3-4-5
         (np.array([[1e4, -1e4], [-1e4, 1e4], [0.0, 0.0], [0.5, 0.0], [1e4, -1e4 + 1]]), 1.0),
         (np.repeat(random_poses(30, 2.0, 9)[:, :2], 3, axis=0), 0.3),  # each point 3 times
+        (1e7 + 1e-3 * grid, 0.5e-3),                         # far out, cells of a few ulps
     ]
     for xy, radius in cases:
         c, p = both(pairs_within, xy, radius)
@@ -141,6 +142,21 @@ def fresh_neighbours(world):
     """world.neighbours() computed again (not the tick's cached pairs)."""
     world._pairs_of = None
     return world.neighbours()
+
+
+def test_pairs_of_extreme_and_non_finite_points():
+    """Points spread over the whole float range, infinities and NaNs: every
+    pair of finite points within the radius (NaN and infinite points pair with
+    nothing), and no crash (the numpy search cannot take these)."""
+    nat = fast.native()
+    xy = np.array([[1e308, -1e308], [-1e308, 1e308], [0.0, 0.0], [0.5, 0.0], [np.inf, 0.0],
+                   [np.nan, 0.0], [0.0, np.nan], [-np.inf, -np.inf], [1e308, -1e308], [0.2, 0.3]])
+    for radius in (1.0, 1e300, np.inf):
+        a, b, d = nat.pairs_within(np.ascontiguousarray(xy), radius)
+        got = (np.frombuffer(a, np.int64), np.frombuffer(b, np.int64), np.frombuffer(d))
+        with np.errstate(invalid="ignore", over="ignore"):
+            want = brute_pairs(xy, radius)
+        assert_same_pairs(got, want, len(xy))
 
 
 def test_world_neighbours_match_the_verlet_list(both):
@@ -242,6 +258,39 @@ def readings_afresh(world):
     return world._readings()
 
 
+def test_proximity_rays_near_tangent_and_wall_reach(both):
+    """The compiled code evaluates only the rays that may see something (an
+    angular window with a margin): rays just inside and outside tangency to a
+    disc, and just reaching or missing a wall, read the same."""
+    g = np.random.default_rng(17)
+    rows = []
+    for k in range(48):
+        phi = PROXIMITY_ANGLES[k % 24] + g.uniform(-0.5, 0.5)
+        th = g.uniform(-math.pi, math.pi)
+        p = np.array([2.0, 2.0])
+        dist = g.uniform(1.01 * RADIUS, NEAR)
+        for off in (-1e-7, -1e-12, 0.0, 1e-12, 1e-7):       # around tangency of ray k
+            ang = th + phi + math.asin(min(1.0, RADIUS / dist)) + off
+            q = p + dist * np.array([math.cos(ang), math.sin(ang)])
+            rows += [(p[0], p[1], th + phi - PROXIMITY_ANGLES[k % 24]), (q[0], q[1], th)]
+    L = RADIUS + REACH
+    for k in range(48):                                      # rays just reaching a wall
+        th = g.uniform(-math.pi, math.pi)
+        ang = th + PROXIMITY_ANGLES[k % 24]
+        for off in (-1e-9, 0.0, 1e-9):
+            x = -L * math.cos(ang) + off if math.cos(ang) < 0 else SIZE - L * math.cos(ang) + off
+            rows.append((x, 2.0 + 0.01 * k, th))
+    poses = np.array(rows)
+    pairs = both(pairs_within, poses[:, :2], NEAR)[1]
+    c, p = both(sensors.proximity_rows, poses, RADIUS, REACH, SIZE, pairs)
+    assert_same_rows(c, p)
+    assert np.count_nonzero(c[0]) > 100
+    # each pair alone (a pile above mixes many rays of many robots)
+    for i in range(0, 48 * 5 * 2, 2):
+        two = poses[i:i + 2]
+        assert_same_rows(*both(sensors.proximity_rows, two, RADIUS, REACH, SIZE))
+
+
 def test_proximity_lists_are_the_worlds(both):
     cfg = build({"robots": 100, "seed": 2, "arena": {"size": 3.0}})
     world = World.of_run(cfg)
@@ -252,6 +301,8 @@ def test_proximity_lists_are_the_worlds(both):
         assert [k for k, _ in nc] == sorted(k for k, _ in nc)
         assert all(rc[k] is row for k, row in nc)
         assert all(r is NOTHING_NEAR for k, r in enumerate(rc) if k not in dict(nc))
+        sc, sp = both(lambda: (fresh_neighbours(world), world.sense(7))[1])
+        assert sc == sp and all(type(x) is type(y) is Sense for x, y in zip(sc, sp))
         world.step([tuple(g.uniform(-0.3, 0.3, 2)) for _ in world.ids])
 
 
@@ -315,6 +366,22 @@ def test_route_adversarial(both):
     route_both(both, 0, ids, poses, {i: 1 for i in ids}, CommParams(), muted=frozenset(ids))
 
 
+def test_route_bearings_wrap_as_numpy(both):
+    """(atan2 - theta + pi) % (2 pi) - pi with numpy's remainder: exact
+    multiples of pi, thetas far outside [-pi, pi], senders on the axes."""
+    pi = math.pi
+    thetas = [0.0, -0.0, pi, -pi, 2 * pi, -2 * pi, 3 * pi, -3 * pi, 20.0, -20.0, 1e3, pi / 2]
+    g = np.random.default_rng(23)
+    rows = []
+    for th in thetas + list(g.uniform(-40.0, 40.0, 30)):
+        rows.append((2.0, 2.0, th))
+        for dx, dy in ((0.5, 0.0), (-0.5, 0.0), (0.0, 0.5), (0.0, -0.5), (0.3, -0.4)):
+            rows.append((2.0 + dx, 2.0 + dy, g.uniform(-pi, pi)))
+    poses = np.array(rows)
+    ids = list(range(len(poses)))
+    route_both(both, 0, ids, poses, {i: i for i in ids}, CommParams(range=0.6))
+
+
 def test_route_pairs_range_too_short(both):
     poses = adversarial_poses()
     ids = list(range(len(poses)))
@@ -351,6 +418,16 @@ def _config(strategy, **extra):
 @pytest.mark.parametrize("strategy", ["swarm", "leader", "distributed"])
 def test_trace_same_with_and_without_the_compiled_path(both, strategy):
     cfg = _config(strategy, noise={"ground": 0.1}, comm={"drop": 0.2})
+    c, p = both(trace_of, cfg)
+    assert c == p
+
+
+@pytest.mark.parametrize("strategy,scenario", [("swarm", "crash"), ("leader", "faulty-robots"),
+                                               ("distributed", "comm-reduced")])
+def test_trace_same_with_muted_robots_and_period(both, strategy, scenario):
+    from subcdm.orchestrator.experiments.scenarios import apply_scenario
+    # 70 s: past the crash at 60 s and its respawns at 65 s
+    cfg = apply_scenario(_config(strategy, max_time=70.0), scenario)
     c, p = both(trace_of, cfg)
     assert c == p
 

@@ -13,6 +13,11 @@
 
 #define NPROX SUBCDM_PROXIMITY_COUNT
 
+/* libm throughout, as numpy calls it here (np.sin, np.cos, np.arctan2, np.hypot
+ * equal libm's bit for bit on this platform). GCC turns a cos and a sin of one
+ * angle into glibc's sincos, which gives the same bits as the two calls (the
+ * same code inside; 0 mismatches in 2e7 values, and tests/test_native_sense.py). */
+
 /* core/params.py's GROUND_OFFSETS (body frame, m) */
 static const double GROUND_OX[4] = {0.063, -0.063, -0.063, 0.063};
 static const double GROUND_OY[4] = {0.0116, 0.0116, -0.0116, -0.0116};
@@ -30,7 +35,8 @@ static double np_max(double a, double b) { return (a >= b || isnan(a)) ? a : b; 
 /* numpy's float remainder: fmod, then the divisor added when the signs differ;
  * a zero result takes the divisor's sign */
 static double np_remainder(double a, double b) {
-    double mod = fmod(a, b);
+    /* fmod(a, b) is a itself when |a| < |b| (C11 7.12.10.1: a - n b, |result| < |b|) */
+    double mod = fabs(a) < fabs(b) ? a : fmod(a, b);
     if (b == 0.0) return mod;
     if (mod != 0.0) {
         if ((b < 0) != (mod < 0)) mod += b;
@@ -93,14 +99,19 @@ int subcdm_pairs_within(const double *pts, size_t stride, size_t n, double radiu
     }
     if (x0 > x1) x0 = x1 = y0 = y1 = 0.0;
     /* Any cell >= radius finds every pair (neighbours are at most one cell
-     * apart); the margin covers the rounding of (v - lo) / cell. Sparse points
-     * get coarser cells so the table stays O(n). */
-    double cell = radius * (1.0 + 1e-6);
+     * apart); the margins cover the rounding of (v - lo) / cell, relative to
+     * the radius and to the coordinates' magnitude. Sparse points get coarser
+     * cells so the table stays O(n). */
+    double mag = fmax(fmax(fabs(x0), fabs(x1)), fmax(fabs(y0), fabs(y1)));
+    double cell = radius * (1.0 + 1e-6) + 1e-12 * mag;
     double span = fmax(x1 - x0, y1 - y0);
     double side = floor(sqrt(4.0 * (double)n + 1024.0));
     if (!(cell >= span / side)) cell = span / side;
-    if (!(cell > 0.0) || !isfinite(cell)) cell = isfinite(span) && span > 0.0 ? span : 1.0;
-    size_t nx = (size_t)((x1 - x0) / cell) + 1, ny = (size_t)((y1 - y0) / cell) + 1;
+    if (!(cell > 0.0)) cell = 1.0;          /* radius 0 and all points in one place */
+    /* at most side + 1 cells per axis; an infinite span or cell: one cell */
+    double fx = (x1 - x0) / cell, fy = (y1 - y0) / cell;
+    size_t nx = fx >= 0.0 && fx < side + 1.0 ? (size_t)fx + 1 : 1;
+    size_t ny = fy >= 0.0 && fy < side + 1.0 ? (size_t)fy + 1 : 1;
     size_t cells = nx * ny;
     size_t *start = calloc(cells + 1, sizeof *start);
     size_t *cellof = malloc(n * sizeof *cellof);
@@ -124,7 +135,8 @@ int subcdm_pairs_within(const double *pts, size_t stride, size_t n, double radiu
     }
     /* a squared-distance test with a generous margin first (it can only keep
      * extra candidates: hypot(dx, dy) <= r implies dx^2 + dy^2 <= r^2 (1 + 1e-9)
-     * in floating point), then libm hypot decides, as np.hypot does */
+     * in floating point, and a NaN, as hypot(inf, NaN) is inf, is kept), then
+     * libm hypot decides, as np.hypot does */
     double r2 = radius * radius * (1.0 + 1e-9);
     for (size_t ix = 0; ix < nx; ix++) {
         for (size_t iy = 0; iy < ny; iy++) {
@@ -150,7 +162,7 @@ int subcdm_pairs_within(const double *pts, size_t stride, size_t n, double radiu
                     for (size_t q = lo; q < hi; q++) {
                         size_t j = sorted[q];
                         double dx = xi - pts[j * stride], dy = yi - pts[j * stride + 1];
-                        if (!(dx * dx + dy * dy <= r2)) continue;
+                        if (dx * dx + dy * dy > r2) continue;  /* NaN: hypot decides */
                         double d = hypot(dx, dy);
                         if (d <= radius && pairs_push(out, (int64_t)i, (int64_t)j, d) < 0)
                             goto done;
@@ -167,7 +179,8 @@ done:
 
 /* ------------------------------------------------------------ ground sensors */
 
-/* floor.py's _cell_index: truncation to int64 (as numpy's astype), clamped */
+/* floor.py's _cell_index: truncation to int64 (as numpy's astype, the same C
+ * conversion: x86-64's cvttsd2si, INT64_MIN for NaN or out of range), clamped */
 static int64_t tile_of(double v, double tile, int64_t cells) {
     int64_t t = (int64_t)(v / tile);
     if (t < 0) t = 0;
@@ -194,38 +207,108 @@ void subcdm_ground_codes(const double *poses, size_t stride, size_t n, const int
 
 /* ------------------------------------------------------------ proximity */
 
-/* The 24 ray directions of a robot, as cos/sin of theta + angle_k. */
-static void ray_dirs(double theta, double *cs, double *sn) {
+/* Most rays of a robot near a wall or another robot see nothing, and the
+ * numpy code's value for those is exactly 0.0, what the row starts with. So
+ * only the rays inside an angular window that may see the obstacle are
+ * evaluated (with the numpy code's exact arithmetic), which spares most of the
+ * cos/sin calls. A window is a necessary condition of the exact geometry,
+ * widened by a margin (1e-6 rad, 1e-9 relative) many orders above the
+ * rounding of the arithmetic that decides a hit; robots far out (|x|, |y| >
+ * 1e6 m, |theta| > 64 rad) or with odd parameters get every ray evaluated. */
+#define ALL_RAYS ((uint32_t)((1u << NPROX) - 1))
+#define ANGLE_MARGIN 1e-6
+
+/* A robot's ray directions cos/sin(theta + angle_k), computed when first used. */
+typedef struct {
+    double theta, cs[NPROX], sn[NPROX];
+    uint32_t have;
+} ray_dirs;
+
+static void ray_dir(ray_dirs *r, int k) {
+    if (r->have >> k & 1) return;
+    double ang = r->theta + proximity_angle(k);
+    r->cs[k] = cos(ang);
+    r->sn[k] = sin(ang);
+    r->have |= 1u << k;
+}
+
+/* Whether a window can be trusted for this robot (see above). */
+static int can_cull(const double *p) {
+    return fabs(p[0]) <= 1e6 && fabs(p[1]) <= 1e6 && fabs(p[2]) <= 64.0;
+}
+
+/* The rays whose angle is within ``half`` of ``centre`` (mod 2 pi). */
+static uint32_t window(double theta, double centre, double half) {
+    if (!(half < M_PI)) return ALL_RAYS;
+    if (!(half >= 0.0)) return 0;
+    double base = remainder(theta - centre, 2.0 * M_PI);     /* [-pi, pi] */
+    uint32_t mask = 0;
     for (int k = 0; k < NPROX; k++) {
-        double ang = theta + proximity_angle(k);
-        cs[k] = cos(ang);
-        sn[k] = sin(ang);
+        double delta = base + proximity_angle(k);             /* (-pi, 3 pi) */
+        if (delta > M_PI) delta -= 2.0 * M_PI;
+        if (fabs(delta) <= half) mask |= 1u << k;
     }
+    return mask;
+}
+
+/* The rays that may reach a wall: ray k sees the wall x = size only if
+ * x + L cos(phi) >= size (L = radius + reach), i.e. within acos((size - x) / L)
+ * of angle 0; likewise the other three walls. */
+static uint32_t wall_rays(const double *p, double radius, double reach, double size) {
+    double L = radius + reach;
+    if (!can_cull(p) || !(L > 0.0) || !(fabs(size) <= 1e6) || !isfinite(reach)) return ALL_RAYS;
+    double eps = 1e-9 * (1.0 + fabs(size) + fabs(p[0]) + fabs(p[1]) + L);
+    const double gap[4] = {size - p[0], p[0], size - p[1], p[1]};   /* to each wall */
+    const double centre[4] = {0.0, M_PI, M_PI / 2, -M_PI / 2};       /* its direction */
+    uint32_t mask = 0;
+    for (int w = 0; w < 4; w++) {
+        double u = (gap[w] - eps) / L;
+        if (u > 1.0) continue;                          /* out of reach */
+        if (u <= -1.0) return ALL_RAYS;
+        mask |= window(p[2], centre[w], acos(u) + ANGLE_MARGIN);
+    }
+    return mask;
+}
+
+/* The rays of the robot at p that may hit the disc of radius ``radius`` at q,
+ * d apart: the ray's line passes within radius of q only if its angle to the
+ * direction of q is within asin(radius / d) (and a ray pointing away from q
+ * never comes nearer than d). */
+static uint32_t robot_rays(const double *p, const double *q, double d, double radius) {
+    if (!can_cull(p) || !can_cull(q) || !(d > 0.0) || !(radius / d <= 0.99)) return ALL_RAYS;
+    double to_q = atan2(q[1] - p[1], q[0] - p[0]);
+    return window(p[2], to_q, asin(radius / d) + ANGLE_MARGIN);
 }
 
 /* sensors.py: the rays from the rim against the four walls (assigned) */
-static void wall_row(const double *p, const double *cs, const double *sn, double radius,
-                     double reach, double size, double *row) {
+static void wall_row(const double *p, ray_dirs *r, uint32_t rays, double radius, double reach,
+                     double size, double *row) {
     for (int k = 0; k < NPROX; k++) {
-        double ox = p[0] + radius * cs[k], oy = p[1] + radius * sn[k];
+        if (!(rays >> k & 1)) continue;
+        ray_dir(r, k);
+        double c = r->cs[k], s = r->sn[k];
+        double ox = p[0] + radius * c, oy = p[1] + radius * s;
         double tx = INFINITY, ty = INFINITY;
-        if (cs[k] > 0) tx = (size - ox) / cs[k];
-        else if (cs[k] < 0) tx = (-ox) / cs[k];
-        if (sn[k] > 0) ty = (size - oy) / sn[k];
-        else if (sn[k] < 0) ty = (-oy) / sn[k];
+        if (c > 0) tx = (size - ox) / c;
+        else if (c < 0) tx = (-ox) / c;
+        if (s > 0) ty = (size - oy) / s;
+        else if (s < 0) ty = (-oy) / s;
         double t = np_max(np_min(tx, ty), 0.0);
         row[k] = t <= reach ? 1.0 - t / reach : 0.0;
     }
 }
 
 /* sensors.py: the rays of src (at p) against the disc of dst (at q), maxed in */
-static void robot_row(const double *p, const double *q, const double *cs, const double *sn,
+static void robot_row(const double *p, const double *q, ray_dirs *r, uint32_t rays,
                       double radius, double reach, double *row) {
     double r2 = radius * radius;
     for (int k = 0; k < NPROX; k++) {
-        double cx = q[0] - (p[0] + radius * cs[k]);
-        double cy = q[1] - (p[1] + radius * sn[k]);
-        double proj = cx * cs[k] + cy * sn[k];
+        if (!(rays >> k & 1)) continue;
+        ray_dir(r, k);
+        double c = r->cs[k], s = r->sn[k];
+        double cx = q[0] - (p[0] + radius * c);
+        double cy = q[1] - (p[1] + radius * s);
+        double proj = cx * c + cy * s;
         double c2 = cx * cx + cy * cy;
         double disc = proj * proj - (c2 - r2);
         double hit_t = disc >= 0 ? proj - sqrt(disc) : NAN;
@@ -240,7 +323,7 @@ long subcdm_proximity_near(const double *poses, size_t stride, size_t n, double 
                            const double *d, size_t m, int64_t *near_idx, double **rows) {
     *rows = NULL;
     if (n == 0) return 0;
-    /* slot[i]: robot i's row among the near ones; 1 = walled, 2 = near a robot */
+    /* slot[i]: robot i's row among the near ones (first: 1 if near at all) */
     int64_t *slot = calloc(n, sizeof *slot);
     unsigned char *walled = calloc(n, 1);
     if (slot == NULL || walled == NULL) { free(slot); free(walled); return -1; }
@@ -258,28 +341,33 @@ long subcdm_proximity_near(const double *poses, size_t stride, size_t n, double 
     for (size_t i = 0; i < n; i++) {
         if (slot[i]) { near_idx[k] = (int64_t)i; slot[i] = k++; } else slot[i] = -1;
     }
-    double *out = NULL, *dirs = NULL;
+    double *out = NULL;
+    ray_dirs *dirs = NULL;
     if (k > 0) {
         out = calloc((size_t)k * NPROX, sizeof *out);
-        dirs = malloc((size_t)k * 2 * NPROX * sizeof *dirs);   /* cos row, sin row */
-        if (out == NULL || dirs == NULL) { free(out); free(dirs); free(slot); free(walled); return -1; }
-        for (long s = 0; s < k; s++)
-            ray_dirs(poses[near_idx[s] * stride + 2], dirs + 2 * NPROX * s,
-                     dirs + 2 * NPROX * s + NPROX);
-        for (long s = 0; s < k; s++) {
-            int64_t i = near_idx[s];
-            if (walled[i])
-                wall_row(poses + i * stride, dirs + 2 * NPROX * s, dirs + 2 * NPROX * s + NPROX,
-                         radius, reach, size, out + NPROX * s);
+        dirs = malloc((size_t)k * sizeof *dirs);
+        if (out == NULL || dirs == NULL) {
+            free(out); free(dirs); free(slot); free(walled);
+            return -1;
         }
-        for (size_t p = 0; p < m; p++) {
-            if (!(d[p] <= near)) continue;
-            int64_t i = a[p], j = b[p];
-            int64_t si = slot[i], sj = slot[j];
-            robot_row(poses + i * stride, poses + j * stride, dirs + 2 * NPROX * si,
-                      dirs + 2 * NPROX * si + NPROX, radius, reach, out + NPROX * si);
-            robot_row(poses + j * stride, poses + i * stride, dirs + 2 * NPROX * sj,
-                      dirs + 2 * NPROX * sj + NPROX, radius, reach, out + NPROX * sj);
+        for (long s = 0; s < k; s++) {
+            dirs[s].theta = poses[near_idx[s] * stride + 2];
+            dirs[s].have = 0;
+        }
+        for (long s = 0; s < k; s++) {
+            const double *p = poses + near_idx[s] * stride;
+            if (walled[near_idx[s]])
+                wall_row(p, dirs + s, wall_rays(p, radius, reach, size), radius, reach, size,
+                         out + NPROX * s);
+        }
+        for (size_t e = 0; e < m; e++) {
+            if (!(d[e] <= near)) continue;
+            const double *p = poses + a[e] * stride, *q = poses + b[e] * stride;
+            int64_t sa = slot[a[e]], sb = slot[b[e]];
+            robot_row(p, q, dirs + sa, robot_rays(p, q, d[e], radius), radius, reach,
+                      out + NPROX * sa);
+            robot_row(q, p, dirs + sb, robot_rays(q, p, d[e], radius), radius, reach,
+                      out + NPROX * sb);
         }
     }
     free(dirs); free(slot); free(walled);
@@ -304,15 +392,20 @@ static void counting_pass(const subcdm_delivery *in, subcdm_delivery *out, size_
     }
 }
 
-/* Sort by (first, second) rank: least significant key first, both passes
- * stable. O(k + n), and the (src, dst) of deliveries are unique. */
+/* Sort by (first, second) rank, in stable counting passes: by the second key
+ * then the first, or only the first if already in the second key's order. O(k
+ * + n), and the (src, dst) of deliveries are unique. */
 static int sort_deliveries(subcdm_delivery *dl, size_t k, size_t n, const int64_t *rank,
-                           int receiver_first) {
+                           int receiver_first, int presorted) {
     if (k < 2) return 0;
     subcdm_delivery *tmp = malloc(k * sizeof *tmp);
     size_t *count = malloc((n + 1) * sizeof *count);
     if (tmp == NULL || count == NULL) { free(tmp); free(count); return -1; }
-    counting_pass(dl, tmp, k, n, rank, !receiver_first, count);
+    if (presorted) {
+        memcpy(tmp, dl, k * sizeof *tmp);
+    } else {
+        counting_pass(dl, tmp, k, n, rank, !receiver_first, count);
+    }
     counting_pass(tmp, dl, k, n, rank, receiver_first, count);
     free(tmp); free(count);
     return 0;
@@ -320,23 +413,24 @@ static int sort_deliveries(subcdm_delivery *dl, size_t k, size_t n, const int64_
 
 long subcdm_deliveries(const int64_t *a, const int64_t *b, const double *d, size_t m,
                        double range, size_t n, const unsigned char *sending,
-                       const unsigned char *listening, const int64_t *rank,
+                       const unsigned char *listening, const int64_t *rank, int by_sender,
                        subcdm_delivery *out) {
     size_t k = 0;
     for (size_t p = 0; p < m; p++) {
         if (!(d[p] <= range)) continue;
         int64_t i = a[p], j = b[p];
         if (sending[i] && (listening == NULL || listening[j]))
-            out[k++] = (subcdm_delivery){i, j, d[p]};
+            out[k++] = (subcdm_delivery){i, j, d[p], (int64_t)p};
         if (sending[j] && (listening == NULL || listening[i]))
-            out[k++] = (subcdm_delivery){j, i, d[p]};
+            out[k++] = (subcdm_delivery){j, i, d[p], (int64_t)p};
     }
-    if (sort_deliveries(out, k, n, rank, 0) < 0) return -1;
+    if (by_sender && sort_deliveries(out, k, n, rank, 0, 0) < 0) return -1;
     return (long)k;
 }
 
-int subcdm_sort_by_receiver(subcdm_delivery *dl, size_t k, size_t n, const int64_t *rank) {
-    return sort_deliveries(dl, k, n, rank, 1);
+int subcdm_sort_by_receiver(subcdm_delivery *dl, size_t k, size_t n, const int64_t *rank,
+                            int by_sender) {
+    return sort_deliveries(dl, k, n, rank, 1, by_sender);
 }
 
 double subcdm_bearing(const double *poses, size_t stride, int64_t src, int64_t dst) {
@@ -577,7 +671,11 @@ static PyObject *py_proximity_lists(PyObject *self, PyObject *args) {
     near_rows nr;
     if (proximity_of(poses, radius, reach, size, a, b, d, &nr) < 0) return NULL;
     PyObject *rows = PyList_New((Py_ssize_t)nr.n), *near = PyList_New(nr.k);
-    if (rows == NULL || near == NULL) goto fail;
+    /* most readings are +0.0 (nothing on that ray) or 1.0 (touching): one
+     * object each, as floats are immutable (a new float per reading was most
+     * of the cost) */
+    PyObject *zero = PyFloat_FromDouble(0.0), *one = PyFloat_FromDouble(1.0);
+    if (rows == NULL || near == NULL || zero == NULL || one == NULL) goto fail;
     for (size_t i = 0; i < nr.n; i++) {
         Py_INCREF(nothing);
         PyList_SET_ITEM(rows, (Py_ssize_t)i, nothing);
@@ -586,8 +684,10 @@ static PyObject *py_proximity_lists(PyObject *self, PyObject *args) {
         PyObject *row = PyList_New(NPROX);
         if (row == NULL) goto fail;
         for (int k = 0; k < NPROX; k++) {
-            PyObject *v = PyFloat_FromDouble(nr.rows[NPROX * s + k]);
-            if (v == NULL) { Py_DECREF(row); goto fail; }
+            double x = nr.rows[NPROX * s + k];
+            PyObject *v = (x == 0.0 && !signbit(x)) ? zero : x == 1.0 ? one : NULL;
+            if (v != NULL) Py_INCREF(v);
+            else if ((v = PyFloat_FromDouble(x)) == NULL) { Py_DECREF(row); goto fail; }
             PyList_SET_ITEM(row, k, v);
         }
         PyObject *idx = PyLong_FromLongLong(nr.near[s]);
@@ -601,9 +701,10 @@ static PyObject *py_proximity_lists(PyObject *self, PyObject *args) {
         Py_DECREF(old);
     }
     free(nr.near); free(nr.rows);
+    Py_DECREF(zero); Py_DECREF(one);
     return Py_BuildValue("(NN)", rows, near);
 fail:
-    Py_XDECREF(rows); Py_XDECREF(near);
+    Py_XDECREF(rows); Py_XDECREF(near); Py_XDECREF(zero); Py_XDECREF(one);
     free(nr.near); free(nr.rows);
     return NULL;
 }
@@ -637,55 +738,67 @@ static int id_ranks(PyObject **items, size_t n, int64_t *keys, int64_t *rank) {
     return 0;
 }
 
-/* The inboxes of the (receiver-sorted) deliveries: inboxes[receiver id] = list
- * of (sender id, dist, bearing, payload), one list per receiver. */
-static int fill_inboxes(const subcdm_delivery *dl, size_t k, const double *poses, size_t stride,
-                        const int64_t *keys, PyObject *outboxes, PyObject *inboxes) {
+/* The inbox of each receiver of the (receiver-sorted) deliveries: boxes[r] =
+ * list of (sender id, dist, bearing, payload). ids: the id objects (exact
+ * ints, so equal to what numpy's tolist gives); payload[i]: robot i's
+ * broadcast; dist_of: room for one float object per pair (NULL), as both
+ * directions of a pair carry the same distance. */
+static int fill_boxes(const subcdm_delivery *dl, size_t k, const double *poses, size_t stride,
+                      PyObject **ids, PyObject **payload, PyObject **dist_of, PyObject **boxes) {
     size_t first = 0;
     while (first < k) {
         size_t last = first + 1;
         while (last < k && dl[last].dst == dl[first].dst) last++;
         PyObject *box = PyList_New((Py_ssize_t)(last - first));
         if (box == NULL) return -1;
+        boxes[dl[first].dst] = box;
         for (size_t e = first; e < last; e++) {
             int64_t s = dl[e].src;
-            PyObject *sender = PyLong_FromLongLong(keys ? keys[s] : s);
-            if (sender == NULL) { Py_DECREF(box); return -1; }
-            PyObject *payload = PyDict_GetItemWithError(outboxes, sender);
-            if (payload == NULL) {
-                if (!PyErr_Occurred()) PyErr_SetObject(PyExc_KeyError, sender);
-                Py_DECREF(sender); Py_DECREF(box);
-                return -1;
+            PyObject *dist = dist_of[dl[e].pair];
+            if (dist == NULL) {
+                dist = dist_of[dl[e].pair] = PyFloat_FromDouble(dl[e].dist);
+                if (dist == NULL) return -1;
             }
             PyObject *item = PyTuple_New(4);
-            PyObject *dist = PyFloat_FromDouble(dl[e].dist);
             PyObject *bearing = PyFloat_FromDouble(subcdm_bearing(poses, stride, s, dl[e].dst));
-            if (item == NULL || dist == NULL || bearing == NULL) {
-                Py_XDECREF(item); Py_XDECREF(dist); Py_XDECREF(bearing);
-                Py_DECREF(sender); Py_DECREF(box);
+            if (item == NULL || bearing == NULL) {
+                Py_XDECREF(item); Py_XDECREF(bearing);
                 return -1;
             }
-            Py_INCREF(payload);
-            PyTuple_SET_ITEM(item, 0, sender);
+            Py_INCREF(ids[s]); Py_INCREF(dist); Py_INCREF(payload[s]);
+            PyTuple_SET_ITEM(item, 0, ids[s]);
             PyTuple_SET_ITEM(item, 1, dist);
             PyTuple_SET_ITEM(item, 2, bearing);
-            PyTuple_SET_ITEM(item, 3, payload);
+            PyTuple_SET_ITEM(item, 3, payload[s]);
             PyList_SET_ITEM(box, (Py_ssize_t)(e - first), item);
         }
-        int64_t r = dl[first].dst;
-        PyObject *receiver = PyLong_FromLongLong(keys ? keys[r] : r);
-        int rc = receiver == NULL ? -1 : PyDict_SetItem(inboxes, receiver, box);
-        Py_XDECREF(receiver);
-        Py_DECREF(box);
-        if (rc < 0) return -1;
         first = last;
     }
     return 0;
 }
 
+/* route's result: {id: inbox} for every listening robot in ids' order (as
+ * ``{rid: [] for rid in ids if rid not in muted}`` orders it), its box or []. */
+static PyObject *inboxes_of(PyObject **ids, size_t n, const unsigned char *listening,
+                            PyObject **boxes) {
+    PyObject *inboxes = PyDict_New();
+    if (inboxes == NULL) return NULL;
+    for (size_t i = 0; i < n; i++) {
+        if (listening != NULL && !listening[i]) continue;
+        PyObject *box = boxes != NULL && boxes[i] != NULL ? (Py_INCREF(boxes[i]), boxes[i])
+                                                          : PyList_New(0);
+        int rc = box == NULL ? -1 : PyDict_SetItem(inboxes, ids[i], box);
+        Py_XDECREF(box);
+        if (rc < 0) { Py_DECREF(inboxes); return NULL; }
+    }
+    return inboxes;
+}
+
 /* Scratch of one route call, freed in one place. */
 typedef struct {
-    PyObject *ids_fast, *pairs_bytes;
+    PyObject *ids_fast;
+    PyObject **payload, **dist_of, **boxes;     /* owned references (or NULL) */
+    size_t n_payload, n_dist, n_boxes;
     unsigned char *sending, *listening;
     int64_t *keys, *rank;
     subcdm_delivery *dl;
@@ -697,26 +810,34 @@ typedef struct {
 
 static void route_free(route_scratch *rs) {
     Py_XDECREF(rs->ids_fast);
+    for (size_t i = 0; rs->payload != NULL && i < rs->n_payload; i++) Py_XDECREF(rs->payload[i]);
+    for (size_t i = 0; rs->dist_of != NULL && i < rs->n_dist; i++) Py_XDECREF(rs->dist_of[i]);
+    for (size_t i = 0; rs->boxes != NULL && i < rs->n_boxes; i++) Py_XDECREF(rs->boxes[i]);
+    free(rs->payload); free(rs->dist_of); free(rs->boxes);
     free(rs->sending); free(rs->listening); free(rs->keys); free(rs->rank); free(rs->dl);
     if (rs->have_poses) PyBuffer_Release(&rs->poses);
     if (rs->have_pairs) release_pairs(&rs->pairs);
     subcdm_pairs_free(&rs->own);
 }
 
-/* Who sends (a payload that is not None, not muted) and who listens. Returns
- * whether anyone sends, or -1 on error. */
+/* Who sends (a payload that is not None, not muted; kept in rs->payload) and
+ * who listens. Returns whether anyone sends, 2 if some id is not an exact
+ * int (numpy's turn), or -1 on error. */
 static int senders(PyObject **items, size_t n, PyObject *outboxes, PyObject *muted,
                    route_scratch *rs) {
     int any_muted = PyObject_IsTrue(muted);
     if (any_muted < 0) return -1;
     rs->sending = malloc(n ? n : 1);
     rs->listening = any_muted ? malloc(n ? n : 1) : NULL;
-    if (rs->sending == NULL || (any_muted && rs->listening == NULL)) {
+    rs->payload = calloc(n ? n : 1, sizeof *rs->payload);
+    rs->n_payload = n;
+    if (rs->sending == NULL || (any_muted && rs->listening == NULL) || rs->payload == NULL) {
         PyErr_NoMemory();
         return -1;
     }
     int any = 0;
     for (size_t i = 0; i < n; i++) {
+        if (!PyLong_CheckExact(items[i])) return 2;
         int listens = 1;
         if (any_muted) {
             int in = PySequence_Contains(muted, items[i]);
@@ -727,24 +848,25 @@ static int senders(PyObject **items, size_t n, PyObject *outboxes, PyObject *mut
         PyObject *payload = PyDict_GetItemWithError(outboxes, items[i]);
         if (payload == NULL && PyErr_Occurred()) return -1;
         rs->sending[i] = payload != NULL && payload != Py_None && listens;
+        if (rs->sending[i]) { Py_INCREF(payload); rs->payload[i] = payload; }
         any |= rs->sending[i];
     }
     return any;
 }
 
 /* route(ids, by_index, poses, outboxes, muted, comm_range, drop, rng, pairs,
- * pairs_range, inboxes): rangegate.route after its period check, filling
- * ``inboxes`` (every listener already a key) in place. ``by_index``: True,
- * False or None (then checked). Returns None, or NotImplemented when the ids
- * or the pairs' arrays are of a kind only the numpy code takes. */
+ * pairs_range) -> inboxes: rangegate.route for a tick whose broadcasts go out
+ * (the caller checks comm.period). ``by_index``: True, False or None (then
+ * checked). NotImplemented when the ids or the arrays are of a kind only the
+ * numpy code takes. */
 static PyObject *py_route(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *ids, *by_index_obj, *poses, *outboxes, *muted, *range_obj, *rng, *pairs,
-        *pairs_range_obj, *inboxes;
+        *pairs_range_obj;
     double drop;
-    if (!PyArg_ParseTuple(args, "OOOO!OOdOOOO!", &ids, &by_index_obj, &poses, &PyDict_Type,
-                          &outboxes, &muted, &range_obj, &drop, &rng, &pairs, &pairs_range_obj,
-                          &PyDict_Type, &inboxes)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOOO!OOdOOO", &ids, &by_index_obj, &poses, &PyDict_Type,
+                          &outboxes, &muted, &range_obj, &drop, &rng, &pairs, &pairs_range_obj))
+        return NULL;
     route_scratch rs;
     memset(&rs, 0, sizeof rs);
     PyObject *result = NULL;
@@ -756,7 +878,8 @@ static PyObject *py_route(PyObject *self, PyObject *args) {
     PyObject **items = PySequence_Fast_ITEMS(rs.ids_fast);
     int any = senders(items, n, outboxes, muted, &rs);
     if (any < 0) goto done;
-    if (!any) { result = Py_None; goto done; }
+    if (any == 2) { result = Py_NotImplemented; goto done; }
+    if (!any) { result = inboxes_of(items, n, rs.listening, NULL); goto done; }
     /* the pairs: the caller's (checked and filtered by range) or a search */
     size_t stride, np_;
     if (get_rows(poses, &rs.poses, 3, "poses", &np_, &stride) < 0) {
@@ -827,9 +950,12 @@ static PyObject *py_route(PyObject *self, PyObject *args) {
     }
     rs.dl = malloc((m > 0 ? 2 * m : 1) * sizeof *rs.dl);
     if (rs.dl == NULL) { PyErr_NoMemory(); goto done; }
-    long k = subcdm_deliveries(pa, pb, pd, m, range, n, rs.sending, rs.listening, rs.rank, rs.dl);
+    /* (sender, receiver) order matters only for the drop draws */
+    int draws_needed = drop > 0.0;
+    long k = subcdm_deliveries(pa, pb, pd, m, range, n, rs.sending, rs.listening, rs.rank,
+                               draws_needed, rs.dl);
     if (k < 0) { PyErr_NoMemory(); goto done; }
-    if (k > 0 && drop > 0.0) {
+    if (k > 0 && draws_needed) {
         /* one draw per delivery, in (sender, receiver) order */
         PyObject *draws = PyObject_CallMethod(rng, "random", "n", (Py_ssize_t)k);
         if (draws == NULL) goto done;
@@ -843,17 +969,63 @@ static PyObject *py_route(PyObject *self, PyObject *args) {
         Py_DECREF(draws);
         k = kept;
     }
-    if (subcdm_sort_by_receiver(rs.dl, (size_t)k, n, rs.rank) < 0) { PyErr_NoMemory(); goto done; }
-    if (fill_inboxes(rs.dl, (size_t)k, rs.poses.buf, stride, rs.keys, outboxes, inboxes) < 0)
+    if (subcdm_sort_by_receiver(rs.dl, (size_t)k, n, rs.rank, draws_needed) < 0) {
+        PyErr_NoMemory();
         goto done;
-    result = Py_None;
+    }
+    rs.dist_of = calloc(m ? m : 1, sizeof *rs.dist_of);
+    rs.n_dist = m;
+    if (rs.dist_of == NULL) { PyErr_NoMemory(); goto done; }
+    rs.boxes = calloc(n ? n : 1, sizeof *rs.boxes);
+    rs.n_boxes = n;
+    if (rs.boxes == NULL) { PyErr_NoMemory(); goto done; }
+    if (fill_boxes(rs.dl, (size_t)k, rs.poses.buf, stride, items, rs.payload, rs.dist_of,
+                   rs.boxes) < 0)
+        goto done;
+    result = inboxes_of(items, n, rs.listening, rs.boxes);
 done:
+    if (result == Py_NotImplemented) Py_INCREF(result);    /* the rest are new references */
     route_free(&rs);
-    Py_XINCREF(result);
     return result;
 }
 
+/* senses(tick, ground, rows, Sense) -> [Sense(tick, ground[k], rows[k])]:
+ * World.sense's ``tuple.__new__(Sense, (tick, g, row))`` per robot, allocated
+ * as tuple.__new__ allocates a subclass instance, without a call per robot. */
+static PyObject *py_senses(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *tick, *ground, *rows;
+    PyTypeObject *type;
+    if (!PyArg_ParseTuple(args, "OO!O!O!", &tick, &PyList_Type, &ground, &PyList_Type, &rows,
+                          &PyType_Type, &type)) return NULL;
+    if (!PyType_IsSubtype(type, &PyTuple_Type) || type->tp_basicsize != PyTuple_Type.tp_basicsize
+        || type->tp_itemsize != PyTuple_Type.tp_itemsize) {
+        PyErr_SetString(PyExc_TypeError, "senses: expected a tuple subclass without fields");
+        return NULL;
+    }
+    Py_ssize_t n = PyList_GET_SIZE(ground);
+    if (PyList_GET_SIZE(rows) != n) {
+        PyErr_SetString(PyExc_ValueError, "senses: ground and rows differ in length");
+        return NULL;
+    }
+    PyObject *out = PyList_New(n);
+    if (out == NULL) return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *sense = type->tp_alloc(type, 3);
+        if (sense == NULL) { Py_DECREF(out); return NULL; }
+        PyObject *g = PyList_GET_ITEM(ground, i), *r = PyList_GET_ITEM(rows, i);
+        Py_INCREF(tick); Py_INCREF(g); Py_INCREF(r);
+        PyTuple_SET_ITEM(sense, 0, tick);
+        PyTuple_SET_ITEM(sense, 1, g);
+        PyTuple_SET_ITEM(sense, 2, r);
+        PyList_SET_ITEM(out, i, sense);
+    }
+    return out;
+}
+
 PyMethodDef subcdm_sense_methods[] = {
+    {"senses", py_senses, METH_VARARGS,
+     "senses(tick, ground, rows, Sense) -> list of Sense(tick, ground[k], rows[k])."},
     {"pairs_within", py_pairs_within, METH_VARARGS,
      "pairs_within(points, radius) -> (a, b, d) bytes: every pair within radius, unordered."},
     {"ground_codes", py_ground_codes, METH_VARARGS,
@@ -865,7 +1037,7 @@ PyMethodDef subcdm_sense_methods[] = {
     {"proximity_lists", py_proximity_lists, METH_VARARGS,
      "proximity_lists(poses, radius, reach, size, a, b, d, nothing) -> (rows, near)."},
     {"route", py_route, METH_VARARGS,
-     "route(ids, by_index, poses, outboxes, muted, range, drop, rng, pairs, pairs_range, "
-     "inboxes): fills inboxes; NotImplemented: use the numpy code."},
+     "route(ids, by_index, poses, outboxes, muted, range, drop, rng, pairs, pairs_range) "
+     "-> inboxes; NotImplemented: use the numpy code."},
     {NULL, NULL, 0, NULL},
 };
