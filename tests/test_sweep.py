@@ -228,8 +228,11 @@ def test_resume_refuses_rows_made_with_defaults_that_changed_since(tmp_path):
 
 # --------------------------------------------------- interrupted sweep (real)
 
+# runs of ~0.35 s each (compiled tick; ~1.5 s pure Python): long enough that the
+# stop after the first 3 rows lands before the last of the 12 (with 6 robots for
+# 12 s the compiled tick once finished all 12 before the signal)
 ARGS = ["sweep", "--strategy", "leader,distributed", "--black", "0.34,0.40,0.46",
-        "--robots", "6", "--max-time", "12", "--reps", "2", "--seed0", "5", "--jobs", "2"]
+        "--robots", "20", "--max-time", "300", "--reps", "2", "--seed0", "5", "--jobs", "2"]
 TOTAL = 2 * 3 * 2
 
 
