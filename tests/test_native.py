@@ -344,3 +344,17 @@ def test_the_leader_bank_sends_when_the_python_controllers_do(monkeypatch):
         by_native.append(native.native.sent())
     assert by_native == sent
     assert any(s and len(s) < cfg.robots for s in sent)     # some send, some do not
+
+
+@pytest.mark.parametrize("strategy, over", [
+    ("swarm", {"walk": {"straight_mean_s": 1e300}}),
+    ("distributed", {"dmvd": {"explore_mean_s": 1e16}}),
+    ("leader", {"leader": {"role_mean_s": 1e16}}),
+])
+def test_numbers_beyond_what_c_holds_step_in_python(strategy, over, monkeypatch):
+    """Durations in ticks are C longs in the banks: a parameter beyond 1e15
+    (allowed, never used) would overflow there, so the run steps in Python;
+    the control: the same strategy with its defaults is compiled."""
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    assert InProcessEngine(swarm_cfg(strategy=strategy, **over)).native is None
+    assert InProcessEngine(swarm_cfg(strategy=strategy)).native is not None

@@ -16,6 +16,7 @@ compiled tick; run such code with SUBCDM_PURE_PYTHON=1.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Optional
 
@@ -57,6 +58,24 @@ def _extra_args(native, bank_cls, controllers):
     return ()
 
 
+# The C keeps durations in ticks as C longs and ids as C ints: parameters
+# beyond this (which no experiment uses, but the config allows) step in Python,
+# where integers do not overflow.
+_C_LIMIT = 1e15
+
+
+def _fits_c(cfg) -> bool:
+    """Whether every number of the controllers' parameters (walk, DMVD, the
+    strategies' sections) and the tick rate is finite and within _C_LIMIT."""
+    params = cfg.controller
+    sections = [params.walk, params.dmvd, *params.sections.values()]
+    values = [params.tick_rate]
+    for section in sections:
+        values += [getattr(section, f.name) for f in dataclasses.fields(section)]
+    return all(math.isfinite(v) and abs(v) <= _C_LIMIT for v in values
+               if isinstance(v, (int, float)) and not isinstance(v, bool))
+
+
 class NativeTick:
     """One run's compiled controllers and radio."""
 
@@ -79,6 +98,8 @@ class NativeTick:
         bank_cls = _bank_class(native, getattr(found, "cls", None))
         controllers = engine._controllers
         if bank_cls is None or not controllers or any(type(c) is not found.cls for c in controllers):
+            return None
+        if not _fits_c(engine.cfg):
             return None
         extra = _extra_args(native, bank_cls, controllers)
         if extra is None:
