@@ -358,3 +358,42 @@ def test_numbers_beyond_what_c_holds_step_in_python(strategy, over, monkeypatch)
     monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
     assert InProcessEngine(swarm_cfg(strategy=strategy, **over)).native is None
     assert InProcessEngine(swarm_cfg(strategy=strategy)).native is not None
+
+
+@pytest.mark.parametrize("strategy", ["swarm", "leader", "distributed"])
+def test_a_zero_hard_turn_fails_the_run_on_both_paths(strategy, monkeypatch):
+    """walk.hard_turn_deg = 0 is allowed (non-negative) and the walk divides by
+    it: the Python path's ZeroDivisionError fails the run naming the robot;
+    C would carry an infinity on (found by the adversarial probe), so such a
+    run steps in Python and fails the same way."""
+    cfg = swarm_cfg(strategy=strategy, robots=10, max_time=30.0, arena={"size": 3.0},
+                    walk={"hard_turn_deg": 0.0})
+    results = [engine(cfg, monkeypatch, True).run()]
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON")
+    compiled_path = InProcessEngine(cfg)
+    assert compiled_path.native is None                 # refused: it steps in Python
+    assert InProcessEngine(swarm_cfg(strategy=strategy)).native is not None   # the control
+    results.append(compiled_path.run())
+    assert results[0]["status"] == results[1]["status"] == "failed"
+    assert "ZeroDivisionError" in results[0]["error"]
+    assert results[0]["error"] == results[1]["error"]
+    assert results[0]["trace_sha256"] == results[1]["trace_sha256"]
+
+
+def test_a_radio_period_beyond_a_c_long_steps_in_python(monkeypatch):
+    """comm.period may be any integer >= 1: one the C cannot hold steps in
+    Python, with the trace of a period that never sends either (the probe
+    found it raising instead)."""
+    monkeypatch.delenv("SUBCDM_PURE_PYTHON", raising=False)
+    huge = InProcessEngine(swarm_cfg(robots=10, max_time=20.0, comm={"period": 2 ** 63}))
+    assert huge.native is None
+    long_one = InProcessEngine(swarm_cfg(robots=10, max_time=20.0, comm={"period": 10 ** 9}))
+    assert long_one.native is not None
+    assert huge.run()["trace_sha256"] == long_one.run()["trace_sha256"]
+
+
+def test_a_swarm_that_never_meets_steps_the_same(monkeypatch):
+    """No neighbour pair in any tick (the radio's buffers never filled: the
+    probe's UBSan report of a memcpy from NULL)."""
+    compare(swarm_cfg(robots=3, arena={"size": 3.0}, comm={"range": 0.17}, max_time=10.0),
+            monkeypatch, 100)

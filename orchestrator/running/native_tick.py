@@ -66,10 +66,15 @@ _C_LIMIT = 1e15
 
 def _fits_c(cfg) -> bool:
     """Whether every number of the controllers' parameters (walk, DMVD, the
-    strategies' sections) and the tick rate is finite and within _C_LIMIT."""
+    strategies' sections), the tick rate and the radio's period is finite and
+    within _C_LIMIT, and the walk's hard-turn threshold is not 0."""
     params = cfg.controller
+    if params.walk.hard_turn_deg == 0:
+        # the walk divides by it (walk.py wheels_towards): Python's ZeroDivisionError
+        # fails the run naming the robot, where C would carry an infinity on
+        return False
     sections = [params.walk, params.dmvd, *params.sections.values()]
-    values = [params.tick_rate]
+    values = [params.tick_rate, cfg.comm.period]
     for section in sections:
         values += [getattr(section, f.name) for f in dataclasses.fields(section)]
     return all(math.isfinite(v) and abs(v) <= _C_LIMIT for v in values
@@ -109,7 +114,7 @@ class NativeTick:
             bank = bank_cls(list(controllers), walk._COS, walk._SIN, Telemetry, ROLE_DM,
                             float(comm.range), float(comm.drop), int(comm.period), math.hypot,
                             *extra)
-        except NotImplementedError:     # a configuration the bank refuses: the Python path
+        except (NotImplementedError, OverflowError):   # one the bank refuses: the Python path
             return None
         return cls(bank, engine)
 

@@ -240,9 +240,11 @@ int radio_send(Radio *r, long tick, const int64_t *a, const int64_t *b, const do
         if (!na || !nb || !nd) { PyErr_NoMemory(); return -1; }
         r->cappairs = cap;
     }
-    memcpy(r->a, a, npairs * sizeof(int64_t));
-    memcpy(r->b, b, npairs * sizeof(int64_t));
-    memcpy(r->d, d, npairs * sizeof(double));
+    if (npairs) {      /* (memcpy with a NULL buffer is undefined even for 0 bytes) */
+        memcpy(r->a, a, npairs * sizeof(int64_t));
+        memcpy(r->b, b, npairs * sizeof(int64_t));
+        memcpy(r->d, d, npairs * sizeof(double));
+    }
     r->npairs = npairs;
     memcpy(r->muted, down, r->n);
     memcpy(r->sending, sending, r->n);
