@@ -6,7 +6,9 @@
 # (gzip -9 -k docs/sweep/NAME.jsonl), and gunzip a committed .gz before
 # resuming it. JOBS (default: the cores) is read again before every step.
 #
-#   sweeps/campaign.sh            # all of it: 7204 runs, 58 700 CPU s (~8.2 h of 2 cores)
+#   sweeps/campaign.sh            # all of it: 7204 runs, 58 700 CPU s (~8.2 h of 2 cores) as
+#                                 # measured on the pure-Python path; about x5 less with the
+#                                 # compiled tick (docs/sweeps.md, "Sweep benchmark")
 #
 # The reference-code profile's robustness step is trimmed to the cells its
 # verdicts need (baseline, noise 20/40 %, both reduced-communication
