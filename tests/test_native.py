@@ -94,6 +94,7 @@ def test_the_whole_swarm_controllers_are_the_python_ones(name, over, monkeypatch
     compare(swarm_cfg(**over), monkeypatch, 600)
 
 
+@pytest.mark.slow   # (the fast tier keeps 8 reference traces with faults on the compiled path)
 @pytest.mark.parametrize("scenario", ["faulty-robots", "crash"])
 def test_faults_and_respawns_step_the_same(scenario, monkeypatch):
     compare(apply_scenario(swarm_cfg(max_time=400.0), scenario), monkeypatch, 1500)
@@ -172,6 +173,7 @@ def test_the_distributed_controllers_are_the_python_ones(name, over, monkeypatch
     compare(distributed_cfg(**over), monkeypatch, 600)
 
 
+@pytest.mark.slow   # (the fast tier keeps 8 reference traces with faults on the compiled path)
 @pytest.mark.parametrize("scenario", ["faulty-robots", "crash"])
 def test_distributed_faults_and_respawns_step_the_same(scenario, monkeypatch):
     compare(apply_scenario(distributed_cfg(max_time=400.0), scenario), monkeypatch, 1500)
@@ -273,6 +275,7 @@ def test_the_leader_controllers_are_the_python_ones(name, over, ticks, monkeypat
     compare(leader_cfg(**over), monkeypatch, ticks)
 
 
+@pytest.mark.slow   # (the fast tier keeps 8 reference traces with faults on the compiled path)
 @pytest.mark.parametrize("scenario, ticks", [("faulty-robots", 1500), ("crash", 1000),
                                              ("leader-loss", 1800), ("comm-reduced", 1500)])
 def test_leader_faults_respawns_and_elections_step_the_same(scenario, ticks, monkeypatch):
