@@ -428,3 +428,23 @@ int hypot_below_py(double sx, double sy, double limit) {
 PyObject *radio_sent(const Radio *r) {
     return PyBytes_FromStringAndSize((const char *)r->sending, r->n);
 }
+
+/* (wheels bytes, reported): what every bank's step returns */
+PyObject *step_result(const double *wheels, Py_ssize_t n, PyObject *reported) {
+    PyObject *w = PyBytes_FromStringAndSize((const char *)wheels, n * 2 * sizeof(double));
+    if (w == NULL) return NULL;
+    PyObject *result = PyTuple_Pack(2, w, reported);
+    Py_DECREF(w);
+    return result;
+}
+
+/* a bank's type, readied and added to the module as ``name`` */
+int add_type(PyObject *m, PyTypeObject *type, const char *name) {
+    if (PyType_Ready(type) < 0) return -1;
+    Py_INCREF(type);
+    if (PyModule_AddObject(m, name, (PyObject *)type) < 0) {
+        Py_DECREF(type);
+        return -1;
+    }
+    return 0;
+}

@@ -72,5 +72,7 @@ void step_in_release(StepIn *in);
 PyObject *make_telemetry(PyTypeObject *type, int op, int role, long s, PyObject *alpha, PyObject *final);
 int hypot_below_py(double sx, double sy, double limit);
 PyObject *radio_sent(const Radio *r);
+PyObject *step_result(const double *wheels, Py_ssize_t n, PyObject *reported);
+int add_type(PyObject *m, PyTypeObject *type, const char *name);
 
 #endif

@@ -767,10 +767,7 @@ static PyObject *dist_step(DistributedBank *self, PyObject *args) {
     SWAP(int *, pay_op, last_pay_op);
     SWAP(long *, pay_age, last_pay_age);
 #undef SWAP
-    PyObject *wheels = PyBytes_FromStringAndSize((const char *)self->wheels, n * 2 * sizeof(double));
-    if (wheels == NULL) goto done;
-    result = PyTuple_Pack(2, wheels, reported);
-    Py_DECREF(wheels);
+    result = step_result(self->wheels, n, reported);
 done:
     Py_XDECREF(reported);
     step_in_release(&in);
@@ -805,11 +802,5 @@ static PyTypeObject DistributedBankType = {
 int subcdm_add_distributed(PyObject *m) {
     /* native_tick.py refuses a larger relay_slots (the Python path) by this */
     if (PyModule_AddIntConstant(m, "DISTRIBUTED_RELAY_CAP", RELAY_CAP) < 0) return -1;
-    if (PyType_Ready(&DistributedBankType) < 0) return -1;
-    Py_INCREF(&DistributedBankType);
-    if (PyModule_AddObject(m, "DistributedBank", (PyObject *)&DistributedBankType) < 0) {
-        Py_DECREF(&DistributedBankType);
-        return -1;
-    }
-    return 0;
+    return add_type(m, &DistributedBankType, "DistributedBank");
 }

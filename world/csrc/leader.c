@@ -802,10 +802,7 @@ static PyObject *leader_step(LeaderBank *self, PyObject *args) {
     /* this tick's broadcasts are what the next tick hears */
     uint8_t *ts = self->last_sending; self->last_sending = self->sending; self->sending = ts;
     Payload *tp = self->last_pay; self->last_pay = self->pay; self->pay = tp;
-    PyObject *wheels = PyBytes_FromStringAndSize((const char *)self->wheels, n * 2 * sizeof(double));
-    if (wheels == NULL) goto done;
-    result = PyTuple_Pack(2, wheels, reported);
-    Py_DECREF(wheels);
+    result = step_result(self->wheels, n, reported);
 done:
     Py_XDECREF(reported);
     step_in_release(&in);
@@ -838,11 +835,5 @@ static PyTypeObject LeaderBankType = {
 };
 
 int subcdm_add_leader(PyObject *m) {
-    if (PyType_Ready(&LeaderBankType) < 0) return -1;
-    Py_INCREF(&LeaderBankType);
-    if (PyModule_AddObject(m, "LeaderBank", (PyObject *)&LeaderBankType) < 0) {
-        Py_DECREF(&LeaderBankType);
-        return -1;
-    }
-    return 0;
+    return add_type(m, &LeaderBankType, "LeaderBank");
 }

@@ -210,10 +210,7 @@ static PyObject *swarm_step(SwarmBank *self, PyObject *args) {
     /* this tick's broadcasts are what the next tick hears */
     uint8_t *ts = self->last_sending; self->last_sending = self->sending; self->sending = ts;
     int *to = self->last_op; self->last_op = self->op; self->op = to;
-    PyObject *wheels = PyBytes_FromStringAndSize((const char *)self->wheels, n * 2 * sizeof(double));
-    if (wheels == NULL) goto done;
-    result = PyTuple_Pack(2, wheels, reported);
-    Py_DECREF(wheels);
+    result = step_result(self->wheels, n, reported);
 done:
     Py_XDECREF(reported);
     step_in_release(&in);
@@ -246,11 +243,5 @@ static PyTypeObject SwarmBankType = {
 };
 
 int subcdm_add_swarm(PyObject *m) {
-    if (PyType_Ready(&SwarmBankType) < 0) return -1;
-    Py_INCREF(&SwarmBankType);
-    if (PyModule_AddObject(m, "SwarmBank", (PyObject *)&SwarmBankType) < 0) {
-        Py_DECREF(&SwarmBankType);
-        return -1;
-    }
-    return 0;
+    return add_type(m, &SwarmBankType, "SwarmBank");
 }
